@@ -1,0 +1,1 @@
+"""The Arm protocol and its backends (sim: MuJoCo; serial: servo-drive units)."""

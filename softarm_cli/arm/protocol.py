@@ -1,0 +1,99 @@
+"""The one ``Arm`` protocol every backend implements and every session depends on.
+
+Pressures are tube-1 pressures in psi, one per joint (joint 1 = shoulder .. joint 5 =
+wrist roll); the other tube of each joint gets ``total - p``. Times are seconds on the
+arm's own clock (simulated time for the simulator, wall time for hardware). Images
+are monochrome ``uint8`` arrays of shape (height, width), one per camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PressureCommand:
+    """What was actually sent: pressures after quantisation to the drive's resolution."""
+
+    t_s: float
+    pressures_psi: tuple[float, ...]  # tube-1 pressure per joint, quantised
+    counts: tuple[int, ...]  # the integer command per joint (0 .. 2**bits - 1)
+
+
+@dataclass(frozen=True)
+class SettleResult:
+    """Outcome of waiting for the arm to come to rest."""
+
+    settled: bool  # False: the timeout ran out first
+    duration_s: float  # time waited, arm clock
+    residual_speed_deg_s: float  # fastest joint at the end
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Both camera frames taken at one instant."""
+
+    t_s: float
+    images: tuple[np.ndarray, ...]  # (camera 1, camera 2), uint8 (H, W)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """The simulator's own state. Never shown to the controller; recorded for analysis."""
+
+    t_s: float
+    joint_angles_deg: tuple[float, ...]  # 5 joints
+    tube_temperature_c: tuple[float, ...]  # 5 joints (both tubes of a joint share one)
+    lights_mm: tuple[tuple[float, float, float], ...]  # world position of the two lights
+    lights_px: tuple[tuple[float, float], ...]  # projection: cam1 light1, cam1 light2, cam2 l1, cam2 l2
+    gripper_mm: tuple[float, float, float]  # midpoint of the two lights, world frame
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """A SoftArm, simulated or real. Calls block on the arm's clock, never on wall time
+    for the simulator."""
+
+    n_joints: int  # 5
+    pressure_max_psi: float
+
+    def command(self, pressures_psi: Sequence[float]) -> PressureCommand:
+        """Set the tube-1 pressure of every joint (psi); returns at once with what was sent.
+
+        Raises ArmError for a wrong number of joints or a value outside 0..total."""
+        ...
+
+    def set_gripper(self, closed: bool) -> None:
+        """Open or close the gripper's two fingers."""
+        ...
+
+    def settle(self) -> SettleResult:
+        """Block until every joint is at rest (settle criterion) or the timeout runs out."""
+        ...
+
+    def capture(self) -> Frames:
+        """Take one frame from each camera (blocks for the exposure/render)."""
+        ...
+
+    def rest(self, duration_s: float) -> None:
+        """Hold the present pressures for ``duration_s`` seconds (the rubber creeps and cools)."""
+        ...
+
+    def now(self) -> float:
+        """The arm's clock, s."""
+        ...
+
+    def ground_truth(self) -> GroundTruth | None:
+        """Joint angles, temperatures and light positions where the backend knows them."""
+        ...
+
+    def safe_stop(self) -> None:
+        """Leave the arm in its safe state (home pressures, gripper open). Never raises."""
+        ...
+
+    def close(self) -> None:
+        """Safe-stop and release the device or simulator."""
+        ...

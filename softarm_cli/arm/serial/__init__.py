@@ -1,0 +1,1 @@
+"""arm serial of softarm."""

@@ -1,0 +1,1 @@
+"""arm sim of softarm."""

@@ -1,0 +1,462 @@
+"""Experiment configuration: TOML -> typed, frozen dataclasses, validated on load.
+
+The TOML file is the single source of truth. Every section is a frozen dataclass
+whose fields carry their unit in the name (``_psi``, ``_mm``, ``_s``, ``_deg``,
+``_px``) or in the field's ``help``. ``load_config`` reads a file (or the defaults,
+which are the paper's position experiment), applies ``--set section.key=value``
+overrides and validates every key: unknown keys, wrong types and out-of-range
+values raise :class:`ConfigError` with one line naming the file, the key and what is
+allowed. ``dump_toml`` writes the complete effective configuration back out; that
+text loads to an equal configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from softarm_cli.errors import ConfigError
+
+
+def _f(default: Any, help: str, lo: float | None = None, hi: float | None = None,
+       choices: tuple[str, ...] | None = None, length: int | None = None) -> Any:
+    """A config field with its help text, its allowed range and (for lists) its length."""
+    meta = {"help": help, "min": lo, "max": hi, "choices": choices, "length": length}
+    if isinstance(default, list):
+        return field(default_factory=lambda d=tuple(default): tuple(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    seed: int = _f(1, "random seed of targets, initial network and plant noise", 0)
+    steps: int = _f(1500, "learning steps of `softarm train`", 1, 10_000_000)
+    out_dir: str = _f("recordings", "folder for default output files")
+    snapshot_every: int = _f(100, "network snapshot attachment every K learning steps", 1)
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    backend: str = _f("sim", "which arm: the MuJoCo simulator or a real arm on a serial port",
+                      choices=("sim", "serial"))
+    pressure_max_psi: float = _f(60.0, "largest pressure a tube may be given", 1.0, 100.0)
+    pressure_bits: int = _f(11, "resolution of the servo-drive units' pressure command", 4, 16)
+    total_pressure_psi: list = _f([60.0, 60.0, 60.0, 60.0, 60.0],
+                                  "sum of the two tubes' pressures per joint (sets stiffness)",
+                                  0.0, 100.0, length=5)
+    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 30.0, 30.0],
+                                 "tube-1 pressure per joint of the safe resting posture",
+                                 0.0, 100.0, length=5)
+    port: str = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = serial)")
+    baud: int = _f(9600, "serial baud rate of the servo-drive units", 300, 1_000_000)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Rigid-body part of the simulated SoftArm (Table I of the paper)."""
+
+    timestep_s: float = _f(0.002, "MuJoCo physics time step", 1e-4, 0.01)
+    control_period_s: float = _f(0.01, "period at which the tube model updates the joint torques",
+                                 1e-4, 0.1)
+    mount_height_mm: float = _f(1900.0, "height of the top (shoulder) joint above the floor",
+                                500.0, 5000.0)
+    shoulder_length_mm: float = _f(150.0, "drop from joint 1 to joint 2", 0.0, 1000.0)
+    upper_arm_length_mm: float = _f(410.0, "link from joint 2 to joint 3 (Table I)", 10.0, 2000.0)
+    lower_arm_length_mm: float = _f(370.0, "link from joint 3 to joint 4 (Table I)", 10.0, 2000.0)
+    wrist_length_mm: float = _f(270.0, "link from joint 4 to the gripper centre (Table I)",
+                                10.0, 2000.0)
+    link_mass_kg: list = _f([2.0, 3.0, 2.5, 1.0, 0.5],
+                            "mass of the link each joint moves (shoulder .. wrist roll)",
+                            0.01, 100.0, length=5)
+    gripper_mass_kg: float = _f(1.0, "gripper with fingers", 0.01, 20.0)
+    finger_length_mm: float = _f(100.0, "gripper finger length", 10.0, 500.0)
+    joint_range_deg: list = _f([60.0, 50.0, 50.0, 45.0, 90.0],
+                               "symmetric mechanical range per joint (Table I)", 1.0, 180.0,
+                               length=5)
+    joint_damping_nm_s_per_rad: list = _f([2.0, 3.0, 2.0, 0.5, 0.2],
+                                          "viscous damping per joint (low: the arm oscillates)",
+                                          0.0, 1000.0, length=5)
+    joint_armature_kg_m2: list = _f([0.05, 0.05, 0.03, 0.01, 0.005],
+                                    "reflected inertia of sprocket and chain per joint",
+                                    0.0, 10.0, length=5)
+
+
+@dataclass(frozen=True)
+class ActuatorConfig:
+    """Rubbertuator pair per joint: eq. (1) theta = (l1 - l2)/(2 pi r), eq. (2) pull."""
+
+    sprocket_radius_mm: list = _f([40.0, 40.0, 35.0, 25.0, 20.0], "sprocket radius r per joint",
+                                  1.0, 500.0, length=5)
+    tube_diameter_mm: list = _f([45.0, 45.0, 40.0, 30.0, 25.0],
+                                "effective tube diameter D before displacement", 1.0, 500.0,
+                                length=5)
+    tube_length_mm: list = _f([300.0, 300.0, 260.0, 200.0, 180.0], "relaxed tube length",
+                              10.0, 5000.0, length=5)
+    force_a: float = _f(1.6, "constant a of eq. (2)", 0.0, 100.0)
+    force_b: float = _f(0.9, "constant b of eq. (2)", 0.0, 100.0)
+    contraction_at_zero: float = _f(0.1, "contraction ratio of both tubes at joint angle 0",
+                                    0.0, 0.2)
+    valve_time_constant_s: float = _f(0.04, "first-order lag of the servo-valve pressure", 0.0,
+                                      5.0)
+
+
+@dataclass(frozen=True)
+class HysteresisConfig:
+    """Prandtl-Ishlinskii operator on each joint's pressure: plays of several widths."""
+
+    enabled: bool = _f(True, "turn the hysteresis on or off")
+    play_half_width_psi: list = _f([0.1, 0.3, 0.8, 1.5, 3.0, 6.0],
+                                   "half-widths of the play elements", 0.0, 100.0)
+    play_weight: list = _f([0.08, 0.08, 0.1, 0.1, 0.12, 0.12],
+                           "weights of the play elements (the rest is the elastic part)",
+                           0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class RelaxationConfig:
+    """Creep after a pressure step (Fig. 5): exponential modes on the effective pressure."""
+
+    enabled: bool = _f(True, "turn the creep on or off")
+    fraction: list = _f([0.02, 0.03], "share of a pressure step each creep mode adds in the end",
+                        0.0, 1.0)
+    time_constant_s: list = _f([20.0, 120.0], "time constants of the creep modes", 0.01, 1e6)
+
+
+@dataclass(frozen=True)
+class DriftConfig:
+    """Tube heating with use, cooling with rest (Fig. 6 and the paper's one-hour pause)."""
+
+    enabled: bool = _f(True, "turn the thermal drift on or off")
+    ambient_c: float = _f(20.0, "room temperature", -20.0, 60.0)
+    heating_c_per_psi: float = _f(0.004, "temperature rise per psi of pressure change in a tube",
+                                  0.0, 10.0)
+    max_rise_c: float = _f(15.0, "temperature rise at which heating saturates", 0.0, 200.0)
+    cooling_time_constant_s: float = _f(1200.0, "time constant of cooling towards ambient",
+                                        1.0, 1e7)
+    offset_psi_per_c: float = _f(0.15, "shift of the effective pressure per degree of warming",
+                                 -10.0, 10.0)
+    softening_per_c: float = _f(0.004, "relative loss of tube stiffness per degree of warming",
+                                0.0, 0.1)
+
+
+@dataclass(frozen=True)
+class SettleConfig:
+    velocity_deg_s: float = _f(0.2, "the arm counts as settled when every joint is slower",
+                               1e-4, 100.0)
+    hold_s: float = _f(0.2, "for this long", 0.0, 10.0)
+    timeout_s: float = _f(6.0, "observe anyway after this long (and say so)", 0.01, 600.0)
+    time_scale: float = _f(1.0, "multiplies the rates of creep and drift (1 = real time)",
+                           1e-3, 1e6)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    position_mm: list = _f([0.0, 0.0, 0.0], "camera position in the world frame", length=3)
+    look_at_mm: list = _f([0.0, 0.0, 0.0], "point the line of sight passes through", length=3)
+    fovy_deg: float = _f(30.0, "vertical field of view (25 mm lens; ~3 mm per px at 2 m)",
+                         1.0, 170.0)
+    width_px: int = _f(565, "image width", 16, 4096)
+    height_px: int = _f(350, "image height", 16, 4096)
+
+
+@dataclass(frozen=True)
+class LightsConfig:
+    separation_mm: float = _f(60.0, "distance between the two gripper lights", 1.0, 500.0)
+    radius_mm: float = _f(6.0, "radius of each light", 0.5, 100.0)
+    offset_mm: float = _f(40.0, "distance of the lights' midpoint from the wrist roll axis end",
+                          0.0, 500.0)
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    threshold: int = _f(200, "grey level (0-255) above which a pixel belongs to a light", 1, 254)
+    min_area_px: int = _f(3, "smallest bright region that counts as a light", 1, 10000)
+    max_area_px: int = _f(2000, "largest bright region that counts as one light", 1, 1_000_000)
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Neural map of section III-B: neurons with w_k, P_k and Jacobians A_k."""
+
+    neurons: int = _f(200, "number of neurons N", 2, 100_000)
+    sigma: float = _f(5.0, "rank scale of the learning neighbourhood e^{-r/sigma} (eq. 4)",
+                      0.01, 1000.0)
+    gamma: float = _f(9.0, "time scale of the learning rate e^{-sqrt(t)/gamma} (eq. 4)",
+                      0.01, 1e6)
+    epsilon: float = _f(0.1, "Jacobian learning rate of eq. (11)", 0.0, 1.0)
+    average_ranks: int = _f(50, "S: ranks averaged in the coarse and fine moves (eq. 6, 8)",
+                            0, 100_000)
+    alpha_scale: float = _f(5.0, "alpha(r) = e^{-r/alpha_scale} (eq. 6, 8)", 0.01, 1000.0)
+    weight_cutoff: float = _f(1e-6, "ranks whose weight e^{-r/sigma} is below this are not updated",
+                              0.0, 0.5)
+    min_dv_px: float = _f(0.3, "no Jacobian update when |dv| is below this", 0.0, 100.0)
+    jacobian_init_scale: float = _f(0.3, "initial |A| relative to pressure range / pixel range",
+                                    0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class ToleranceConfig:
+    """Eq. (13): tol(t) = floor + amplitude * exp(-t^2 / time_scale), max-norm in px."""
+
+    floor_px: float = _f(1.51, "tolerance for mature steps", 0.01, 1000.0)
+    amplitude_px: float = _f(150.0, "extra tolerance at t = 0", 0.0, 10000.0)
+    time_scale: float = _f(5000.0, "the t^2 scale of the decay", 1.0, 1e9)
+
+
+@dataclass(frozen=True)
+class FineMoveConfig:
+    extra_after: int = _f(5, "after this many fine moves short of tolerance, add an extra move",
+                          1, 1000)
+    extra_scale: float = _f(0.5, "extra move = this x the last fine move's dP", 0.0, 10.0)
+    max_moves: int = _f(30, "cap on fine (and extra) moves per target", 1, 10000)
+
+
+@dataclass(frozen=True)
+class TargetsConfig:
+    pressure_min_psi: list = _f([18.0, 34.0, 36.0], "lowest target pressure of joints 1-3",
+                                0.0, 100.0, length=3)
+    pressure_max_psi: list = _f([42.0, 50.0, 52.0], "highest target pressure of joints 1-3",
+                                0.0, 100.0, length=3)
+    start: str = _f("target", "posture before the coarse move: the target's (paper) or random",
+                    choices=("target", "random"))
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    history_frames: int = _f(200, "camera frames the live Rerun view keeps", 1, 1_000_000)
+    map_every: int = _f(1, "log the neural map every K learning steps", 1, 1_000_000)
+
+
+@dataclass(frozen=True)
+class Config:
+    run: RunConfig = field(default_factory=RunConfig)
+    arm: ArmConfig = field(default_factory=ArmConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    hysteresis: HysteresisConfig = field(default_factory=HysteresisConfig)
+    relaxation: RelaxationConfig = field(default_factory=RelaxationConfig)
+    drift: DriftConfig = field(default_factory=DriftConfig)
+    settle: SettleConfig = field(default_factory=SettleConfig)
+    camera1: CameraConfig = field(default_factory=lambda: CameraConfig(
+        position_mm=(2000.0, 300.0, 900.0), look_at_mm=(0.0, 0.0, 1000.0)))
+    camera2: CameraConfig = field(default_factory=lambda: CameraConfig(
+        position_mm=(300.0, -2000.0, 900.0), look_at_mm=(0.0, 0.0, 1000.0)))
+    lights: LightsConfig = field(default_factory=LightsConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
+    fine: FineMoveConfig = field(default_factory=FineMoveConfig)
+    targets: TargetsConfig = field(default_factory=TargetsConfig)
+    view: ViewConfig = field(default_factory=ViewConfig)
+
+
+# ------------------------------------------------------------------------- machinery
+
+
+_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "list": list}
+
+
+def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
+    """Check one value against its field's type and range; return it in canonical form."""
+    tp = _TYPES[f.type] if isinstance(f.type, str) else f.type
+    meta = f.metadata
+    lo, hi, choices, length = meta.get("min"), meta.get("max"), meta.get("choices"), meta.get("length")
+
+    def scalar(v: Any, want: type, key: str) -> Any:
+        if want is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{key}: expected true or false, got {v!r}")
+            return v
+        if want is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"{key}: expected an integer, got {v!r}")
+        elif want is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{key}: expected a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ConfigError(f"{key}: expected a finite number, got {v!r}")
+        elif want is str:
+            if not isinstance(v, str):
+                raise ConfigError(f"{key}: expected a string, got {v!r}")
+            if choices and v not in choices:
+                raise ConfigError(f"{key}: {v!r} is not allowed; choose one of {', '.join(choices)}")
+            return v
+        if lo is not None and v < lo or hi is not None and v > hi:
+            rng = f"{lo if lo is not None else '-inf'} .. {hi if hi is not None else 'inf'}"
+            raise ConfigError(f"{key}: {v!r} is out of range; allowed {rng}")
+        return v
+
+    if tp is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{where}: expected {length} values, got {len(value)}")
+        return tuple(scalar(v, float, where) for v in value)
+    return scalar(value, tp, where)
+
+
+def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            allowed = ", ".join(names)
+            raise ConfigError(f"{source}: unknown key '{prefix}{key}'; allowed: {allowed}")
+    defaults = cls()
+    kwargs = {}
+    for name, f in names.items():
+        where = f"{source}: {prefix}{name}"
+        if name not in data:
+            continue
+        value = data[name]
+        sub = getattr(defaults, name)
+        if dataclasses.is_dataclass(sub):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: expected a table [{prefix}{name}]")
+            # section defaults (e.g. camera positions) stay unless overridden
+            merged = {**_as_dict(sub), **value}
+            kwargs[name] = _build(type(sub), merged, f"{prefix}{name}.", source)
+        else:
+            kwargs[name] = _coerce(value, f, where)
+    return cls(**kwargs)
+
+
+def _as_dict(obj: Any) -> dict:
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = _as_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def as_dict(cfg: Config) -> dict:
+    """The configuration as nested plain dicts and lists (TOML-shaped)."""
+    return _as_dict(cfg)
+
+
+def _parse_override(item: str) -> tuple[list[str], Any]:
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
+    key, raw = item.split("=", 1)
+    path = key.strip().split(".")
+    if len(path) < 2 or not all(path):
+        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string: --set targets.start=random
+    return path, value
+
+
+def _validate_whole(cfg: Config, source: str) -> None:
+    """Checks that involve more than one key."""
+    h = cfg.hysteresis
+    if len(h.play_half_width_psi) != len(h.play_weight):
+        raise ConfigError(f"{source}: hysteresis.play_weight needs one weight per play half-width "
+                          f"({len(h.play_half_width_psi)}), got {len(h.play_weight)}")
+    if sum(h.play_weight) >= 1.0:
+        raise ConfigError(f"{source}: hysteresis.play_weight must sum to less than 1 "
+                          f"(the rest is the elastic part), got {sum(h.play_weight):.3g}")
+    r = cfg.relaxation
+    if len(r.fraction) != len(r.time_constant_s):
+        raise ConfigError(f"{source}: relaxation.fraction and relaxation.time_constant_s "
+                          "need the same length")
+    t = cfg.targets
+    for j, (lo, hi) in enumerate(zip(t.pressure_min_psi, t.pressure_max_psi)):
+        if lo > hi:
+            raise ConfigError(f"{source}: targets.pressure_min_psi[{j}] = {lo} exceeds "
+                              f"targets.pressure_max_psi[{j}] = {hi}")
+        if hi > cfg.arm.pressure_max_psi:
+            raise ConfigError(f"{source}: targets.pressure_max_psi[{j}] = {hi} exceeds "
+                              f"arm.pressure_max_psi = {cfg.arm.pressure_max_psi}")
+    for j, (p, tot) in enumerate(zip(cfg.arm.home_pressure_psi, cfg.arm.total_pressure_psi)):
+        if p > tot:
+            raise ConfigError(f"{source}: arm.home_pressure_psi[{j}] = {p} exceeds "
+                              f"arm.total_pressure_psi[{j}] = {tot}")
+    if cfg.plant.control_period_s < cfg.plant.timestep_s:
+        raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
+
+
+def config_from_dict(data: dict, source: str = "<config>") -> Config:
+    """Build and validate a Config from TOML-shaped data; raises ConfigError."""
+    cfg = _build(Config, data, "", source)
+    _validate_whole(cfg, source)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = ()) -> Config:
+    """Load ``path`` (or the defaults when None), apply ``--set`` overrides, validate.
+
+    Raises ConfigError with one line naming the file and key.
+    """
+    source = str(path) if path is not None else "<defaults>"
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            raise ConfigError(f"{source}: cannot read config file ({reason})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    for item in overrides:
+        keys, value = _parse_override(item)
+        node = data
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: '{k}' is not a section")
+        node[keys[-1]] = value
+    return config_from_dict(data, source + (" with --set" if overrides else ""))
+
+
+def config_from_toml(text: str, source: str = "<recorded config>") -> Config:
+    """Load a configuration from TOML text (as recorded in an MCAP's metadata)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    return config_from_dict(data, source)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def dump_toml(cfg: Config) -> str:
+    """The complete configuration as TOML, with each key's help as a comment."""
+    lines = ["# softarm configuration (complete; `softarm config show` prints it)"]
+    for sec in dataclasses.fields(cfg):
+        obj = getattr(cfg, sec.name)
+        lines.append("")
+        lines.append(f"[{sec.name}]")
+        for f in dataclasses.fields(obj):
+            help_ = f.metadata.get("help", "")
+            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {help_}")
+    return "\n".join(lines) + "\n"
+
+
+def pressure_step_psi(cfg: Config) -> float:
+    """One least-significant bit of the servo-drive units' pressure command, psi."""
+    return cfg.arm.pressure_max_psi / (2 ** cfg.arm.pressure_bits - 1)

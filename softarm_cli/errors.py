@@ -1,0 +1,24 @@
+"""The one small error hierarchy. Only ``cli.py`` turns these into messages and exit codes.
+
+Every error carries a one-line message that says what was wrong and what is allowed.
+"""
+
+
+class SoftarmError(Exception):
+    """Base of every error softarm raises on purpose (exit code 2 at the CLI)."""
+
+
+class ConfigError(SoftarmError):
+    """A configuration file or ``--set`` override is unreadable, unknown or out of range."""
+
+
+class UsageError(SoftarmError):
+    """A command-line argument is invalid (bad joint number, missing file, ...)."""
+
+
+class RecordingError(SoftarmError):
+    """A recording is missing, not MCAP, truncated beyond use or lacks what is asked of it."""
+
+
+class ArmError(SoftarmError):
+    """The arm (simulated or real) refused a command or stopped answering."""

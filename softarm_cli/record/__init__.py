@@ -1,0 +1,1 @@
+"""Event types, topic names and the MCAP writer/reader."""

@@ -1,0 +1,198 @@
+"""The one event vocabulary. Sessions emit these; the MCAP recorder and the Rerun view
+are sinks of them; replay reads them back into the same types.
+
+Every event carries ``step`` (learning step, from 0), ``move`` (index of the
+observation in the run, from 0, increasing over the whole run) and ``t_s`` (the
+arm's clock, s). Pixels are image pixels of the 565x350 cameras; u is (x1, y1, x2,
+y2), the lights' midpoint in camera 1 and camera 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Target:
+    """A new target: the arm was sent to random pressures and its lights observed there."""
+
+    step: int
+    move: int
+    t_s: float
+    pressures_psi: tuple[float, ...]  # the target's pressures (joints 1-3); never used for learning
+    u: tuple[float, ...]  # 4 px
+    orientation: tuple[float, ...]  # unit 4-vector between the lights
+
+
+MOVE_KINDS = ("coarse", "fine", "extra")
+
+
+@dataclass(frozen=True)
+class Move:
+    """One move towards the target and what was observed after it."""
+
+    step: int
+    move: int
+    t_s: float
+    kind: str  # "coarse", "fine" or "extra"
+    index: int  # 0 for the coarse move, 1.. for fine and extra moves of this target
+    pressures_psi: tuple[float, ...]  # commanded (joints 1-3)
+    dp_psi: tuple[float, ...]  # change from the previous command (joints 1-3)
+    u: tuple[float, ...]  # observed position v after the move, 4 px
+    error_px: float  # max-norm |u_target - v|, px
+    error_euclid_px: float  # Euclidean |u_target - v|, px
+    tolerance_px: float  # tol(t) of eq. (13)
+    reached: bool  # error_px <= tolerance_px
+
+
+@dataclass(frozen=True)
+class PressureCommandEvent:
+    """A pressure command sent to the arm (all five joints, after quantisation)."""
+
+    step: int
+    move: int
+    t_s: float
+    pressures_psi: tuple[float, ...]
+    counts: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class LightDetection:
+    """The lights found in one camera frame."""
+
+    camera: int  # 1 or 2
+    status: str  # "ok", "missing", "merged", "extra"
+    lights_px: tuple[tuple[float, float], ...]  # centroids found (0, 1 or 2), sub-pixel
+    areas_px: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """Both camera frames after the arm settled, and what vision made of them."""
+
+    step: int
+    move: int
+    t_s: float
+    purpose: str  # "target", "coarse", "fine", "extra", "pose", ...
+    frames: tuple[np.ndarray, ...] = field(repr=False)  # uint8 (H, W) per camera
+    detections: tuple[LightDetection, ...]
+    u: tuple[float, ...] | None  # None when a detection failed
+    orientation: tuple[float, ...] | None
+    settled: bool
+    settle_s: float
+
+
+@dataclass(frozen=True)
+class GroundTruthEvent:
+    """The simulator's state at an observation. Never seen by the controller."""
+
+    step: int
+    move: int
+    t_s: float
+    joint_angles_deg: tuple[float, ...]
+    tube_temperature_c: tuple[float, ...]
+    lights_mm: tuple[tuple[float, float, float], ...]
+    gripper_mm: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class StepSummary:
+    """The outcome of one learning step and its learning statistics."""
+
+    step: int
+    move: int
+    t_s: float
+    tolerance_px: float
+    coarse_error_px: float
+    final_error_px: float  # max-norm
+    final_error_euclid_px: float
+    final_error_mm: float | None  # from ground truth when the backend has it
+    fine_moves: int  # fine and extra moves of this target
+    extra_moves: int
+    capped: bool  # stopped at the cap without reaching the tolerance
+    learning_rate: float  # e^{-sqrt(t)/gamma}
+    jacobian_updates: int
+    mean_dw_px: float  # mean |delta w| over the updated neurons
+    wall_s: float  # wall-clock time this step took
+
+
+@dataclass(frozen=True)
+class NetworkSnapshot:
+    """The network's full state (and the session's random state) at a step."""
+
+    step: int
+    move: int
+    t_s: float
+    arrays: dict = field(repr=False)  # name -> numpy array (w, P, A, edges, ...)
+    final: bool = False
+
+
+@dataclass(frozen=True)
+class NeuralMap:
+    """The neural map's positions and topology after a learning step (for views and reports)."""
+
+    step: int
+    move: int
+    t_s: float
+    w_px: np.ndarray = field(repr=False)  # (N, 4) float, neuron positions in visual space
+    edges: np.ndarray = field(repr=False)  # (E, 2) int, competitive Hebbian edges
+
+
+@dataclass(frozen=True)
+class Note:
+    """Something a person should know: a settle timeout, a failed detection, a cap."""
+
+    step: int
+    move: int
+    t_s: float
+    level: str  # "info", "warning"
+    text: str
+
+
+Event = (Target | Move | PressureCommandEvent | Observation | GroundTruthEvent | StepSummary
+         | NeuralMap | NetworkSnapshot | Note)
+
+
+class EventSink(Protocol):
+    """Anything that takes events: the MCAP recorder, the Rerun view, a list in a test."""
+
+    def emit(self, event: Event) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ListSink:
+    """Keeps every event in memory (tests, small scripts)."""
+
+    def __init__(self) -> None:
+        self.events: list = []
+
+    def emit(self, event: Event) -> None:
+        self.events.append(event)
+
+    def close(self) -> None:
+        pass
+
+
+class FanOut:
+    """Sends every event to several sinks in order; closes all of them even if one fails."""
+
+    def __init__(self, *sinks: EventSink) -> None:
+        self.sinks = [s for s in sinks if s is not None]
+
+    def emit(self, event: Event) -> None:
+        for s in self.sinks:
+            s.emit(event)
+
+    def close(self) -> None:
+        errors = []
+        for s in self.sinks:
+            try:
+                s.close()
+            except Exception as exc:  # noqa: BLE001 - closing the others matters more
+                errors.append(exc)
+        if errors:
+            raise errors[0]
