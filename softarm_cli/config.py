@@ -78,10 +78,14 @@ class PlantConfig:
                             0.01, 100.0, length=5)
     gripper_mass_kg: float = _f(1.0, "gripper with fingers", 0.01, 20.0)
     finger_length_mm: float = _f(100.0, "gripper finger length", 10.0, 500.0)
+    gripper_open_mm: float = _f(80.0, "gap between the fingers when the gripper is open",
+                                1.0, 500.0)
+    gripper_closed_mm: float = _f(10.0, "gap between the fingers when the gripper is closed",
+                                  0.0, 500.0)
     joint_range_deg: list = _f([60.0, 50.0, 50.0, 45.0, 90.0],
                                "symmetric mechanical range per joint (Table I)", 1.0, 180.0,
                                length=5)
-    joint_damping_nm_s_per_rad: list = _f([2.0, 3.0, 2.0, 0.5, 0.2],
+    joint_damping_nm_s_per_rad: list = _f([8.0, 25.0, 12.0, 2.0, 0.15],
                                           "viscous damping per joint (low: the arm oscillates)",
                                           0.0, 1000.0, length=5)
     joint_armature_kg_m2: list = _f([0.05, 0.05, 0.03, 0.01, 0.005],
@@ -93,19 +97,22 @@ class PlantConfig:
 class ActuatorConfig:
     """Rubbertuator pair per joint: eq. (1) theta = (l1 - l2)/(2 pi r), eq. (2) pull."""
 
-    sprocket_radius_mm: list = _f([40.0, 40.0, 35.0, 25.0, 20.0], "sprocket radius r per joint",
+    sprocket_radius_mm: list = _f([30.0, 30.0, 25.0, 28.0, 15.0], "sprocket radius r per joint",
                                   1.0, 500.0, length=5)
-    tube_diameter_mm: list = _f([45.0, 45.0, 40.0, 30.0, 25.0],
+    tube_diameter_mm: list = _f([41.0, 50.0, 37.0, 18.0, 16.0],
                                 "effective tube diameter D before displacement", 1.0, 500.0,
                                 length=5)
-    tube_length_mm: list = _f([300.0, 300.0, 260.0, 200.0, 180.0], "relaxed tube length",
+    tube_length_mm: list = _f([250.0, 300.0, 250.0, 190.0, 170.0], "relaxed tube length L",
                               10.0, 5000.0, length=5)
-    force_a: float = _f(1.6, "constant a of eq. (2)", 0.0, 100.0)
-    force_b: float = _f(0.9, "constant b of eq. (2)", 0.0, 100.0)
+    force_a: float = _f(16.0, "constant a of eq. (2) (F in N with P in Pa, D in m)", 0.0, 100.0)
+    force_b: float = _f(9.0, "constant b of eq. (2); a tube stops pulling at eps = 1 - sqrt(b/a)",
+                        0.0, 100.0)
     contraction_at_zero: float = _f(0.1, "contraction ratio of both tubes at joint angle 0",
                                     0.0, 0.2)
     valve_time_constant_s: float = _f(0.04, "first-order lag of the servo-valve pressure", 0.0,
                                       5.0)
+    pressure_noise_psi: float = _f(0.02, "standard deviation of the pressure a valve delivers "
+                                   "around each command (seeded)", 0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -155,6 +162,9 @@ class SettleConfig:
     timeout_s: float = _f(6.0, "observe anyway after this long (and say so)", 0.01, 600.0)
     time_scale: float = _f(1.0, "multiplies the rates of creep and drift (1 = real time)",
                            1e-3, 1e6)
+    rest_physics_s: float = _f(1.0, "physics run that re-settles the simulated arm at the end "
+                               "of a long rest (the slow states jump in closed form before it)",
+                               0.01, 60.0)
 
 
 @dataclass(frozen=True)
@@ -180,6 +190,16 @@ class VisionConfig:
     threshold: int = _f(200, "grey level (0-255) above which a pixel belongs to a light", 1, 254)
     min_area_px: int = _f(3, "smallest bright region that counts as a light", 1, 10000)
     max_area_px: int = _f(2000, "largest bright region that counts as one light", 1, 1_000_000)
+    window_margin_px: int = _f(3, "px around a bright region over which its sub-pixel centroid "
+                               "is weighted (catches the anti-aliased edge)", 1, 50)
+    noise_floor_sigma: float = _f(2.0, "centroid weight = max(I - background - this x noise, 0); "
+                                  "background and noise from the window's border", 0.0, 20.0)
+    merged_elongation: float = _f(1.3, "a lone region whose principal-axis ratio is at least this "
+                                  "is two merged lights", 1.0, 100.0)
+    single_light_area_px: float = _f(13.0, "typical bright area of one light (6 mm at ~2 m)",
+                                     1.0, 1_000_000.0)
+    merged_area_ratio: float = _f(1.8, "a lone region larger than this x single_light_area_px "
+                                  "is two merged lights", 1.0, 100.0)
 
 
 @dataclass(frozen=True)
@@ -200,6 +220,8 @@ class NetworkConfig:
     min_dv_px: float = _f(0.3, "no Jacobian update when |dv| is below this", 0.0, 100.0)
     jacobian_init_scale: float = _f(0.3, "initial |A| relative to pressure range / pixel range",
                                     0.0, 100.0)
+    edge_max_age: int = _f(30, "competitive Hebbian edges not refreshed in this many wins of "
+                           "either end neuron are dropped", 1, 1_000_000)
 
 
 @dataclass(frozen=True)
@@ -233,6 +255,14 @@ class TargetsConfig:
 class ViewConfig:
     history_frames: int = _f(200, "camera frames the live Rerun view keeps", 1, 1_000_000)
     map_every: int = _f(1, "log the neural map every K learning steps", 1, 1_000_000)
+    encode_frames: bool = _f(True, "PNG-encode live camera frames before logging them "
+                             "(about 1 ms a frame; far less viewer memory and .rrd size)")
+    trajectory_moves: int = _f(100, "gripper positions the 3D view's trajectory line shows",
+                               2, 1_000_000)
+    web_port: int = _f(9090, "HTTP port of the served Rerun web viewer (--view serve)",
+                       1, 65535)
+    grpc_port: int = _f(9876, "gRPC port the served Rerun viewer reads its data from",
+                        1, 65535)
 
 
 @dataclass(frozen=True)

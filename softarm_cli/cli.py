@@ -1,0 +1,302 @@
+"""The `softarm` command: parses options, loads the config, builds and calls. No logic.
+
+Every SoftarmError becomes one line on stderr and exit code 2; nothing else is caught.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from softarm_cli.config import Config, dump_toml, load_config
+from softarm_cli.errors import SoftarmError, UsageError
+
+app = typer.Typer(help="Learned visuo-motor control of a pneumatic robot arm (SoftArm).",
+                  no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
+config_app = typer.Typer(help="Show the effective configuration.", no_args_is_help=True)
+arm_app = typer.Typer(help="Drive the arm by hand.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks that print numbers.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+app.add_typer(arm_app, name="arm")
+app.add_typer(bench_app, name="bench")
+
+ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the paper's "
+                         "position experiment, configs/paper-position.toml)")
+SetOpt = typer.Option(None, "--set", help="override one key: section.key=value (repeatable)")
+ViewOpt = typer.Option(None, "--view", help="live Rerun view: spawn, serve or save:PATH.rrd")
+
+
+def friendly(fn):
+    """Turn SoftarmError into one line and exit code 2 (the only place that does)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except SoftarmError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+def _cfg(config: Optional[Path], sets: Optional[List[str]], extra: list[str] = ()) -> Config:
+    return load_config(config, list(sets or []) + list(extra))
+
+
+def _existing(path: Path, what: str = "recording") -> Path:
+    if not path.exists():
+        raise UsageError(f"{path}: no such {what}")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a folder, expected a {what} file")
+    return path
+
+
+# ----------------------------------------------------------------------------- config
+@config_app.command("show")
+@friendly
+def config_show(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Print the complete effective configuration as TOML (it loads back to the same)."""
+    typer.echo(dump_toml(_cfg(config, set_)), nl=False)
+
+
+# ----------------------------------------------------------------------------- train
+@app.command()
+@friendly
+def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+          steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                                              help="train up to this step (default run.steps)"),
+          seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+          out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
+          resume: Optional[Path] = typer.Option(None, "--resume",
+                                                help="continue this recording's run in a new file"),
+          view: Optional[str] = ViewOpt) -> None:
+    """Learn position control on the arm, recording everything to one MCAP file."""
+    from softarm_cli import report, runner, ui
+
+    extra = [f"run.seed={seed}"] if seed is not None else []
+    cfg = _cfg(config, set_, extra)
+    if resume is not None:
+        _existing(resume)
+        if config is not None or set_ or seed is not None:
+            raise UsageError("--resume uses the recorded config and random state; drop --config, "
+                             "--set and --seed")
+    result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
+                              progress_factory=lambda total, first: ui.StepProgress(total, first))
+    table = report.step_table(result.outcome.summaries)
+    ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
+                                                     else 50), f"{result.out}"))
+    state = "stopped early" if result.outcome.interrupted else "done"
+    ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
+                     f" recorded to {result.out}")
+
+
+# ----------------------------------------------------------------------------- evaluate
+@app.command()
+@friendly
+def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+             targets: int = typer.Option(100, "--targets", min=1, help="fresh targets"),
+             seed: int = typer.Option(12345, "--seed", min=0, help="seed of the targets"),
+             start: str = typer.Option("target", "--start",
+                                       help="posture before the coarse move: target or random"),
+             as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+             view: Optional[str] = ViewOpt) -> None:
+    """Reach fresh targets with a recording's final network, learning frozen."""
+    from softarm_cli import report, runner, ui
+
+    if start not in ("target", "random"):
+        raise UsageError(f"--start {start!r}: allowed target or random")
+    _existing(run)
+    progress = None if as_json else ui.StepProgress(targets, 0, "evaluate")
+    if progress is not None:
+        with progress:
+            summaries = runner.run_evaluate(run, targets, seed, start, view, progress.update)
+    else:
+        summaries = runner.run_evaluate(run, targets, seed, start, view)
+    stats = report.evaluation_stats(summaries)
+    stats["start"] = start
+    if as_json:
+        typer.echo(json.dumps(stats))
+    else:
+        ui.console.print(ui.dict_table(stats, f"evaluate {run} ({start} start)"))
+
+
+# ----------------------------------------------------------------------------- report
+@app.command("report")
+@friendly
+def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+               out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
+                                                  "(default: RUN-report/ beside the recording)"),
+               as_json: bool = typer.Option(False, "--json", help="print one JSON object")) -> None:
+    """Draw the paper's Figs. 7, 8 and 9 from a recording and summarise it."""
+    from softarm_cli import report, ui
+    from softarm_cli.record.events import StepSummary
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(_existing(run))
+    table = report.step_table(rec.events(kinds=(StepSummary,)))
+    if table["step"].size == 0:
+        raise UsageError(f"{run}: the recording has no completed learning step")
+    out_dir = out if out is not None else run.with_name(run.stem + "-report")
+    paths = report.draw_figures(table, out_dir, title=f"({run.name})")
+    result = {"recording": str(run), "truncated": rec.truncated, "windows": report.windows(table),
+              "headline": report.headline(table), "figures": [str(p) for p in paths]}
+    for w in getattr(rec, "warnings", []):
+        typer.echo(f"warning: {w}", err=True)
+    if as_json:
+        typer.echo(json.dumps(result))
+    else:
+        ui.console.print(ui.windows_table(result["windows"], str(run)))
+        ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
+        for p in paths:
+            ui.console.print(f"wrote {p}")
+
+
+# ----------------------------------------------------------------------------- replay
+@app.command()
+@friendly
+def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
+           spawn: bool = typer.Option(False, "--spawn", help="open the Rerun viewer"),
+           save: Optional[Path] = typer.Option(None, "--save", help="write an .rrd file"),
+           serve: bool = typer.Option(False, "--serve", help="serve the web viewer on localhost"),
+           web_port: int = typer.Option(9090, "--web-port", min=1, max=65535),
+           grpc_port: int = typer.Option(9876, "--grpc-port", min=1, max=65535)) -> None:
+    """Show a recording again in Rerun (default: spawn where there is a display, else save)."""
+    from softarm_cli.viz import replay as rp
+
+    _existing(run)
+    if sum([spawn, save is not None, serve]) > 1:
+        raise UsageError("choose one of --spawn, --save and --serve")
+    if spawn:
+        mode = "spawn"
+    elif save is not None:
+        mode = f"save:{save}"
+    elif serve:
+        mode = "serve"
+    else:
+        mode = rp.default_replay_mode(run)
+    result = rp.replay(run, mode, web_port=web_port, grpc_port=grpc_port)
+    for w in getattr(result, "warnings", []) or []:
+        typer.echo(f"warning: {w}", err=True)
+    typer.echo(getattr(result, "message", str(result)))
+
+
+# ----------------------------------------------------------------------------- characterize
+@app.command()
+@friendly
+def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or drift"),
+                 joint: int = typer.Option(2, "--joint", help="joint 1..5"),
+                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
+                 plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
+                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Reproduce the paper's Figs. 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
+    from softarm_cli.arm.factory import make_arm
+    from softarm_cli.sessions import characterize as ch
+
+    kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
+             "drift": ch.characterize_drift}
+    if kind not in kinds:
+        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
+    if not 1 <= joint <= 5:
+        raise UsageError(f"--joint {joint}: allowed 1..5")
+    cfg = _cfg(config, set_)
+    arm = make_arm(cfg, seed=cfg.run.seed)
+    try:
+        result = kinds[kind](arm, cfg, joint)
+    finally:
+        arm.close()
+    out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
+    plot = plot or out.with_suffix(".png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    ch.plot_characterization(kind, result, plot)
+    summary = {k: v for k, v in result.items() if not isinstance(v, list)}
+    typer.echo(json.dumps(summary))
+    typer.echo(f"wrote {out} and {plot}", err=True)
+
+
+# ----------------------------------------------------------------------------- arm pose
+@arm_app.command("pose")
+@friendly
+def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
+                                           help="tube-1 pressures in psi, joints 1.. (e.g. 30,42,44)"),
+             out_dir: Path = typer.Option(Path("recordings/pose"), "--out-dir",
+                                          help="folder for camera1.png and camera2.png"),
+             config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Move the arm to given pressures; print u, orientation and joint angles; save both frames."""
+    import cv2
+
+    from softarm_cli.arm.factory import make_arm
+    from softarm_cli.sessions.pose import pose
+    from softarm_cli.vision.lights import draw_detections
+
+    try:
+        values = [float(x) for x in pressures.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
+    cfg = _cfg(config, set_)
+    arm = make_arm(cfg, seed=cfg.run.seed)
+    try:
+        result = pose(arm, cfg, values)
+    finally:
+        arm.close()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    obs = result.observation
+    files = []
+    for i, (img, det) in enumerate(zip(obs.frames, obs.detections), start=1):
+        path = out_dir / f"camera{i}.png"
+        cv2.imwrite(str(path), draw_detections(img, det))
+        files.append(str(path))
+    info = {"pressures_psi": list(result.pressures_psi),
+            "u_px": list(obs.u) if obs.u is not None else None,
+            "orientation": list(obs.orientation) if obs.orientation is not None else None,
+            "lights": [{"camera": d.camera, "status": d.status,
+                        "lights_px": [list(p) for p in d.lights_px]} for d in obs.detections],
+            "settled": obs.settled, "settle_s": obs.settle_s,
+            "joint_angles_deg": list(result.truth.joint_angles_deg) if result.truth else None,
+            "frames": files}
+    typer.echo(json.dumps(info, indent=1))
+
+
+# ----------------------------------------------------------------------------- bench
+@bench_app.command("observe")
+@friendly
+def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
+                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Observations per second (settle + render both cameras + detect), time split."""
+    from softarm_cli import bench
+
+    typer.echo(json.dumps(bench.bench_observe(_cfg(config, set_), n), indent=1))
+
+
+@bench_app.command("train")
+@friendly
+def bench_train(steps: int = typer.Option(100, "--steps", min=1),
+                config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Learning steps per second with recording on, time split."""
+    from softarm_cli import bench
+
+    typer.echo(json.dumps(bench.bench_train(_cfg(config, set_), steps), indent=1))
+
+
+@bench_app.command("replay")
+@friendly
+def bench_replay(run: Path = typer.Argument(...)) -> None:
+    """Camera frames per second of replaying a recording into an .rrd file."""
+    from softarm_cli.viz.bench import bench_replay as br
+
+    typer.echo(json.dumps(br(_existing(run)), indent=1))
+
+
+def main() -> None:  # pragma: no cover - `python -m softarm_cli`
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,36 @@
+"""`softarm arm pose`: send the arm to given pressures, let it settle, and look (blocks)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from softarm_cli.arm.protocol import Arm, GroundTruth
+from softarm_cli.config import Config
+from softarm_cli.errors import UsageError
+from softarm_cli.record.events import ListSink, Observation
+from softarm_cli.sessions.observe import Eye
+
+
+@dataclass(frozen=True)
+class PoseResult:
+    pressures_psi: tuple[float, ...]  # what was sent (5 joints, quantised)
+    observation: Observation
+    truth: GroundTruth | None
+
+
+def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float]) -> PoseResult:
+    """Joints given (1 to 5 values, psi) are set; the others stay at their home pressures."""
+    if not 1 <= len(pressures_psi) <= 5:
+        raise UsageError(f"--pressures: give 1 to 5 values in psi, got {len(pressures_psi)}")
+    full = list(cfg.arm.home_pressure_psi)
+    full[:len(pressures_psi)] = pressures_psi
+    for j, (p, tot) in enumerate(zip(full, cfg.arm.total_pressure_psi)):
+        if not 0.0 <= p <= tot:
+            raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside 0..{tot}")
+    sink = ListSink()
+    eye = Eye(arm, cfg, sink)
+    sent = eye.send(full)
+    eye.look("pose")
+    obs = next(e for e in sink.events if isinstance(e, Observation))
+    return PoseResult(sent, obs, eye.last_truth)
