@@ -1,0 +1,432 @@
+"""Events <-> MCAP payloads: JSON messages and their JSON Schemas, PNG camera frames,
+npz network snapshots. Pure: no files, no clock.
+
+The JSON side is driven by the dataclasses of ``events.py`` and their type hints, so a
+field added there is written, read back and described in the schema without touching
+this module (its description comes from ``FIELD_DOC``; ``tests/record`` checks that
+every field has one).
+
+Numbers: floats are written with Python's shortest exact repr, so they read back
+bit-identical. JSON has no NaN or infinity; non-finite floats are written as the
+strings "NaN", "Infinity" and "-Infinity" and turned back into floats on reading.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import types
+import typing
+from collections.abc import Callable
+from functools import cache
+from typing import Any
+
+import cv2
+import numpy as np
+
+from softarm_cli.errors import RecordingError
+from softarm_cli.record import events as ev
+
+# --------------------------------------------------------------------------- JSON values
+
+_NONFINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
+
+
+def _float_out(x: float) -> float | str:
+    if math.isfinite(x):
+        return x
+    if math.isnan(x):
+        return "NaN"
+    return "Infinity" if x > 0 else "-Infinity"
+
+
+def to_json_value(value):
+    """A JSON-ready copy of ``value``: numpy scalars/arrays, tuples and dataclasses become
+    Python numbers, lists and dicts; non-finite floats become strings (see module doc)."""
+    if value is None or isinstance(value, (str, bool)):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return _float_out(float(value))
+    if isinstance(value, np.ndarray):
+        return to_json_value(value.tolist())
+    if isinstance(value, np.generic):
+        return to_json_value(value.item())
+    if isinstance(value, (tuple, list)):
+        return [to_json_value(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): to_json_value(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_json_value(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    raise RecordingError(f"cannot record a value of type {type(value).__name__}; "
+                         "events hold numbers, strings, tuples and numpy arrays")
+
+
+def dumps(obj: dict) -> bytes:
+    """Compact JSON bytes of an already JSON-ready dict (``allow_nan=False``: strict JSON)."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+@cache
+def _hints(cls: type) -> dict:
+    return typing.get_type_hints(cls, vars(ev))
+
+
+def _is_optional(tp) -> tuple[bool, object]:
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return True, args[0]
+    return False, tp
+
+
+def from_json_value(tp, value):
+    """Rebuild a value of type ``tp`` (a type hint of events.py) from its JSON form."""
+    return converter(tp)(value)
+
+
+def _nullable(conv):
+    def optional(v):
+        return None if v is None else conv(v)
+    return optional
+
+
+def _strict(tp, conv):
+    def required(v):
+        if v is None:
+            raise ValueError(f"null where {tp} is required")
+        return conv(v)
+    return required
+
+
+@cache
+def converter(tp) -> Callable[[Any], Any]:
+    """A function JSON value -> value of type hint ``tp``, compiled once per hint (the
+    reader calls it for every field of every message)."""
+    optional, base = _is_optional(tp)
+    if base is float:
+        def conv(v):
+            return _NONFINITE[v] if isinstance(v, str) else float(v)
+    elif base in (bool, int, str):
+        conv = base
+    elif typing.get_origin(base) is tuple:
+        args = typing.get_args(base)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item = converter(args[0])
+
+            def conv(v):
+                return tuple([item(x) for x in v])
+        else:
+            items = [converter(a) for a in args]
+
+            def conv(v):
+                if len(v) != len(items):
+                    raise ValueError(f"expected {len(items)} values, got {len(v)}")
+                return tuple([c(x) for c, x in zip(items, v)])
+    elif dataclasses.is_dataclass(base):
+        def conv(v):
+            return dataclass_from_json(base, v)
+    else:
+        raise ValueError(f"no JSON reading for type {tp}")
+    return _nullable(conv) if optional else _strict(base, conv)
+
+
+@cache
+def _field_converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any]], ...]:
+    hints = _hints(cls)
+    return tuple((f.name, converter(hints[f.name])) for f in dataclasses.fields(cls)
+                 if f.name not in _NOT_JSON.get(cls, ()))
+
+
+def dataclass_from_json(cls: type, obj: dict, **given):
+    """``cls(**fields)`` from a JSON object; ``given`` supplies the fields that are not
+    in JSON (frames, arrays; see _NOT_JSON). Extra keys in ``obj`` are ignored."""
+    kwargs = {name: conv(obj[name]) for name, conv in _field_converters(cls)
+              if name not in given}
+    kwargs.update(given)
+    return cls(**kwargs)
+
+
+# ------------------------------------------------------------------ per-event JSON payloads
+
+# Fields that are not plain JSON: frames travel as images, snapshot arrays as attachments.
+_NOT_JSON = {ev.Observation: ("frames",), ev.NetworkSnapshot: ("arrays",),
+             ev.NeuralMap: ("w_px", "edges")}
+
+
+def event_json(event, **extra) -> dict:
+    """The JSON object of an event's message (Observation -> the LIGHTS message).
+    ``extra`` adds fields that exist only in the file (e.g. ``frame_sequence``)."""
+    skip = _NOT_JSON.get(type(event), ())
+    out = {f.name: to_json_value(getattr(event, f.name))
+           for f in dataclasses.fields(event) if f.name not in skip}
+    if isinstance(event, ev.NeuralMap):
+        w = np.asarray(event.w_px, dtype=np.float64)
+        e = np.asarray(event.edges)
+        if w.ndim != 2 or e.size and (e.ndim != 2 or e.shape[1] != 2):
+            raise RecordingError(f"NeuralMap needs w_px (N, D) and edges (E, 2); got "
+                                 f"{w.shape} and {e.shape}")
+        out["w_px"] = to_json_value(w)
+        out["edges"] = to_json_value(e.astype(np.int64).reshape(-1, 2))
+        out["dim"] = int(w.shape[1])
+    out.update(to_json_value(extra))
+    return out
+
+
+def event_from_json(cls: type, obj: dict, **given):
+    """Rebuild an event of ``cls`` from its JSON message (``given``: frames for Observation)."""
+    if cls is ev.NeuralMap:
+        dim = int(obj.get("dim", 4))
+        w = np.asarray(obj["w_px"], dtype=np.float64).reshape(-1, dim)
+        edges = np.asarray(obj["edges"], dtype=np.int64).reshape(-1, 2)
+        given = {"w_px": w, "edges": edges, **given}
+    return dataclass_from_json(cls, obj, **given)
+
+
+# ------------------------------------------------------------------------- JSON Schemas
+
+_COMMON_DOC = {
+    "step": "learning step (one per target), from 0",
+    "move": "index of the observation in the run, from 0, increasing over the whole run",
+    "t_s": "arm clock at the event, s (the message's log_time is t_s * 1e9 ns)",
+}
+
+# class name -> field -> description with unit. Missing entries fail a test, not a run.
+FIELD_DOC: dict[str, dict[str, str]] = {
+    "Target": {
+        "pressures_psi": "the target's pressures of joints 1-3, psi; never used for learning",
+        "u": "lights' midpoint (x1, y1, x2, y2) in camera 1 and camera 2, px",
+        "orientation": "unit 4-vector along the line between the two lights (both cameras)",
+    },
+    "Move": {
+        "kind": '"coarse", "fine" or "extra"',
+        "index": "0 for the coarse move, 1.. for the fine and extra moves of this target",
+        "pressures_psi": "commanded pressures of joints 1-3, psi",
+        "dp_psi": "change from the previous command, joints 1-3, psi",
+        "u": "observed position v after the move (x1, y1, x2, y2), px",
+        "error_px": "max-norm |u_target - v|, px",
+        "error_euclid_px": "Euclidean |u_target - v|, px",
+        "tolerance_px": "tolerance tol(t) of eq. (13), px",
+        "reached": "error_px <= tolerance_px",
+    },
+    "PressureCommandEvent": {
+        "pressures_psi": "pressures of all five joints after quantisation, psi",
+        "counts": "the same pressures in drive-unit counts, one per joint",
+    },
+    "Observation": {
+        "purpose": 'why the arm was observed: "target", "coarse", "fine", "extra", "pose", ...',
+        "detections": "the lights found in each camera frame, camera 1 first",
+        "u": "lights' midpoint (x1, y1, x2, y2), px; null when a detection failed",
+        "orientation": "unit 4-vector between the lights; null when a detection failed",
+        "settled": "the arm settled before the frames were taken (false: settle timeout)",
+        "settle_s": "time the arm took to settle, s (arm clock)",
+    },
+    "LightDetection": {
+        "camera": "camera number, 1 or 2",
+        "status": '"ok", "missing", "merged" or "extra"',
+        "lights_px": "centroids found (0, 1 or 2) as (x, y), sub-pixel, px",
+        "areas_px": "area of each light's blob, px^2 (pixel count)",
+    },
+    "GroundTruthEvent": {
+        "joint_angles_deg": "simulated joint angles, deg",
+        "tube_temperature_c": "simulated rubber tube temperatures, degrees C",
+        "lights_mm": "world position (x, y, z) of each light, mm",
+        "gripper_mm": "world position (x, y, z) of the gripper, mm",
+    },
+    "StepSummary": {
+        "tolerance_px": "tolerance tol(t) of eq. (13) for this step, px",
+        "coarse_error_px": "max-norm error after the coarse move, px",
+        "final_error_px": "max-norm error after the last move, px",
+        "final_error_euclid_px": "Euclidean error after the last move, px",
+        "final_error_mm": (
+            "gripper distance to the target from ground truth, mm; null without ground "
+            "truth"),
+        "fine_moves": "fine and extra moves made towards this target",
+        "extra_moves": "extra moves among them",
+        "capped": "stopped at the move cap without reaching the tolerance",
+        "learning_rate": "learning rate e^{-sqrt(t)/gamma} of this step",
+        "jacobian_updates": "Jacobian (A) updates made in this step",
+        "mean_dw_px": "mean |delta w| over the updated neurons, px",
+        "wall_s": "wall-clock time this step took, s",
+    },
+    "NeuralMap": {
+        "w_px": "neuron positions in visual space, one row (x1, y1, x2, y2) per neuron, px",
+        "edges": "competitive Hebbian edges as pairs of neuron indices (rows of w_px)",
+        "dim": "length of each w_px row (4)",
+    },
+    "Note": {
+        "level": '"info" or "warning"',
+        "text": "what a person should know",
+    },
+}
+
+LIGHTS_EXTRA_DOC = {
+    "frame_sequence": "MCAP sequence numbers of this observation's camera messages "
+                      "(camera 1, camera 2), which share its log_time",
+}
+
+# What each channel's schema says about itself.
+SCHEMA_INFO: dict[type, tuple[str, str]] = {
+    ev.Target: ("softarm.Target", "A new target: the arm was sent to random pressures and "
+                "its lights observed there."),
+    ev.Move: ("softarm.Move", "One coarse, fine or extra move towards the target and what "
+              "was observed after it."),
+    ev.PressureCommandEvent: ("softarm.PressureCommand", "A pressure command sent to the arm "
+                              "(all five joints, after quantisation)."),
+    ev.Observation: ("softarm.Lights", "What vision made of both camera frames after the arm "
+                     "settled; the frames themselves are on /camera1/image and /camera2/image "
+                     "at the same log_time."),
+    ev.GroundTruthEvent: ("softarm.GroundTruth", "SIMULATOR GROUND TRUTH at an observation. "
+                          "Never seen by the controller; for evaluation and reports only."),
+    ev.StepSummary: ("softarm.StepSummary", "The outcome of one learning step and its "
+                     "learning statistics."),
+    ev.NeuralMap: ("softarm.NeuralMap", "The neural map's neuron positions and topology after "
+                   "a learning step."),
+    ev.Note: ("softarm.Note", "Something a person should know: a settle timeout, a failed "
+              "detection, a cap."),
+}
+
+_FLOAT_NOTE = " (non-finite values are written as the strings \"NaN\", \"Infinity\", \"-Infinity\")"
+
+
+def _type_schema(tp) -> dict:
+    optional, tp = _is_optional(tp)
+    if tp is float:
+        s = {"type": "number"}
+    elif tp is bool:
+        s = {"type": "boolean"}
+    elif tp is int:
+        s = {"type": "integer"}
+    elif tp is str:
+        s = {"type": "string"}
+    elif typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            s = {"type": "array", "items": _type_schema(args[0])}
+        elif len(set(args)) == 1:  # (x, y, z): one item type, fixed length
+            s = {"type": "array", "items": _type_schema(args[0]),
+                 "minItems": len(args), "maxItems": len(args)}
+        else:
+            s = {"type": "array", "prefixItems": [_type_schema(a) for a in args],
+                 "items": False, "minItems": len(args), "maxItems": len(args)}
+    elif dataclasses.is_dataclass(tp):
+        s = _object_schema(tp)
+    else:
+        raise ValueError(f"no JSON Schema for type {tp}")
+    if optional:
+        s["type"] = [s["type"], "null"]
+    return s
+
+
+def _object_schema(cls: type, skip=(), extra: dict | None = None) -> dict:
+    hints = _hints(cls)
+    props = {}
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        s = _type_schema(hints[f.name])
+        doc = _COMMON_DOC.get(f.name) or FIELD_DOC[cls.__name__][f.name]
+        if '"number"' in json.dumps(s):
+            doc += _FLOAT_NOTE
+        s["description"] = doc
+        props[f.name] = s
+    props.update(extra or {})
+    return {"type": "object", "properties": props, "required": list(props)}
+
+
+def json_schema(cls: type) -> dict:
+    """The JSON Schema (draft 2020-12) of the channel that carries events of ``cls``."""
+    title, description = SCHEMA_INFO[cls]
+    extra = {}
+    skip = _NOT_JSON.get(cls, ())
+    if cls is ev.Observation:
+        extra["frame_sequence"] = {"type": "array", "items": {"type": "integer"},
+                                   "description": LIGHTS_EXTRA_DOC["frame_sequence"]}
+    if cls is ev.NeuralMap:
+        extra["w_px"] = {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
+                         "description": FIELD_DOC["NeuralMap"]["w_px"]}
+        extra["edges"] = {"type": "array", "items": {"type": "array", "items": {"type": "integer"},
+                                                     "minItems": 2, "maxItems": 2},
+                          "description": FIELD_DOC["NeuralMap"]["edges"]}
+        extra["dim"] = {"type": "integer", "description": FIELD_DOC["NeuralMap"]["dim"]}
+    schema = _object_schema(cls, skip=skip, extra=extra)
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "description": description, **schema}
+
+
+# ------------------------------------------------------------------------- camera frames
+
+# PNG without deflate ("stored") but with the SUB filter: 1.5-10x faster to encode than
+# zlib level 1 (smooth vs. noisy frames), and the chunk's zstd then compresses the
+# filtered rows to about half of what deflate gives. Lossless either way. The price:
+# a reader that wants no frames still decompresses them with their chunk.
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 0]
+if hasattr(cv2, "IMWRITE_PNG_FILTER"):
+    _PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
+def encode_png(frame: np.ndarray) -> bytes:
+    """Lossless PNG of a uint8 (H, W) or (H, W, 3) frame. Blocks ~0.3 ms for 565x350."""
+    frame = np.asarray(frame)
+    if frame.dtype != np.uint8 or frame.ndim not in (2, 3):
+        raise RecordingError(f"camera frames must be uint8 (H, W) or (H, W, 3); got "
+                             f"{frame.dtype} {frame.shape}")
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(frame), _PNG_PARAMS)
+    if not ok:
+        raise RecordingError(f"OpenCV could not PNG-encode a {frame.shape} frame")
+    return buf.tobytes()
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """The uint8 frame of a PNG (or any image OpenCV reads), exactly as encoded."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise RecordingError("a camera frame in the recording is not a readable image")
+    return img
+
+
+# ------------------------------------------------------------------------ snapshots (npz)
+
+SNAPSHOT_META_KEY = "__softarm__"  # JSON {step, move, t_s, final, sequence} inside the npz
+
+
+def encode_snapshot(snap: ev.NetworkSnapshot, sequence: int) -> bytes:
+    """``np.savez`` bytes of the snapshot's arrays plus its step/move/t_s under
+    SNAPSHOT_META_KEY. Object arrays are refused (they would need pickle)."""
+    arrays = {}
+    for name, value in snap.arrays.items():
+        if not isinstance(name, str) or name == SNAPSHOT_META_KEY:
+            raise RecordingError(f"network snapshot array name {name!r} is not allowed; "
+                                 f"use strings other than {SNAPSHOT_META_KEY!r}")
+        a = np.asarray(value)
+        if a.dtype == object:
+            raise RecordingError(f"network snapshot array {name!r} has dtype object; "
+                                 "snapshots hold numeric, bool or string arrays only")
+        arrays[name] = a
+    meta = {"step": int(snap.step), "move": int(snap.move), "t_s": to_json_value(float(snap.t_s)),
+            "final": bool(snap.final), "sequence": int(sequence)}
+    buf = io.BytesIO()
+    np.savez(buf, allow_pickle=False, **arrays, **{SNAPSHOT_META_KEY: np.array(json.dumps(meta))})
+    return buf.getvalue()
+
+
+def snapshot_meta(data: bytes) -> dict:
+    """The {step, move, t_s, final, sequence} stored in a snapshot attachment."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        if SNAPSHOT_META_KEY not in z.files:
+            raise RecordingError("a network snapshot attachment lacks its step record "
+                                 "(not written by softarm)")
+        return json.loads(str(z[SNAPSHOT_META_KEY]))
+
+
+def decode_snapshot(data: bytes) -> ev.NetworkSnapshot:
+    """The NetworkSnapshot of an attachment written by ``encode_snapshot``."""
+    meta = snapshot_meta(data)
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files if k != SNAPSHOT_META_KEY}
+    return ev.NetworkSnapshot(step=int(meta["step"]), move=int(meta["move"]),
+                              t_s=from_json_value(float, meta["t_s"]), arrays=arrays,
+                              final=bool(meta["final"]))

@@ -1,0 +1,411 @@
+"""Reading a softarm MCAP recording back into the events of ``events.py``.
+
+``open_recording(path)`` checks the file and reads its index; ``Recording.events()``
+then streams the events in log-time order (the arm's clock; ties keep the order in
+which they were emitted), rebuilt into the same dataclasses the session emitted.
+
+A finished file is read through its summary (``mcap.reader.SeekingReader``). A file
+without a summary -- the process was killed, or the copy was taken while it was still
+being written -- is read by the non-seeking fallback: one linear pass over its records
+(``mcap.stream_reader.StreamReader``, the parser under ``NonSeekingReader``) that stops
+cleanly at the first incomplete record and keeps everything before it. Only complete
+chunks hold messages, and the recorder closes a chunk after every learning step, so
+such a file yields every learning step up to the last one that finished. The linear
+pass notes each chunk's offset and time range, so events stream in log-time order
+without holding the file's frames in memory (``NonSeekingReader.iter_messages`` with
+``log_time_order=True`` would load the whole file).
+
+Opening reads the file's index (or, when truncated, scans it once, decompressing the
+chunks); ``events()`` blocks while it reads and decodes each chunk.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import math
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import zstandard
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata,
+                          Schema)
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+
+from softarm_cli.errors import RecordingError, UsageError
+from softarm_cli.record import codec, topics
+from softarm_cli.record import events as ev
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_RECORD_SIZE = 1 + 8 + 20  # opcode, length, summary_start, summary_offset_start, crc
+
+# What a cut-off record raises inside the mcap parser.
+_CUT_ERRORS = (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError,
+               zstandard.ZstdError)
+
+# Event type -> the topics it is rebuilt from (NetworkSnapshot: attachments, no topic).
+EVENT_TOPICS: dict[type, tuple[str, ...]] = {
+    ev.Target: (topics.TARGET,),
+    ev.Move: (topics.MOVE,),
+    ev.PressureCommandEvent: (topics.PRESSURE_COMMAND,),
+    ev.Observation: (topics.LIGHTS, *topics.CAMERA_TOPICS),
+    ev.GroundTruthEvent: (topics.GROUND_TRUTH,),
+    ev.StepSummary: (topics.STEP,),
+    ev.NeuralMap: (topics.NEURAL_MAP,),
+    ev.Note: (topics.NOTE,),
+    ev.NetworkSnapshot: (),
+}
+_TOPIC_EVENT = {t: cls for cls, ts in EVENT_TOPICS.items() for t in ts
+                if t not in topics.CAMERA_TOPICS}
+ALL_EVENT_TYPES = tuple(EVENT_TOPICS)
+
+
+@dataclass(frozen=True)
+class _ChunkRef:
+    offset: int  # file offset of the Chunk record (its opcode byte)
+    start_ns: int
+    end_ns: int
+
+
+@dataclass(frozen=True)
+class _AttachmentRef:
+    offset: int  # file offset of the Attachment record
+    name: str
+    media_type: str
+    log_time: int
+
+
+def _is_snapshot_name(name: str) -> bool:
+    return name == topics.FINAL_SNAPSHOT or (
+        name.startswith(topics.SNAPSHOT_ATTACHMENT_PREFIX) and name.endswith(".npz"))
+
+
+def open_recording(path) -> Recording:
+    """Open a softarm recording for reading (blocks while it reads the index, or scans a
+    truncated file once). Raises RecordingError with one line when the file is missing,
+    is not MCAP, or holds no readable message."""
+    return Recording(path)
+
+
+class Recording:
+    """One recording, opened by ``open_recording``.
+
+    Attributes: ``path``; ``metadata`` (record name -> {key: value}, all strings);
+    ``truncated`` (no summary: the file was cut off and read by the linear fallback);
+    ``warnings`` (one-line messages for a person: truncation, incomplete observations,
+    snapshot fallbacks; the CLI shows them); ``message_counts`` (topic -> messages).
+    """
+
+    def __init__(self, path) -> None:
+        self.path = Path(path)
+        self.warnings: list[str] = []
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.truncated = False
+        self._scanned = False  # read by the linear pass (truncated or unindexed)
+        self._channels: dict[int, Channel] = {}
+        self._chunks: list[_ChunkRef] = []
+        self._attachments: list[_AttachmentRef] = []
+        self._snapshot_cache: list[tuple[int, int, int, bool, _AttachmentRef]] | None = None
+        self.message_counts: dict[str, int] = {}
+
+        if not self.path.exists():
+            raise RecordingError(f"recording {self.path} does not exist")
+        if not self.path.is_file():
+            raise RecordingError(f"recording {self.path} is not a file")
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as f:
+            head = f.read(MAGIC_SIZE)
+            if not head:
+                raise RecordingError(f"recording {self.path} is empty, not an MCAP file")
+            if head != MCAP_MAGIC:
+                raise RecordingError(f"{self.path} is not an MCAP file (bad magic bytes); "
+                                     "recordings are .mcap files written by softarm")
+            summary = self._read_summary(f, size)
+            if summary is not None:
+                self._load_indexed(f, summary)
+            else:
+                self._scan(f, size)
+        if sum(self.message_counts.values()) == 0:
+            raise RecordingError(f"{self.path} has no readable messages "
+                                 "(it was cut off before the first learning step was written)")
+
+    def __repr__(self) -> str:
+        return (f"Recording({str(self.path)!r}, messages={sum(self.message_counts.values())}, "
+                f"truncated={self.truncated})")
+
+    # ---------------------------------------------------------------- properties
+
+    @property
+    def config_toml(self) -> str:
+        """The complete config of the run (TOML text)."""
+        rec = self.metadata.get(topics.META_CONFIG)
+        if rec is None or "toml" not in rec:
+            raise RecordingError(f"{self.path} has no config record ({topics.META_CONFIG!r} "
+                                 "metadata); it was not written by softarm")
+        return rec["toml"]
+
+    @property
+    def run_info(self) -> dict[str, str]:
+        """Command line, seed, software versions and start time of the run ({} if absent)."""
+        return dict(self.metadata.get(topics.META_RUN, {}))
+
+    # ---------------------------------------------------------------- events
+
+    def events(self, kinds: Iterable[type] | None = None) -> Iterator[ev.Event]:
+        """The recorded events in log-time order, rebuilt into the events.py dataclasses.
+
+        ``kinds``: only these event types (e.g. ``(Move, StepSummary)``). Unless
+        Observation is asked for, camera messages are skipped and no PNG is decoded
+        (their chunks are still decompressed), which makes such a pass ~7-10x faster.
+        Blocks per chunk.
+        """
+        wanted = ALL_EVENT_TYPES if kinds is None else tuple(kinds)
+        for k in wanted:
+            if k not in EVENT_TOPICS:
+                raise UsageError(f"cannot read events of type {k!r}; the kinds are "
+                                 + ", ".join(c.__name__ for c in ALL_EVENT_TYPES))
+        want_topics = {t for k in wanted for t in EVENT_TOPICS[k]}
+        stream = self._messages(want_topics)
+        if ev.NetworkSnapshot in wanted:
+            stream = heapq.merge(
+                ((m.log_time, m.sequence, 0, (topic, m)) for topic, m in stream),
+                ((log_time, seq, 1, ref) for log_time, seq, _step, _final, ref
+                 in self._snapshot_index()),
+                key=lambda item: item[:3])
+        else:
+            stream = ((0, 0, 0, item) for item in stream)
+        yield from self._decode(stream)
+
+    def _decode(self, stream) -> Iterator[ev.Event]:
+        pending_frames: dict[int, bytes] = {}
+        incomplete = 0
+        for _t, _seq, source, item in stream:
+            if source == 1:
+                yield self._read_snapshot(item)
+                continue
+            topic, msg = item
+            if topic in topics.CAMERA_TOPICS:
+                pending_frames[msg.sequence] = msg.data
+                continue
+            cls = _TOPIC_EVENT.get(topic)
+            if cls is None:
+                continue
+            obj = json.loads(msg.data)
+            if cls is ev.Observation:
+                try:
+                    images = [pending_frames.pop(s) for s in obj["frame_sequence"]]
+                except KeyError:
+                    incomplete += 1
+                    continue
+                frames = tuple(codec.decode_png(CompressedImage.FromString(b).data)
+                               for b in images)
+                yield codec.event_from_json(cls, obj, frames=frames)
+            else:
+                yield codec.event_from_json(cls, obj)
+        if incomplete or pending_frames:
+            self._warn(f"{self.path}: skipped {incomplete + len(pending_frames)} incomplete "
+                       "observation part(s) (camera frame or lights message missing)")
+
+    def _warn(self, text: str) -> None:
+        if text not in self.warnings:  # events() may run more than once
+            self.warnings.append(text)
+
+    def _messages(self, want_topics: set[str]) -> Iterator[tuple[str, Message]]:
+        """(topic, Message) of the wanted topics in (log_time, file order)."""
+        ids = {cid for cid, ch in self._channels.items() if ch.topic in want_topics}
+        if not ids:
+            return
+        if not self.truncated and not self._scanned:
+            with open(self.path, "rb") as f:
+                reader = SeekingReader(f)
+                for _schema, channel, message in reader.iter_messages(
+                        topics=sorted(want_topics), log_time_order=True):
+                    yield channel.topic, message
+            return
+        yield from self._scan_messages(ids)
+
+    def _scan_messages(self, ids: set[int]) -> Iterator[tuple[str, Message]]:
+        # Chunks in file order; a message may leave the heap once no later chunk can
+        # start before it. With a monotonic clock that is one chunk of messages at a time.
+        later_start = [math.inf] * (len(self._chunks) + 1)
+        for i in range(len(self._chunks) - 1, -1, -1):
+            later_start[i] = min(self._chunks[i].start_ns, later_start[i + 1])
+        heap: list = []
+        order = itertools.count()
+        with open(self.path, "rb") as f:
+            for i, ref in enumerate(self._chunks):
+                for rec in breakup_chunk(self._read_record(f, ref.offset, Chunk)):
+                    if isinstance(rec, Message) and rec.channel_id in ids:
+                        heapq.heappush(heap, (rec.log_time, next(order), rec))
+                while heap and heap[0][0] <= later_start[i + 1]:
+                    _t, _o, rec = heapq.heappop(heap)
+                    yield self._channels[rec.channel_id].topic, rec
+
+    # ---------------------------------------------------------------- snapshots
+
+    def snapshots(self) -> list[tuple[int, str]]:
+        """(step, attachment name) of every network snapshot, in the order written."""
+        return [(step, ref.name) for _t, _s, step, _final, ref in self._snapshot_index()]
+
+    def load_snapshot(self, which: str | int = "final") -> ev.NetworkSnapshot:
+        """A network snapshot: ``"final"`` (falls back to the last periodic one, with a
+        warning, when the run did not finish), ``"last"`` (the last one written) or a
+        step number (the periodic snapshot of that step)."""
+        index = self._snapshot_index()
+        if not index:
+            raise RecordingError(f"{self.path} has no network snapshot")
+        if which == "final":
+            finals = [e for e in index if e[3]]
+            if finals:
+                return self._read_snapshot(finals[-1][4])
+            chosen = index[-1]
+            self._warn(f"{self.path} has no final network snapshot; using the last "
+                       f"periodic one (step {chosen[2]})")
+            return self._read_snapshot(chosen[4])
+        if which == "last":
+            return self._read_snapshot(index[-1][4])
+        if isinstance(which, int) and not isinstance(which, bool):
+            at = [e for e in index if e[2] == which]
+            if not at:
+                steps = ", ".join(str(e[2]) for e in index)
+                raise RecordingError(f"{self.path} has no network snapshot at step {which}; "
+                                     f"it has steps {steps}")
+            periodic = [e for e in at if not e[3]]
+            return self._read_snapshot((periodic or at)[-1][4])
+        raise UsageError(f"snapshot {which!r} is not valid; use 'final', 'last' or a step number")
+
+    def _snapshot_index(self):
+        """[(log_time, sequence, step, final, ref)] of the snapshot attachments, sorted."""
+        if self._snapshot_cache is None:
+            entries = []
+            with open(self.path, "rb") as f:
+                for ref in self._attachments:
+                    if not _is_snapshot_name(ref.name):
+                        continue
+                    meta = codec.snapshot_meta(self._read_record(f, ref.offset, Attachment).data)
+                    entries.append((ref.log_time, int(meta["sequence"]), int(meta["step"]),
+                                    bool(meta["final"]), ref))
+            entries.sort(key=lambda e: e[:2])
+            self._snapshot_cache = entries
+        return self._snapshot_cache
+
+    def _read_snapshot(self, ref: _AttachmentRef) -> ev.NetworkSnapshot:
+        with open(self.path, "rb") as f:
+            return codec.decode_snapshot(self._read_record(f, ref.offset, Attachment).data)
+
+    # ---------------------------------------------------------------- opening
+
+    @staticmethod
+    def _read_record(f, offset: int, kind: type):
+        f.seek(offset)
+        record = next(StreamReader(f, skip_magic=True, emit_chunks=True).records)
+        if not isinstance(record, kind):
+            raise RecordingError(f"expected a {kind.__name__} record at byte {offset}, "
+                                 f"found {type(record).__name__}; the file is damaged")
+        return record
+
+    def _read_summary(self, f, size: int):
+        """The file's summary, or None when it has none (cut off, or written without)."""
+        if size < 2 * MAGIC_SIZE + _FOOTER_RECORD_SIZE:
+            self.truncated = True
+            return None
+        f.seek(size - MAGIC_SIZE - _FOOTER_RECORD_SIZE)
+        tail = f.read()
+        if tail[-MAGIC_SIZE:] != MCAP_MAGIC or tail[0] != 0x02:
+            self.truncated = True
+            return None
+        try:
+            f.seek(0)  # SeekingReader checks the magic where the stream stands
+            summary = SeekingReader(f).get_summary()
+        except _CUT_ERRORS:
+            self.truncated = True
+            return None
+        if summary is None or not summary.chunk_indexes:
+            return None  # complete, but unindexed: read linearly, not truncated
+        return summary
+
+    def _load_indexed(self, f, summary) -> None:
+        self._channels = dict(summary.channels)
+        f.seek(0)
+        for md in SeekingReader(f).iter_metadata():
+            self.metadata[md.name] = dict(md.metadata)
+        self._attachments = [_AttachmentRef(a.offset, a.name, a.media_type, a.log_time)
+                             for a in summary.attachment_indexes]
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        for cid, ch in self._channels.items():
+            n = counts.get(cid, 0)
+            self.message_counts[ch.topic] = self.message_counts.get(ch.topic, 0) + n
+
+    def _scan(self, f, size: int) -> None:
+        """One linear pass: channels, chunk offsets, metadata, attachment offsets. Stops
+        at the first incomplete record and keeps what came before it."""
+        self._scanned = True
+        f.seek(0)
+        records = StreamReader(f, emit_chunks=True).records
+        pos = MAGIC_SIZE
+        counts: dict[int, int] = {}
+        finished = False
+        loose = 0
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                finished = True
+                break
+            except _CUT_ERRORS:
+                break  # an incomplete record: the file was cut here
+            if isinstance(rec, Chunk):
+                try:
+                    inner = breakup_chunk(rec)
+                except _CUT_ERRORS:
+                    self.warnings.append(f"{self.path}: a damaged chunk at byte {pos}; "
+                                         "reading stopped there")
+                    break
+            start, pos = pos, f.tell()
+            if isinstance(rec, Chunk):
+                n = 0
+                for r in inner:
+                    if isinstance(r, Channel):
+                        self._channels[r.id] = r
+                    elif isinstance(r, Message):
+                        counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
+                        n += 1
+                if n:
+                    self._chunks.append(_ChunkRef(start, rec.message_start_time,
+                                                  rec.message_end_time))
+            elif isinstance(rec, Channel):
+                self._channels[rec.id] = rec
+            elif isinstance(rec, Schema):
+                pass
+            elif isinstance(rec, Metadata):
+                self.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Attachment):
+                self._attachments.append(_AttachmentRef(start, rec.name, rec.media_type,
+                                                        rec.log_time))
+            elif isinstance(rec, Message):
+                loose += 1  # softarm always chunks; a foreign unchunked file
+            elif isinstance(rec, (DataEnd, Footer)):
+                finished = True
+                break
+        for cid, n in counts.items():
+            topic = self._channels[cid].topic if cid in self._channels else f"channel {cid}"
+            self.message_counts[topic] = self.message_counts.get(topic, 0) + n
+        if loose:
+            self.warnings.append(f"{self.path}: ignored {loose} messages outside chunks")
+        if self.truncated or not finished:
+            self.truncated = True
+            kept = sum(counts.values())
+            tail = (f"dropped the last {size - pos} bytes (an incomplete record)"
+                    if size > pos else "the file ends after its last complete record")
+            self.warnings.append(
+                f"{self.path} was cut off (no summary; the run was probably killed): read "
+                f"{kept} messages in {len(self._chunks)} complete chunks; {tail}")
+
+
+__all__ = ["ALL_EVENT_TYPES", "EVENT_TOPICS", "Recording", "open_recording"]
