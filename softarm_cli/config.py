@@ -85,7 +85,7 @@ class PlantConfig:
     joint_range_deg: list = _f([60.0, 50.0, 50.0, 45.0, 90.0],
                                "symmetric mechanical range per joint (Table I)", 1.0, 180.0,
                                length=5)
-    joint_damping_nm_s_per_rad: list = _f([8.0, 25.0, 12.0, 2.0, 0.15],
+    joint_damping_nm_s_per_rad: list = _f([6.0, 16.0, 7.0, 1.2, 0.1],
                                           "viscous damping per joint (low: the arm oscillates)",
                                           0.0, 1000.0, length=5)
     joint_armature_kg_m2: list = _f([0.05, 0.05, 0.03, 0.01, 0.005],
@@ -120,9 +120,9 @@ class HysteresisConfig:
     """Prandtl-Ishlinskii operator on each joint's pressure: plays of several widths."""
 
     enabled: bool = _f(True, "turn the hysteresis on or off")
-    play_half_width_psi: list = _f([0.1, 0.3, 0.8, 1.5, 3.0, 6.0],
+    play_half_width_psi: list = _f([0.15, 0.4, 1.0, 2.0, 4.0, 8.0],
                                    "half-widths of the play elements", 0.0, 100.0)
-    play_weight: list = _f([0.08, 0.08, 0.1, 0.1, 0.12, 0.12],
+    play_weight: list = _f([0.06, 0.07, 0.08, 0.1, 0.13, 0.16],
                            "weights of the play elements (the rest is the elastic part)",
                            0.0, 1.0)
 
@@ -175,14 +175,17 @@ class CameraConfig:
                          1.0, 170.0)
     width_px: int = _f(565, "image width", 16, 4096)
     height_px: int = _f(350, "image height", 16, 4096)
+    antialias_samples: int = _f(0, "MSAA samples of the simulator's render (0 = off; 4 roughly "
+                                "halves the lights' centroid error but renders ~3x slower)",
+                                0, 16)
 
 
 @dataclass(frozen=True)
 class LightsConfig:
     separation_mm: float = _f(60.0, "distance between the two gripper lights", 1.0, 500.0)
     radius_mm: float = _f(6.0, "radius of each light", 0.5, 100.0)
-    offset_mm: float = _f(40.0, "distance of the lights' midpoint from the wrist roll axis end",
-                          0.0, 500.0)
+    offset_mm: float = _f(70.0, "distance of the lights' midpoint (on the roll axis) back from "
+                          "the gripper base, towards the wrist", 0.0, 500.0)
 
 
 @dataclass(frozen=True)
@@ -194,12 +197,14 @@ class VisionConfig:
                                "is weighted (catches the anti-aliased edge)", 1, 50)
     noise_floor_sigma: float = _f(2.0, "centroid weight = max(I - background - this x noise, 0); "
                                   "background and noise from the window's border", 0.0, 20.0)
-    merged_elongation: float = _f(1.3, "a lone region whose principal-axis ratio is at least this "
+    edge_floor_fraction: float = _f(0.1, "centroid weights also start this fraction of the way "
+                                    "from the background to the light's peak (ignores dim "
+                                    "structure touching a light)", 0.0, 0.9)
+    merged_elongation: float = _f(1.6, "a lone region whose principal-axis ratio is at least this "
                                   "is two merged lights", 1.0, 100.0)
-    single_light_area_px: float = _f(13.0, "typical bright area of one light (6 mm at ~2 m)",
-                                     1.0, 1_000_000.0)
-    merged_area_ratio: float = _f(1.8, "a lone region larger than this x single_light_area_px "
-                                  "is two merged lights", 1.0, 100.0)
+    min_brightness_ratio: float = _f(0.7, "two lights whose summed brightness ratio (fainter / "
+                                     "brighter) is below this: one is partly hidden (missing)",
+                                     0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -243,9 +248,9 @@ class FineMoveConfig:
 
 @dataclass(frozen=True)
 class TargetsConfig:
-    pressure_min_psi: list = _f([18.0, 34.0, 36.0], "lowest target pressure of joints 1-3",
+    pressure_min_psi: list = _f([22.0, 39.0, 41.0], "lowest target pressure of joints 1-3",
                                 0.0, 100.0, length=3)
-    pressure_max_psi: list = _f([42.0, 50.0, 52.0], "highest target pressure of joints 1-3",
+    pressure_max_psi: list = _f([38.0, 52.0, 54.0], "highest target pressure of joints 1-3",
                                 0.0, 100.0, length=3)
     start: str = _f("target", "posture before the coarse move: the target's (paper) or random",
                     choices=("target", "random"))
@@ -275,10 +280,12 @@ class Config:
     relaxation: RelaxationConfig = field(default_factory=RelaxationConfig)
     drift: DriftConfig = field(default_factory=DriftConfig)
     settle: SettleConfig = field(default_factory=SettleConfig)
+    # 2 m from the middle of the target workspace, 45 deg either side of the arm's
+    # reach (+x), 10 deg above it: lines of sight at right angles (paper II-A6)
     camera1: CameraConfig = field(default_factory=lambda: CameraConfig(
-        position_mm=(2000.0, 300.0, 900.0), look_at_mm=(0.0, 0.0, 1000.0)))
+        position_mm=(1913.0, -1393.0, 1397.0), look_at_mm=(520.0, 0.0, 1050.0)))
     camera2: CameraConfig = field(default_factory=lambda: CameraConfig(
-        position_mm=(300.0, -2000.0, 900.0), look_at_mm=(0.0, 0.0, 1000.0)))
+        position_mm=(1913.0, 1393.0, 1397.0), look_at_mm=(520.0, 0.0, 1050.0)))
     lights: LightsConfig = field(default_factory=LightsConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
