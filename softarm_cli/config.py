@@ -162,9 +162,8 @@ class SettleConfig:
     timeout_s: float = _f(6.0, "observe anyway after this long (and say so)", 0.01, 600.0)
     time_scale: float = _f(1.0, "multiplies the rates of creep and drift (1 = real time)",
                            1e-3, 1e6)
-    rest_physics_s: float = _f(1.0, "physics run that re-settles the simulated arm at the end "
-                               "of a long rest (the slow states jump in closed form before it)",
-                               0.01, 60.0)
+    rest_physics_s: float = _f(0.5, "physics run that ends a long rest of the simulated arm "
+                               "(before it the slow states advance in closed form)", 0.01, 60.0)
 
 
 @dataclass(frozen=True)

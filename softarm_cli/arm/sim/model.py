@@ -1,0 +1,191 @@
+"""The simulated SoftArm as an MJCF string, built from the configuration (Table I).
+
+World frame: metres inside MuJoCo (the config is in mm), z up, the arm suspended
+from its top joint at ``plant.mount_height_mm``. At zero angles the arm hangs
+straight down; positive pitch angles (joints 2-4) swing the links out towards +x
+(at joint 1 = 0), so "upper arm swung out and elbow bent" is joints 2 and 3
+positive.
+
+    joint 1  shoulder, about the vertical axis
+    joint 2  upper arm pitch    (link upper_arm_length_mm)
+    joint 3  elbow / lower arm pitch (link lower_arm_length_mm)
+    joint 4  wrist pitch        (link wrist_length_mm to the gripper base)
+    joint 5  wrist roll, about the wrist link's axis
+    gripper  palm, two fingers on slide joints, two emissive lights on stalks,
+             on a line perpendicular to the roll axis (in the pitch plane at roll 0),
+             their midpoint on the roll axis lights.offset_mm above the gripper base.
+
+Each arm joint has a ``general`` actuator with an affine bias whose gain and bias
+the simulator rewrites every control period (``arm.py``); the fingers have position
+actuators. Contacts are disabled: nothing in the scene touches (joint limits stay).
+Materials have no specular highlight and shadows are off, so the lights are the
+only bright regions of a frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from softarm_cli.config import CameraConfig, Config
+
+JOINTS = ("j1", "j2", "j3", "j4", "j5")
+ACTUATORS = ("a1", "a2", "a3", "a4", "a5")
+FINGER_JOINTS = ("finger1", "finger2")
+FINGER_ACTUATORS = ("grip1", "grip2")
+LIGHT_GEOMS = ("light1", "light2")
+CAMERAS = ("camera1", "camera2")
+
+
+def camera_axes(position_mm, look_at_mm) -> tuple[np.ndarray, np.ndarray]:
+    """Camera x (right) and y (up) axes in the world for a line of sight pos -> look_at.
+
+    MuJoCo cameras look along their -z axis. "Up" is the world z projected onto the
+    image plane (world y when the camera looks straight up or down).
+    """
+    pos = np.asarray(position_mm, dtype=float)
+    fwd = np.asarray(look_at_mm, dtype=float) - pos
+    n = np.linalg.norm(fwd)
+    if n == 0.0:
+        raise ValueError("camera position and look_at coincide")
+    fwd /= n
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(fwd @ up) > 0.999:
+        up = np.array([0.0, 1.0, 0.0])
+    right = np.cross(fwd, up)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(right, fwd)
+    return right, cam_up
+
+
+def _v(*xs: float) -> str:
+    return " ".join(f"{x:.6g}" for x in xs)
+
+
+def _camera(name: str, cam: CameraConfig) -> str:
+    right, up = camera_axes(cam.position_mm, cam.look_at_mm)
+    pos = np.asarray(cam.position_mm) * 1e-3
+    return (f'<camera name="{name}" pos="{_v(*pos)}" xyaxes="{_v(*right, *up)}" '
+            f'fovy="{cam.fovy_deg:.6g}"/>')
+
+
+def build_mjcf(cfg: Config) -> str:
+    """The MJCF text of the arm, its cameras and a dim room, for MuJoCo (SI units)."""
+    pl = cfg.plant
+    lt = cfg.lights
+    mm = 1e-3
+    h = pl.mount_height_mm * mm
+    drop = pl.shoulder_length_mm * mm
+    l2 = pl.upper_arm_length_mm * mm
+    l3 = pl.lower_arm_length_mm * mm
+    l4 = pl.wrist_length_mm * mm
+    m = pl.link_mass_kg
+    rng = [math.radians(x) for x in pl.joint_range_deg]
+    damp = pl.joint_damping_nm_s_per_rad
+    arm_ = pl.joint_armature_kg_m2
+    finger_l = pl.finger_length_mm * mm
+    finger_mass = 0.05 * pl.gripper_mass_kg
+    palm_mass = pl.gripper_mass_kg - 2 * finger_mass
+    half_open = 0.5 * pl.gripper_open_mm * mm
+    half_closed = 0.5 * pl.gripper_closed_mm * mm
+    # the servos stop the fingers short of their limits: an idle limit costs no solver work
+    finger_lo, finger_hi = max(0.0, half_closed - 0.002), half_open + 0.002
+    lights_z = -(l4 - lt.offset_mm * mm)  # in the roll body's frame (roll axis = -z)
+    sep = 0.5 * lt.separation_mm * mm
+    lr = lt.radius_mm * mm
+    # the lights hang on stalks from a bar further up the roll axis: nothing lies
+    # between them, so neither a bar nor a stalk covers a light seen from the side
+    bar_z = lights_z + max(0.03, 3 * lr)
+    palm_h = 0.04
+    off_w = max(cfg.camera1.width_px, cfg.camera2.width_px)
+    off_h = max(cfg.camera1.height_px, cfg.camera2.height_px)
+    samples = max(cfg.camera1.antialias_samples, cfg.camera2.antialias_samples)
+
+    def jnt(i: int, axis: str) -> str:
+        return (f'<joint name="{JOINTS[i]}" type="hinge" axis="{axis}" '
+                f'range="{-rng[i]:.6g} {rng[i]:.6g}" damping="{damp[i]:.6g}" '
+                f'armature="{arm_[i]:.6g}"/>')
+
+    # rods: link geometry carries the link's mass (inertia computed by MuJoCo)
+    return f"""<mujoco model="softarm">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{pl.timestep_s:.6g}" gravity="0 0 -9.81" integrator="implicitfast">
+    <flag contact="disable"/>
+  </option>
+  <visual>
+    <global offwidth="{off_w}" offheight="{off_h}"/>
+    <quality shadowsize="0" offsamples="{samples}"/>
+    <headlight ambient="0.15 0.15 0.15" diffuse="0.45 0.45 0.45" specular="0 0 0"/>
+    <rgba haze="0 0 0 1"/>
+  </visual>
+  <asset>
+    <material name="arm" rgba="0.32 0.32 0.34 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="joint" rgba="0.22 0.22 0.24 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="floor" rgba="0.12 0.12 0.12 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="wall" rgba="0.06 0.06 0.07 1" specular="0" shininess="0" reflectance="0"/>
+    <material name="lamp" rgba="1 1 1 1" emission="1" specular="0"/>
+  </asset>
+  <default>
+    <geom contype="0" conaffinity="0" material="arm"/>
+    <general ctrllimited="false" forcelimited="false"/>
+  </default>
+  <worldbody>
+    <geom name="floor" type="plane" size="12 12 3" material="floor"/>
+    <geom name="ceiling_beam" type="box" pos="0 0 {h + 0.06:.6g}" size="0.25 0.06 0.04" material="joint" mass="0"/>
+    {_camera(CAMERAS[0], cfg.camera1)}
+    {_camera(CAMERAS[1], cfg.camera2)}
+    <body name="mount" pos="0 0 {h:.6g}">
+      <body name="shoulder">
+        {jnt(0, "0 0 1")}
+        <geom name="shoulder" type="capsule" fromto="0 0 0 0 0 {-drop:.6g}" size="0.045" mass="{m[0]:.6g}"/>
+        <body name="upper_arm" pos="0 0 {-drop:.6g}">
+          {jnt(1, "0 -1 0")}
+          <geom name="j2_hub" type="cylinder" fromto="0 -0.05 0 0 0.05 0" size="0.05" material="joint" mass="0"/>
+          <geom name="upper_arm" type="capsule" fromto="0 0 0 0 0 {-l2:.6g}" size="0.035" mass="{m[1]:.6g}"/>
+          <body name="lower_arm" pos="0 0 {-l2:.6g}">
+            {jnt(2, "0 -1 0")}
+            <geom name="j3_hub" type="cylinder" fromto="0 -0.045 0 0 0.045 0" size="0.045" material="joint" mass="0"/>
+            <geom name="lower_arm" type="capsule" fromto="0 0 0 0 0 {-l3:.6g}" size="0.03" mass="{m[2]:.6g}"/>
+            <body name="wrist" pos="0 0 {-l3:.6g}">
+              {jnt(3, "0 -1 0")}
+              <geom name="j4_hub" type="cylinder" fromto="0 -0.035 0 0 0.035 0" size="0.035" material="joint" mass="0"/>
+              <geom name="wrist" type="capsule" fromto="0 0 0 0 0 {-(0.55 * l4):.6g}" size="0.022" mass="{m[3]:.6g}"/>
+              <body name="roll">
+                {jnt(4, "0 0 -1")}
+                <geom name="roll" type="capsule" fromto="0 0 {-(0.55 * l4):.6g} 0 0 {bar_z + 0.01:.6g}" size="0.016" mass="{m[4]:.6g}"/>
+                <geom name="neck" type="cylinder" fromto="0 0 {bar_z:.6g} 0 0 {-l4:.6g}" size="0.005" mass="0"/>
+                <geom name="light_bar" type="cylinder" fromto="{-sep:.6g} 0 {bar_z:.6g} {sep:.6g} 0 {bar_z:.6g}" size="0.002" material="joint" mass="0"/>
+                <geom name="stalk1" type="cylinder" fromto="{-sep:.6g} 0 {bar_z:.6g} {-sep:.6g} 0 {lights_z + 0.5 * lr:.6g}" size="0.0015" material="joint" mass="0"/>
+                <geom name="stalk2" type="cylinder" fromto="{sep:.6g} 0 {bar_z:.6g} {sep:.6g} 0 {lights_z + 0.5 * lr:.6g}" size="0.0015" material="joint" mass="0"/>
+                <geom name="{LIGHT_GEOMS[0]}" type="sphere" pos="{-sep:.6g} 0 {lights_z:.6g}" size="{lr:.6g}" material="lamp" mass="0"/>
+                <geom name="{LIGHT_GEOMS[1]}" type="sphere" pos="{sep:.6g} 0 {lights_z:.6g}" size="{lr:.6g}" material="lamp" mass="0"/>
+                <body name="gripper" pos="0 0 {-l4:.6g}">
+                  <geom name="palm" type="box" pos="0 0 {-palm_h / 2:.6g}" size="0.015 {half_open + 0.01:.6g} {palm_h / 2:.6g}" mass="{palm_mass:.6g}"/>
+                  <body name="finger1" pos="0 0 {-palm_h:.6g}">
+                    <joint name="{FINGER_JOINTS[0]}" type="slide" axis="0 1 0" range="{finger_lo:.6g} {finger_hi:.6g}" damping="4"/>
+                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>
+                  </body>
+                  <body name="finger2" pos="0 0 {-palm_h:.6g}">
+                    <joint name="{FINGER_JOINTS[1]}" type="slide" axis="0 -1 0" range="{finger_lo:.6g} {finger_hi:.6g}" damping="4"/>
+                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <general name="{ACTUATORS[0]}" joint="{JOINTS[0]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[1]}" joint="{JOINTS[1]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[2]}" joint="{JOINTS[2]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[3]}" joint="{JOINTS[3]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[4]}" joint="{JOINTS[4]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <position name="{FINGER_ACTUATORS[0]}" joint="{FINGER_JOINTS[0]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
+    <position name="{FINGER_ACTUATORS[1]}" joint="{FINGER_JOINTS[1]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
+  </actuator>
+</mujoco>
+"""

@@ -1,0 +1,260 @@
+"""The rubbertuator pairs of the simulated SoftArm: pure Python/numpy, no MuJoCo, no clock.
+
+One agonist/antagonist pair per joint drives a chain over a sprocket (paper section
+II, Fig. 2). The caller advances the model in explicit time increments (s), so it
+can be tested without a physics engine. The per-control-period path works on plain
+Python floats: with five joints that is several times faster than numpy's per-call
+overhead, and it runs 100 times per simulated second.
+
+Pressure path of one joint, tube 1 (tube 2 always gets ``total - p``):
+
+    command (psi, quantised) -> servo valve, first-order lag (valve_time_constant_s)
+      -> Prandtl-Ishlinskii operator: elastic part + play elements    (hysteresis, Fig. 4)
+      -> + creep modes, exponential towards a share of the deviation (relaxation, Fig. 5)
+         from the balanced pressure total/2
+      -> + thermal offset of the warmed tubes                          (drift, Fig. 6)
+      = effective tube-1 pressure p_e; tube 2 gets total - p_e.
+
+Joint torque from eq. (2), F = P D^2 (a (1 - eps)^2 - b) (P in Pa, D in m, F in N),
+with the contraction ratios eps_1 = eps_0 + r theta / L and eps_2 = eps_0 - r theta / L
+(the arc r theta taken up by tube 1 and paid out by tube 2, theta in rad; eq. (1) of
+the paper writes the same relation with theta in turns), clipped to 0 .. eps_z,
+where eps_z = 1 - sqrt(b / a) is the contraction at which a tube stops pulling:
+
+    tau(theta) = r (F_1 - F_2) (1 - softening_per_c * temperature rise)     (N m)
+
+``linearised`` also returns d tau / d theta so the physics can apply the local
+linearisation inside MuJoCo's own loop (see ``arm.py``).
+
+Heating: every change of a tube's pressure warms that joint's tubes by
+heating_c_per_psi per psi, less as the rise nears max_rise_c; they cool towards
+ambient with cooling_time_constant_s. Creep and cooling rates are multiplied by
+settle.time_scale; heating is per psi and does not scale.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from softarm_cli.config import Config
+
+PA_PER_PSI = 6894.757293168
+
+
+class TubeModel:
+    """State and laws of the five rubbertuator pairs.
+
+    Pressures are psi, angles rad, torques N m, temperatures deg C. Nothing here
+    blocks or reads a clock. State lives in plain lists (one entry per joint); the
+    ``*_psi`` / ``temperature_c`` accessors return numpy copies.
+    """
+
+    def __init__(self, cfg: Config) -> None:
+        act, hyst, rel, dr = cfg.actuator, cfg.hysteresis, cfg.relaxation, cfg.drift
+        self.n = 5
+        self.total = [float(x) for x in cfg.arm.total_pressure_psi]
+        r = [x * 1e-3 for x in act.sprocket_radius_mm]
+        d = [x * 1e-3 for x in act.tube_diameter_mm]
+        length = [x * 1e-3 for x in act.tube_length_mm]
+        self.r_m = r
+        self.k = [ri / li for ri, li in zip(r, length)]  # d eps / d theta, 1/rad
+        self.a = float(act.force_a)
+        self.b = float(act.force_b)
+        self.eps0 = float(act.contraction_at_zero)
+        # contraction at which eq. (2) stops pulling; a tube cannot push
+        self.eps_z = 1.0 - math.sqrt(self.b / self.a) if self.a > 0 else 0.0
+        # N per psi of tube pressure; times the eq. (2) bracket gives the pull
+        self.n_per_psi = [PA_PER_PSI * di * di for di in d]
+        self.valve_tau_s = float(act.valve_time_constant_s)
+
+        self.play_r: list[float] = [float(x) for x in hyst.play_half_width_psi] \
+            if hyst.enabled else []
+        self.play_w: list[float] = [float(x) for x in hyst.play_weight] if hyst.enabled else []
+        self.elastic_w = 1.0 - sum(self.play_w)
+
+        self.creep_f: list[float] = [float(x) for x in rel.fraction] if rel.enabled else []
+        self.creep_tau_s: list[float] = [float(x) for x in rel.time_constant_s] \
+            if rel.enabled else []
+
+        on = bool(dr.enabled)
+        self.ambient_c = float(dr.ambient_c)
+        self.heat_c_per_psi = float(dr.heating_c_per_psi) if on else 0.0
+        self.max_rise_c = float(dr.max_rise_c)
+        self.cool_tau_s = float(dr.cooling_time_constant_s) if on else math.inf
+        self.offset_psi_per_c = float(dr.offset_psi_per_c) if on else 0.0
+        self.softening_per_c = float(dr.softening_per_c) if on else 0.0
+        self.time_scale = float(cfg.settle.time_scale)
+
+        self._dt = -1.0
+        self.reset(cfg.arm.home_pressure_psi)
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, pressures_psi: Sequence[float]) -> None:
+        """Put every state at rest at ``pressures_psi`` (tube 1, psi): cool, fully crept."""
+        p = [float(x) for x in pressures_psi]
+        self.cmd = list(p)
+        self.valve = list(p)
+        self.play = [[x] * len(self.play_r) for x in p]
+        self.hyst = list(p)
+        self.creep = [[f * (x - t / 2) for f in self.creep_f] for x, t in zip(p, self.total)]
+        self.rise = [0.0] * self.n
+        self.eff = [0.0] * self.n
+        for j in range(self.n):
+            self._effective(j)
+
+    def set_command(self, pressures_psi: Sequence[float]) -> None:
+        """The pressure the valves now aim for, tube 1 per joint (psi)."""
+        self.cmd = [float(x) for x in pressures_psi]
+
+    @property
+    def command_psi(self) -> np.ndarray:
+        return np.array(self.cmd)
+
+    @property
+    def valve_psi(self) -> np.ndarray:
+        """Pressure the valves deliver to tube 1 now (psi)."""
+        return np.array(self.valve)
+
+    @property
+    def hysteresis_psi(self) -> np.ndarray:
+        """Output of the Prandtl-Ishlinskii operator (psi)."""
+        return np.array(self.hyst)
+
+    def effective_psi(self) -> np.ndarray:
+        """Effective tube-1 pressure per joint (psi): after hysteresis, creep and heat."""
+        return np.array(self.eff)
+
+    def temperature_c(self) -> np.ndarray:
+        """Tube temperature per joint (both tubes of a joint share one), deg C."""
+        return self.ambient_c + np.array(self.rise)
+
+    def _effective(self, j: int) -> None:
+        p = self.hyst[j] + sum(self.creep[j]) + self.offset_psi_per_c * self.rise[j]
+        self.eff[j] = min(max(p, 0.0), self.total[j])
+
+    # -------------------------------------------------------------- dynamics
+
+    def _decays(self, dt_s: float) -> None:
+        if dt_s == self._dt:
+            return
+        self._dt = dt_s
+        s = self.time_scale
+        self._valve_a = 1.0 - math.exp(-dt_s / self.valve_tau_s) if self.valve_tau_s > 0 else 1.0
+        self._creep_d = [math.exp(-dt_s * s / tau) for tau in self.creep_tau_s]
+        self._cool_d = math.exp(-dt_s * s / self.cool_tau_s)
+
+    def _update(self, j: int, step: float, creep_d: list[float], cool_d: float) -> None:
+        """Joint j after its valve moved by ``step`` psi: plays, heat, creep, cooling."""
+        if step != 0.0:
+            v = self.valve[j]
+            y = self.elastic_w * v
+            zj = self.play[j]
+            w = self.play_w
+            for i, ri in enumerate(self.play_r):
+                zi = zj[i]
+                if zi < v - ri:
+                    zi = v - ri
+                    zj[i] = zi
+                elif zi > v + ri:
+                    zi = v + ri
+                    zj[i] = zi
+                y += w[i] * zi
+            self.hyst[j] = y
+        else:
+            y = self.hyst[j]
+        rise = self.rise[j]
+        if step != 0.0 and self.heat_c_per_psi > 0.0 and rise < self.max_rise_c:
+            rise += self.heat_c_per_psi * abs(step) * (1.0 - rise / self.max_rise_c)
+        self.rise[j] = rise * cool_d
+        cj = self.creep[j]
+        dev = y - 0.5 * self.total[j]
+        for m, f in enumerate(self.creep_f):
+            goal = f * dev
+            cj[m] = goal + (cj[m] - goal) * creep_d[m]
+        self._effective(j)
+
+    def advance(self, dt_s: float) -> None:
+        """One control period of dt_s seconds: valve lag, hysteresis, creep, heating, cooling."""
+        self._decays(dt_s)
+        a = self._valve_a
+        cd, co = self._creep_d, self._cool_d
+        for j in range(self.n):
+            gap = self.cmd[j] - self.valve[j]
+            if -1e-7 < gap < 1e-7:
+                # the valve has arrived (far below one command step): the plays rest
+                self.valve[j] = self.cmd[j]
+                step = gap
+            else:
+                step = gap * a
+                self.valve[j] += step
+            self._update(j, step, cd, co)
+
+    def advance_slow(self, duration_s: float) -> None:
+        """Hold the present command for duration_s seconds, in closed form (any length).
+
+        The valve reaches the command (its lag is negligible against a rest), the
+        hysteresis takes the final input (it is rate-independent), creep and cooling
+        decay exponentially over the whole interval. The cost does not depend on
+        duration_s.
+        """
+        s = self.time_scale
+        frac = 1.0 - math.exp(-duration_s / self.valve_tau_s) if self.valve_tau_s > 0 else 1.0
+        cd = [math.exp(-duration_s * s / tau) for tau in self.creep_tau_s]
+        co = math.exp(-duration_s * s / self.cool_tau_s)
+        for j in range(self.n):
+            step = (self.cmd[j] - self.valve[j]) * frac
+            self.valve[j] += step
+            self._update(j, step, cd, co)
+
+    # ----------------------------------------------------------------- torque
+
+    def _joint(self, j: int, theta: float) -> tuple[float, float]:
+        p1 = self.eff[j]
+        k = self.k[j]
+        kt = k * theta
+        # c = 1 - eps; outside 0 <= eps <= eps_z a tube's pull no longer changes
+        c1 = 1.0 - self.eps0 - kt
+        c2 = 1.0 - self.eps0 + kt
+        cz = 1.0 - self.eps_z
+        d1 = d2 = 1.0
+        if c1 < cz:
+            c1, d1 = cz, 0.0
+        elif c1 > 1.0:
+            c1, d1 = 1.0, 0.0
+        if c2 < cz:
+            c2, d2 = cz, 0.0
+        elif c2 > 1.0:
+            c2, d2 = 1.0, 0.0
+        npp = self.n_per_psi[j]
+        s1 = p1 * npp
+        s2 = (self.total[j] - p1) * npp
+        soft = self.r_m[j] * max(0.5, 1.0 - self.softening_per_c * self.rise[j])
+        a, b = self.a, self.b
+        tau = soft * (s1 * (a * c1 * c1 - b) - s2 * (a * c2 * c2 - b))
+        # dF1/dtheta = -2 a c1 k s1, dF2/dtheta = +2 a c2 k s2
+        dtau = -soft * 2.0 * a * k * (s1 * c1 * d1 + s2 * c2 * d2)
+        return tau, dtau
+
+    def linearised(self, theta_rad: Sequence[float]) -> tuple[list[float], list[float]]:
+        """(c, tau') per joint with tau(theta) ~= c + tau' theta about theta_rad (N m, N m/rad)."""
+        ctrl = [0.0] * self.n
+        dtau = [0.0] * self.n
+        for j in range(self.n):
+            th = theta_rad[j]
+            t, dt = self._joint(j, th)
+            ctrl[j] = t - dt * th
+            dtau[j] = dt
+        return ctrl, dtau
+
+    def torque(self, theta_rad: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Torque tau (N m) of eq. (2) at angles theta (rad), and d tau / d theta (N m/rad)."""
+        out = [self._joint(j, float(theta_rad[j])) for j in range(self.n)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    def stiffness(self, theta_rad: Sequence[float]) -> np.ndarray:
+        """-d tau / d theta at theta (N m/rad): the tubes' restoring stiffness."""
+        return -self.torque(theta_rad)[1]

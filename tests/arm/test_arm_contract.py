@@ -1,0 +1,146 @@
+"""The ``Arm`` contract every backend keeps, run against each backend in ``BACKENDS``.
+
+To add a backend (e.g. the emulated serial arm) append ``(name, factory)`` where
+``factory(cfg)`` returns a fresh arm. Besides the protocol, a backend is expected to
+expose ``last_command`` (the most recent ``PressureCommand`` it sent, including the
+one of ``safe_stop``) so that the safe state can be checked from outside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from softarm_cli.arm.protocol import Arm, Frames, PressureCommand, SettleResult
+from softarm_cli.arm.sim import SimArm
+from softarm_cli.config import load_config, pressure_step_psi
+from softarm_cli.errors import ArmError
+
+BACKENDS = [
+    ("sim", lambda cfg: SimArm(cfg, seed=0)),
+]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(None)
+
+
+@pytest.fixture(scope="module", params=BACKENDS, ids=[b[0] for b in BACKENDS])
+def factory(request):
+    return request.param[1]
+
+
+@pytest.fixture(scope="module")
+def arm(factory, cfg):
+    """One arm shared by the tests that do not care about its state."""
+    a = factory(cfg)
+    yield a
+    a.close()
+
+
+def test_is_an_arm(arm, cfg):
+    assert isinstance(arm, Arm)
+    assert arm.n_joints == 5
+    assert arm.pressure_max_psi == cfg.arm.pressure_max_psi
+
+
+def test_command_returns_quantised_pressures_in_range(arm, cfg):
+    lsb = pressure_step_psi(cfg)
+    levels = 2 ** cfg.arm.pressure_bits - 1
+    want = [31.234, 40.0, 44.5, 28.77, 30.0]
+    sent = arm.command(want)
+    assert isinstance(sent, PressureCommand)
+    assert len(sent.pressures_psi) == 5 and len(sent.counts) == 5
+    for w, q, c, tot in zip(want, sent.pressures_psi, sent.counts, cfg.arm.total_pressure_psi):
+        assert 0 <= c <= levels
+        assert q == pytest.approx(c * lsb, abs=1e-9)
+        assert 0.0 <= q <= tot
+        assert abs(q - w) <= lsb / 2 + 1e-9
+    assert math.isfinite(sent.t_s)
+
+
+@pytest.mark.parametrize("bad", [
+    [30.0] * 4,
+    [30.0] * 6,
+    [30.0, float("nan"), 30.0, 30.0, 30.0],
+    [30.0, 30.0, -0.5, 30.0, 30.0],
+    [30.0, 30.0, 30.0, 61.0, 30.0],
+    [30.0, 30.0, 30.0, 30.0, float("inf")],
+    ["a", 30.0, 30.0, 30.0, 30.0],
+])
+def test_bad_commands_raise_arm_error_with_one_line(arm, bad):
+    with pytest.raises(ArmError) as err:
+        arm.command(bad)
+    msg = str(err.value)
+    assert msg and "\n" not in msg
+
+
+def test_settle_returns_a_settle_result(arm, cfg):
+    arm.command(list(cfg.arm.home_pressure_psi))
+    res = arm.settle()
+    assert isinstance(res, SettleResult)
+    assert isinstance(res.settled, bool)
+    assert 0.0 <= res.duration_s <= cfg.settle.timeout_s + 1e-6
+    assert res.residual_speed_deg_s >= 0.0
+
+
+def test_capture_gives_two_uint8_frames_of_the_configured_size(arm, cfg):
+    frames = arm.capture()
+    assert isinstance(frames, Frames)
+    assert len(frames.images) == 2
+    for img, cam in zip(frames.images, (cfg.camera1, cfg.camera2)):
+        assert isinstance(img, np.ndarray)
+        assert img.dtype == np.uint8
+        assert img.shape == (cam.height_px, cam.width_px)
+        assert img.max() > cfg.vision.threshold  # the lights are in view
+    assert frames.t_s == pytest.approx(arm.now())
+
+
+def test_clock_advances(arm, cfg):
+    t0 = arm.now()
+    p = list(cfg.arm.home_pressure_psi)
+    p[1] += 3.0
+    arm.command(p)
+    arm.settle()
+    t1 = arm.now()
+    assert t1 > t0
+    arm.rest(2.5)
+    assert arm.now() == pytest.approx(t1 + 2.5, abs=0.02)
+
+
+def test_set_gripper_accepts_both_states(arm):
+    arm.set_gripper(True)
+    arm.settle()
+    arm.set_gripper(False)
+    arm.settle()
+
+
+def test_ground_truth_when_reported_is_complete(arm):
+    gt = arm.ground_truth()
+    if gt is None:
+        pytest.skip("backend reports no ground truth")
+    assert len(gt.joint_angles_deg) == 5 and len(gt.tube_temperature_c) == 5
+    assert len(gt.lights_mm) == 2 and len(gt.lights_px) == 4
+    assert all(math.isfinite(v) for p in gt.lights_px for v in p)
+
+
+def test_safe_stop_leaves_home_pressures_and_close_is_idempotent(factory, cfg):
+    arm = factory(cfg)
+    try:
+        arm.command([40.0, 45.0, 20.0, 35.0, 25.0])
+        arm.settle()
+        arm.safe_stop()
+        home = arm.command(list(cfg.arm.home_pressure_psi)).pressures_psi  # what home quantises to
+        arm.command([40.0, 45.0, 20.0, 35.0, 25.0])
+        arm.safe_stop()
+        assert arm.last_command.pressures_psi == pytest.approx(home)
+        arm.safe_stop()  # again: still fine
+    finally:
+        arm.close()
+        arm.close()
+    arm.safe_stop()  # never raises, even closed
+    with pytest.raises(ArmError):
+        arm.command(list(cfg.arm.home_pressure_psi))
