@@ -112,12 +112,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     if start not in ("target", "random"):
         raise UsageError(f"--start {start!r}: allowed target or random")
     _existing(run)
-    progress = None if as_json else ui.StepProgress(targets, 0, "evaluate")
-    if progress is not None:
-        with progress:
-            summaries = runner.run_evaluate(run, targets, seed, start, view, progress.update)
-    else:
-        summaries = runner.run_evaluate(run, targets, seed, start, view)
+    progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
+    summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress)
     stats = report.evaluation_stats(summaries)
     stats["start"] = start
     if as_json:

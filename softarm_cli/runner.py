@@ -159,7 +159,7 @@ def load_trained(run: Path) -> tuple[Config, NeuralMap, object]:
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
-                 on_step=None) -> list:
+                 progress_factory=None) -> list:
     """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
     from softarm_cli.record.events import ListSink
 
@@ -170,7 +170,10 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
         with stop_on_signals() as stop:
             session = PositionSession(arm, net, cfg, sink, np.random.default_rng(seed),
                                       learn=False, start=start, stop=stop)
-            return evaluate(session, targets, on_step=on_step)
+            if progress_factory is None:
+                return evaluate(session, targets)
+            with progress_factory(targets, 0) as bar:
+                return evaluate(session, targets, on_step=bar.update)
     finally:
         try:
             sink.close()
