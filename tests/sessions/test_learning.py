@@ -1,0 +1,53 @@
+"""The position session learns on the real simulated arm: fine moves per target fall."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softarm_cli.arm.sim import SimArm
+from softarm_cli.config import load_config
+from softarm_cli.record.events import ListSink, Move, NeuralMap, StepSummary
+from softarm_cli.sessions.position import PositionSession, initial_network, train
+
+
+@pytest.mark.slow
+def test_fine_moves_fall_at_fixed_tolerance():
+    # a fixed tolerance, so that fewer fine moves can only come from learning
+    cfg = load_config(None, ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0"])
+    rng = np.random.default_rng(3)
+    arm = SimArm(cfg, seed=3)
+    sink = ListSink()
+    session = PositionSession(arm, initial_network(cfg, rng), cfg, sink, rng)
+    outcome = train(session, 0, 120)
+    arm.close()
+    fine = np.array([s.fine_moves for s in outcome.summaries])
+    coarse = np.array([s.coarse_error_px for s in outcome.summaries])
+    assert fine[:30].mean() > 3 * fine[-30:].mean()
+    assert np.median(coarse[-30:]) < 0.5 * np.median(coarse[:30])
+    assert fine[-30:].mean() <= 2.0
+    # every step emitted its summary and its neural map, and the Jacobians were updated
+    assert sum(isinstance(e, StepSummary) for e in sink.events) == 120
+    assert sum(isinstance(e, NeuralMap) for e in sink.events) == 120
+    assert sum(s.jacobian_updates for s in outcome.summaries) > 100
+    # no NaN ever reached the network
+    assert np.isfinite(session.net.w).all() and np.isfinite(session.net.A).all()
+    # extra moves come only after five fine moves that missed
+    for m in (e for e in sink.events if isinstance(e, Move) and e.kind == "extra"):
+        assert m.index % 6 == 0
+
+
+def test_frozen_network_does_not_learn():
+    cfg = load_config(None)
+    rng = np.random.default_rng(0)
+    arm = SimArm(cfg, seed=0)
+    net = initial_network(cfg, rng)
+    train(PositionSession(arm, net, cfg, ListSink(), rng), 0, 20)
+    before = {k: v.copy() for k, v in net.to_arrays().items()}
+    session = PositionSession(arm, net, cfg, ListSink(), rng, learn=False)
+    done = [session.step(t, tolerance_step=10_000) for t in range(3)]
+    assert any(s is not None for s in done)
+    arm.close()
+    after = net.to_arrays()
+    for k in ("w", "P", "A"):
+        assert np.array_equal(before[k], after[k])

@@ -1,0 +1,163 @@
+"""`softarm replay`: an MCAP recording written by the real recorder, back into Rerun
+through the same view as the live one; truncated files; the fast JSON decoding."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.reader import make_reader
+
+from softarm_cli.config import dump_toml
+from softarm_cli.errors import RecordingError
+from softarm_cli.record import codec, topics as T
+from softarm_cli.record import events as ev
+from softarm_cli.record.writer import McapRecorder
+from softarm_cli.viz.bench import bench_replay
+from softarm_cli.viz.replay import _TOPIC_CLASSES, decode_event, iter_recording, replay
+from softarm_cli.viz.rrd import read_rrd, verify_rrd
+from softarm_cli.viz.view import RerunView
+
+from .conftest import STEPS
+
+
+def _camera_pngs(path, topic):
+    with open(path, "rb") as f:
+        return [CompressedImage.FromString(m.data).data
+                for _s, _c, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory, recording):
+    out = tmp_path_factory.mktemp("replay") / "run.rrd"
+    result = replay(recording, f"save:{out}", hold=False)
+    return result, read_rrd(out)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory, events, cfg):
+    out = tmp_path_factory.mktemp("live") / "live.rrd"
+    with RerunView(f"save:{out}", cfg.view, scene=cfg) as v:
+        for e in events:
+            v.emit(e)
+    return read_rrd(out)
+
+
+def test_replay_result_and_file(replayed, events):
+    result, rrd = replayed
+    obs = [e for e in events if isinstance(e, ev.Observation)]
+    assert result.frames == 2 * len(obs)
+    assert result.steps == STEPS and not result.truncated
+    assert result.events == sum(not isinstance(e, ev.NetworkSnapshot) for e in events)
+    assert f"rerun {result.rrd}" in result.message and not result.warnings
+    assert verify_rrd(result.rrd).returncode == 0
+    assert len(rrd.blueprints) == 1
+
+
+def test_replay_logs_what_the_live_view_logs(replayed, live):
+    """One code path: every row but the frames' bytes is the same, timelines included."""
+    _, rep = replayed
+    images = {f"/{c}/{T.RR_IMAGE}" for c in T.CAMERA_ENTITIES}
+    keys = {k for k in live.temporal if k[0] not in images}
+    assert keys == {k for k in rep.temporal if k[0] not in images}
+    for key in keys:
+        a = [(r.times, r.value) for r in live.temporal[key]]
+        b = [(r.times, r.value) for r in rep.temporal[key]]
+        assert a == b, key
+
+
+def test_replay_frames_are_the_recorded_png_bytes(replayed, live, recording):
+    """Straight from the MCAP: not decoded, not re-encoded; same pixels as live."""
+    _, rep = replayed
+    for cam, topic in zip(T.CAMERA_ENTITIES, T.CAMERA_TOPICS):
+        ent = f"{cam}/{T.RR_IMAGE}"
+        blobs = rep.values(ent, "EncodedImage:blob")
+        assert blobs == _camera_pngs(recording, topic)
+        live_rows, rep_rows = live.rows(ent, "EncodedImage:blob"), rep.rows(ent, "EncodedImage:blob")
+        assert [r.times for r in live_rows] == [r.times for r in rep_rows]
+        for a, b in list(zip(live_rows, rep_rows))[::7]:
+            pa = cv2.imdecode(np.frombuffer(a.value, np.uint8), cv2.IMREAD_UNCHANGED)
+            pb = cv2.imdecode(np.frombuffer(b.value, np.uint8), cv2.IMREAD_UNCHANGED)
+            np.testing.assert_array_equal(pa, pb)
+
+
+def test_truncated_recording_replays_what_is_readable(tmp_path, cfg, events):
+    """A copy taken while the recorder is still writing (as if killed): the steps it
+    flushed replay, the rest is reported."""
+    live_path = tmp_path / "live.mcap"
+    rec = McapRecorder(live_path, dump_toml(cfg), {"seed": 3})
+    cut = next(i for i, e in enumerate(events) if isinstance(e, ev.Target) and e.step == 6)
+    for e in events[:cut + 3]:  # step 6 has begun but not finished
+        rec.emit(e)
+    killed = tmp_path / "killed.mcap"
+    shutil.copyfile(live_path, killed)
+    rec.close()
+
+    out = tmp_path / "killed.rrd"
+    result = replay(killed, f"save:{out}", hold=False)
+    assert result.truncated
+    assert len(result.warnings) == 1 and "truncated" in result.warnings[0]
+    assert result.steps == 6  # steps 0-5 were flushed at their StepSummary
+    rrd = read_rrd(out)
+    steps = [r.times["step"] for r in rrd.rows(T.RR_FINE_MOVES, "Scalars:scalars")]
+    assert steps == list(range(6))
+    notes = rrd.values(T.RR_NOTES, "TextLog:text")
+    assert any("truncated" in n[0] for n in notes)
+    assert verify_rrd(out).returncode == 0
+
+
+def test_not_a_recording(tmp_path):
+    with pytest.raises(RecordingError, match="does not exist"):
+        replay(tmp_path / "nope.mcap", f"save:{tmp_path / 'x.rrd'}", hold=False)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not mcap at all" * 10)
+    with pytest.raises(RecordingError, match="not a readable MCAP"):
+        list(iter_recording(junk))
+
+
+def test_fast_decoding_equals_the_codec(recording):
+    """replay decodes JSON with compiled converters; they must agree with codec."""
+    seen = set()
+    with open(recording, "rb") as f:
+        for _s, channel, msg in make_reader(f).iter_messages():
+            cls = _TOPIC_CLASSES.get(channel.topic)
+            if cls is None or cls is ev.NeuralMap:
+                continue
+            obj = json.loads(msg.data)
+            given = {"frames": ()} if cls is ev.Observation else {}
+            assert decode_event(cls, obj, **given) == codec.event_from_json(cls, obj, **given)
+            seen.add(cls)
+    assert len(seen) >= 6
+    # non-finite floats travel as strings; None where allowed
+    move = ev.Move(1, 2, 3.0, "fine", 1, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (1.0,) * 4,
+                   float("inf"), float("nan"), 1.5, False)
+    obj = json.loads(codec.dumps(codec.event_json(move)))
+    back = decode_event(ev.Move, obj)
+    assert back.error_px == float("inf") and np.isnan(back.error_euclid_px)
+    obs = ev.Observation(0, 0, 0.0, "pose", (), (), None, None, False, 6.0)
+    obj = json.loads(codec.dumps(codec.event_json(obs)))
+    assert decode_event(ev.Observation, obj, frames=()) == obs
+
+
+def test_default_mode_without_a_display_saves_beside_the_recording(tmp_path, recording,
+                                                                  monkeypatch):
+    if not __import__("sys").platform.startswith("linux"):
+        pytest.skip("display detection is by environment on Linux only")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    mcap = tmp_path / "run7.mcap"
+    shutil.copyfile(recording, mcap)
+    result = replay(mcap, hold=False)
+    assert result.mode == f"save:{tmp_path / 'run7.rrd'}"
+    assert (tmp_path / "run7.rrd").exists()
+    assert f"rerun {tmp_path / 'run7.rrd'}" in result.message
+
+
+def test_bench_counts_the_frames(recording, events):
+    res = bench_replay(recording)
+    assert res["frames"] == 2 * sum(isinstance(e, ev.Observation) for e in events)
+    assert res["steps"] == STEPS and res["frames_per_s"] > 0
