@@ -260,7 +260,7 @@ class ViewConfig:
     history_frames: int = _f(200, "camera frames the live Rerun view keeps", 1, 1_000_000)
     map_every: int = _f(1, "log the neural map every K learning steps", 1, 1_000_000)
     encode_frames: bool = _f(True, "PNG-encode live camera frames before logging them "
-                             "(about 1 ms a frame; far less viewer memory and .rrd size)")
+                             "(~0.6 ms a frame; far less viewer memory and .rrd size)")
     trajectory_moves: int = _f(100, "gripper positions the 3D view's trajectory line shows",
                                2, 1_000_000)
     web_port: int = _f(9090, "HTTP port of the served Rerun web viewer (--view serve)",

@@ -1,0 +1,742 @@
+"""Events -> Rerun: the one code path of the live view (``--view``) and of ``softarm replay``.
+
+:class:`RerunView` is an :class:`~softarm_cli.record.events.EventSink`. It opens its own
+``rr.RecordingStream`` (never the global one, so several views can coexist), sends the
+layout (a blueprint) before any data, and turns every event into Rerun rows on three
+timelines: ``step`` (learning step), ``move`` (index of the observation) and
+``arm_time`` (the arm's clock, s). Entity paths are spelled in ``record/topics.py``.
+
+What goes where: Observation -> both camera frames and the lights vision found;
+Target -> the target u in each camera (and in 3D from the ground truth at that
+observation), and the last target's reach is cleared; Move -> the positions after
+the coarse and fine moves and the path between them, the error per move;
+StepSummary -> fine moves, tolerance, coarse and final error per step, the gripper's
+trail; NeuralMap -> w_k (x1, y1 in camera 1, x2, y2 in camera 2) and the competitive
+Hebbian edges, every ``view.map_every`` steps; GroundTruthEvent -> lights and gripper
+in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log.
+
+Modes (``--view MODE``):
+
+- ``"spawn"``: start a native viewer and stream to it. Needs a display; see
+  :func:`display_available` and :func:`resolve_mode`.
+- ``"serve"``: ``rerun --serve-web`` on 127.0.0.1 only (ports from the ViewConfig or
+  the arguments): a gRPC proxy the view logs to and the web viewer; open
+  :attr:`RerunView.url` in a browser. (The SDK's own servers listen on every
+  interface, so the CLI is used.)
+- ``"save:PATH.rrd"``: write everything to an .rrd file (``rerun PATH.rrd`` opens it).
+
+Camera frames may be raw ``uint8`` (H, W) arrays (live) or encoded PNG bytes (replay,
+straight from the MCAP without decoding). Raw frames are PNG-encoded here before they
+are logged when ``view.encode_frames`` is true (the default; ~0.6 ms and ~5 kB for a
+simulator frame, against 198 kB raw), which keeps the viewer's memory and the .rrd
+small; the entity then holds an ``EncodedImage`` (media type image/png), or with
+encoding off an ``Image``.
+
+Memory, with ``view.history_frames = K`` and 1 byte per pixel:
+``budget = K x (sum of camera pixels) + 256 MiB`` for the rest (neural maps, curves).
+
+- spawn: the viewer gets ``memory_limit = budget``; beyond it the viewer drops the
+  oldest data first (frames and curves alike), so it keeps at least the last K raw
+  frames, and many more when frames are PNG-encoded (a 1500-step run fits whole).
+- serve: the gRPC proxy's buffer (what a browser that connects late receives) is
+  capped at ``budget``, oldest first; the browser's viewer then applies its own limit.
+- save: the file is the record and keeps every frame (like the MCAP); what is bounded
+  is the memory of the logging process (the file sink streams to disk as it goes).
+
+Replay is not bounded this way (``bounded=False``): the point is to scrub the whole run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+from urllib.parse import quote
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.encodings import Vec2DBatch, Vec3DBatch
+
+from softarm_cli.config import CameraConfig, Config, ViewConfig
+from softarm_cli.errors import UsageError
+from softarm_cli.record import topics as T
+from softarm_cli.record.events import (
+    Event,
+    GroundTruthEvent,
+    Move,
+    NeuralMap,
+    Note,
+    Observation,
+    PressureCommandEvent,
+    StepSummary,
+    Target,
+)
+
+BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
+MODES = ("spawn", "serve", "save:PATH.rrd")
+
+# colours (RGB)
+C_TARGET = (255, 60, 60)
+C_COARSE = (255, 170, 0)
+C_FINE = (60, 160, 255)
+C_PATH = (120, 200, 255)
+C_LIGHT_OK = (0, 230, 90)
+C_LIGHT_BAD = (255, 0, 200)
+C_NEURON = (250, 230, 80)
+C_EDGE = (210, 180, 60)
+C_GRIPPER = (60, 160, 255)
+C_ARM = (200, 200, 200)
+
+
+@dataclass(frozen=True)
+class ViewMode:
+    """A parsed ``--view`` mode: kind is "spawn", "serve" or "save" (then ``path`` is set)."""
+
+    kind: str
+    path: Path | None = None
+
+    def __str__(self) -> str:
+        return f"save:{self.path}" if self.kind == "save" else self.kind
+
+
+def parse_mode(mode: str) -> ViewMode:
+    """Parse "spawn", "serve" or "save:PATH.rrd"; raises UsageError otherwise."""
+    m = mode.strip()
+    if m in ("spawn", "serve"):
+        return ViewMode(m)
+    if m.startswith("save:"):
+        path = m[len("save:"):]
+        if not path.endswith(".rrd"):
+            raise UsageError(f"--view {mode!r}: save needs a path ending in .rrd, "
+                             "e.g. save:run.rrd")
+        return ViewMode("save", Path(path))
+    raise UsageError(f"--view {mode!r}: choose spawn, serve or save:PATH.rrd")
+
+
+def display_available() -> bool:
+    """True when a native viewer can open a window (macOS, Windows, or X11/Wayland set)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def default_replay_mode(path: str | Path) -> str:
+    """The replay mode when none is asked for: "spawn" with a display, else
+    "save:RUN.rrd" beside the recording (same name, suffix .rrd)."""
+    if display_available():
+        return "spawn"
+    return f"save:{Path(path).with_suffix('.rrd')}"
+
+
+def resolve_mode(mode: str, fallback_rrd: str | Path) -> tuple[str, str | None]:
+    """Replace "spawn" by "save:fallback_rrd" when there is no display.
+
+    Returns (mode, message); message is None unless the mode was changed, and then says
+    where the file goes and how to open it (for the CLI to print)."""
+    if parse_mode(mode).kind == "spawn" and not display_available():
+        rrd = Path(fallback_rrd)
+        return f"save:{rrd}", open_hint(rrd, reason="no display (DISPLAY/WAYLAND_DISPLAY unset)")
+    return mode, None
+
+
+def open_hint(rrd: str | Path, reason: str | None = None) -> str:
+    """One line saying where the .rrd is and how to look at it."""
+    head = f"{reason}: " if reason else ""
+    return (f"{head}saved the Rerun view to {rrd}; open it with `rerun {rrd}` on a machine "
+            f"with a display, or serve it to a browser with `rerun --serve-web {rrd}`")
+
+
+def frame_budget_bytes(view: ViewConfig, cameras: Sequence[CameraConfig]) -> int:
+    """Memory for ``history_frames`` raw frames of every camera plus a base, bytes."""
+    pixels = sum(c.width_px * c.height_px for c in cameras)
+    return view.history_frames * pixels + BASE_BUDGET_BYTES
+
+
+def _mib(n_bytes: int) -> str:
+    return f"{math.ceil(n_bytes / 2**20)}MiB"
+
+
+def _rerun_executable() -> str | None:
+    """The `rerun` program: the binary inside rerun-sdk (so that terminating it stops
+    it, not a Python wrapper), else the script beside this Python or on PATH."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).with_name("rerun" + (".exe" if os.name == "nt" else ""))
+        if binary.exists():
+            return str(binary)
+    except ImportError:
+        pass
+    here = Path(sys.executable).with_name("rerun")
+    return str(here) if here.exists() else shutil.which("rerun")
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """Linux: the served viewer stops when the Python that started it dies."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort; close() stops it normally
+        pass
+
+
+class ServedViewer:
+    """``rerun --serve-web`` bound to 127.0.0.1: a gRPC proxy on ``grpc_port`` that the
+    view logs to and the web viewer on ``web_port``. The Python SDK's own servers
+    listen on every interface; the CLI can bind to localhost only.
+    Starting blocks until the web viewer answers (a few tenths of a second)."""
+
+    def __init__(self, web_port: int, grpc_port: int, memory_limit: str,
+                 timeout_s: float = 20.0) -> None:
+        import subprocess
+        import tempfile
+        import urllib.request
+
+        exe = _rerun_executable()
+        if exe is None:
+            raise UsageError("--view serve: the `rerun` program (rerun-sdk) is not installed")
+        self.web_port, self.grpc_port = web_port, grpc_port
+        cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
+               "--web-viewer-port", str(web_port), "--server-memory-limit", memory_limit]
+        # its log goes to a file, not a pipe: a pipe nobody reads fills and stalls it
+        self._log = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        self.grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+        self.url = f"http://127.0.0.1:{web_port}/?url={quote(self.grpc_url, safe='')}"
+        end = time.monotonic() + timeout_s
+        while True:
+            if self.proc.poll() is not None:
+                self._log.seek(0)
+                err = [line for line in self._log.read().splitlines() if line.strip()]
+                self._log.close()
+                why = err[-1].strip() if err else f"exit code {self.proc.returncode}"
+                raise UsageError(f"--view serve: cannot serve on 127.0.0.1 ports {web_port} "
+                                 f"(web) and {grpc_port} (gRPC): {why}; choose free ports")
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=1):
+                    pass
+                time.sleep(0.05)
+                if self.proc.poll() is None:  # ours answered, not something else there
+                    break
+            except OSError:
+                if time.monotonic() > end:
+                    self.stop()
+                    raise UsageError(f"--view serve: the Rerun web viewer did not start on "
+                                     f"port {web_port} within {timeout_s:.0f} s") from None
+                time.sleep(0.05)
+
+    def stop(self) -> None:
+        """Stop the server (blocks up to a few seconds)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except Exception:  # noqa: BLE001 - it would not stop: make it
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        if not self._log.closed:
+            self._log.close()
+
+
+def _camera_rotation(cam: CameraConfig) -> np.ndarray:
+    """Columns: the camera's right, down and forward axes in the world frame (z up)."""
+    pos = np.asarray(cam.position_mm, dtype=float)
+    fwd = np.asarray(cam.look_at_mm, dtype=float) - pos
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, (0.0, 0.0, 1.0))
+    n = np.linalg.norm(right)
+    right = right / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    down = np.cross(fwd, right)
+    return np.stack([right, down, fwd], axis=1)
+
+
+def blueprint(scene: Config | None = None) -> rrb.Blueprint:
+    """The layout: both camera views and the 3D arm above, the time series below.
+    With the run's config the 3D view starts looking at the cameras' common target."""
+    cam_views = [rrb.Spatial2DView(origin=e, name=f"camera {i + 1}")
+                 for i, e in enumerate(T.CAMERA_ENTITIES)]
+    eye = None
+    if scene is not None:
+        target = (np.asarray(scene.camera1.look_at_mm) + np.asarray(scene.camera2.look_at_mm)) / 2
+        eye = rrb.EyeControls3D(position=target + (-1600.0, 1600.0, 600.0),  # cameras behind
+                                look_target=target, eye_up=(0.0, 0.0, 1.0))
+    arm = rrb.Spatial3DView(origin=T.RR_ARM, name="arm (ground truth, mm)", eye_controls=eye)
+    plots = [
+        rrb.TimeSeriesView(origin=T.RR_ERROR, name="error per move (px)"),
+        rrb.TimeSeriesView(origin=T.RR_STEP_ERROR, name="error per step (px)"),
+        rrb.TimeSeriesView(origin=T.RR_FINE_MOVES, name="fine moves per step"),
+        rrb.TimeSeriesView(origin=T.RR_TOLERANCE, name="tolerance (px)"),
+        rrb.TimeSeriesView(origin=T.RR_PRESSURES, name="pressures (psi)"),
+        rrb.TimeSeriesView(origin=T.RR_TEMPERATURES, name="tube temperatures (C)"),
+    ]
+    notes = rrb.TextLogView(origin=T.RR_NOTES, name="notes")
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*cam_views, arm, column_shares=[2, 2, 1.5]),
+            rrb.Grid(*plots, notes, grid_columns=4),
+            row_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=T.RR_TIMELINE_MOVE, state="collapsed"),
+        auto_views=False,
+        collapse_panels=True,
+    )
+
+
+class _Rows:
+    """Where the view's rows go: straight to ``rec.log`` (``batch`` = 1, the live view)
+    or buffered per entity and sent as one chunk of ``batch`` rows with
+    ``rec.send_columns`` (replay). A chunk skips the SDK's per-row work (archetype
+    building, batching), which is most of what a row costs; the rows, their
+    timelines and their values are the same either way (tests/viz compares both).
+    Every row carries the step, move and arm_time set last with :meth:`set_time`."""
+
+    def __init__(self, rec: rr.RecordingStream, batch: int) -> None:
+        self.rec = rec
+        self.batch = max(1, int(batch))
+        self.times: tuple = (None, None, None)
+        self._buf: dict[tuple[str, str], list] = {}
+
+    def set_time(self, step: int, move: int, t_s: float) -> None:
+        old_step, old_move, old_t = self.times
+        self.times = (int(step), int(move), float(t_s))
+        if self.batch == 1:  # consecutive events mostly share step and move
+            if step != old_step:
+                self.rec.set_time(T.RR_TIMELINE_STEP, sequence=int(step))
+            if move != old_move:
+                self.rec.set_time(T.RR_TIMELINE_MOVE, sequence=int(move))
+            if t_s != old_t:
+                self.rec.set_time(T.RR_TIMELINE_CLOCK, duration=float(t_s))
+
+    def add(self, kind: str, entity: str, value) -> None:
+        """One row: kind is scalars, points2d, points3d, strips2d, strips3d, clear or png."""
+        if self.batch == 1:
+            self.rec.log(entity, _archetype(kind, value))
+            return
+        key = (kind, entity)
+        rows = self._buf.setdefault(key, [])
+        rows.append((self.times, value))
+        if len(rows) >= self.batch:
+            self._send(key)
+
+    def flush(self) -> None:
+        for key in list(self._buf):
+            self._send(key)
+
+    def _send(self, key: tuple[str, str]) -> None:
+        rows = self._buf.pop(key, None)
+        if not rows:
+            return
+        kind, entity = key
+        times, values = zip(*rows)
+        steps, moves, clocks = zip(*times)
+        indexes = [rr.TimeColumn(T.RR_TIMELINE_STEP, sequence=steps),
+                   rr.TimeColumn(T.RR_TIMELINE_MOVE, sequence=moves),
+                   rr.TimeColumn(T.RR_TIMELINE_CLOCK, duration=clocks)]
+        self.rec.send_columns(entity, indexes=indexes, columns=_columns(kind, values))
+
+
+def _archetype(kind: str, value):
+    if kind == "scalars":
+        return rr.Scalars(value)
+    if kind == "points2d":
+        return rr.Points2D(value)
+    if kind == "points3d":
+        return rr.Points3D(value)
+    if kind == "strips2d":
+        return rr.LineStrips2D(value)
+    if kind == "strips3d":
+        return rr.LineStrips3D(value)
+    if kind == "clear":
+        return rr.Clear(recursive=bool(value))
+    if kind == "png":
+        return [rr.components.BlobBatch(value).described(rr.EncodedImage.descriptor_blob())]
+    raise ValueError(f"unknown row kind {kind!r}")
+
+
+def _columns(kind: str, values: Sequence):
+    if kind == "png":
+        return [rr.components.BlobBatch(list(values)).described(
+            rr.EncodedImage.descriptor_blob()).partition(np.ones(len(values), dtype=np.int32))]
+    if kind == "clear":
+        return rr.Clear.columns(is_recursive=[bool(v) for v in values])
+    if kind == "scalars":
+        lengths = [len(v) for v in values]
+        return rr.Scalars.columns(scalars=np.concatenate(
+            [np.asarray(v, dtype=np.float64) for v in values])).partition(lengths)
+    if kind in ("points2d", "points3d"):
+        d = 2 if kind == "points2d" else 3
+        arrays = [np.asarray(v, dtype=np.float32).reshape(-1, d) for v in values]
+        flat = np.concatenate(arrays) if arrays else np.zeros((0, d), np.float32)
+        arch = rr.Points2D if d == 2 else rr.Points3D
+        return arch.columns(positions=flat).partition([len(a) for a in arrays])
+    if kind in ("strips2d", "strips3d"):
+        d = 2 if kind == "strips2d" else 3
+        arch = rr.LineStrips2D if d == 2 else rr.LineStrips3D
+        strips, per_row = _strip_array(values, d)
+        return arch.columns(strips=strips).partition(per_row)
+    raise ValueError(f"unknown row kind {kind!r}")
+
+
+def _strip_array(values: Sequence, d: int) -> tuple[pa.Array, list[int]]:
+    """Rows of line strips -> one Arrow list array of all strips, strips per row.
+
+    Built directly: the SDK converts strip by strip in Python, which for the neural
+    map's ~1000 edges a step would cost more than everything else together."""
+    flats, lengths, per_row = [], [], []
+    for v in values:
+        if isinstance(v, np.ndarray) and v.ndim == 3:  # (strips, points, d), equal lengths
+            flats.append(v.reshape(-1, d))
+            lengths.append(np.full(len(v), v.shape[1], dtype=np.int64))
+            per_row.append(len(v))
+        else:
+            arrs = [np.asarray(x, dtype=np.float32).reshape(-1, d) for x in v]
+            flats.extend(arrs)
+            lengths.append(np.array([len(a) for a in arrs], dtype=np.int64))
+            per_row.append(len(arrs))
+    flat = np.concatenate(flats).astype(np.float32) if flats else np.zeros((0, d), np.float32)
+    offsets = np.concatenate([[0], np.cumsum(np.concatenate(lengths))]).astype(np.int32)
+    vec_batch = Vec2DBatch if d == 2 else Vec3DBatch
+    strip_batch = rr.components.LineStrip2DBatch if d == 2 else rr.components.LineStrip3DBatch
+    inner = vec_batch(flat).as_arrow_array()
+    return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), inner,
+                                    type=strip_batch._ARROW_DATATYPE), per_row
+
+
+class RerunView:
+    """An EventSink that draws the experiment in Rerun (see the module docstring).
+
+    ``emit`` never blocks on the viewer for long (the SDK sends in the background);
+    ``close`` flushes and blocks until the data is out."""
+
+    def __init__(self, mode: str, view: ViewConfig | None = None, *,
+                 application_id: str = "softarm", recording_id: str | None = None,
+                 scene: Config | None = None, web_port: int | None = None,
+                 grpc_port: int | None = None, spawn_fallback: str | Path | None = None,
+                 recording_name: str | None = None, bounded: bool = True,
+                 batch: int = 1) -> None:
+        """Open the stream and send the blueprint (blocks briefly for spawn and serve).
+
+        ``scene`` (the run's config) adds the cameras and the mount to the 3D view and
+        sizes the memory budget; ``spawn_fallback`` is the .rrd that "spawn" writes
+        instead when there is no display (else UsageError). ``bounded`` (live views)
+        caps the viewer's memory at :func:`frame_budget_bytes`; replay passes False:
+        the spawned viewer keeps Rerun's default limit (75% of RAM) and the gRPC server
+        buffers up to 25% of RAM, so a whole recording can be scrubbed. ``batch``: rows
+        per entity sent together (1 = at once, for a live view; replay uses 64, which
+        is faster; the viewer then gets data in bursts). Raises UsageError for a bad
+        mode."""
+        self.view = view or ViewConfig()
+        self.scene = scene
+        cams = (scene.camera1, scene.camera2) if scene is not None else (CameraConfig(),) * 2
+        self.budget_bytes = frame_budget_bytes(self.view, cams)
+        m = parse_mode(mode)
+        self.message: str | None = None  # one line for the CLI to print, if any
+        if m.kind == "spawn" and not display_available():
+            if spawn_fallback is None:
+                raise UsageError("--view spawn: no display (DISPLAY/WAYLAND_DISPLAY unset); "
+                                 "use --view save:PATH.rrd or --view serve")
+            m = ViewMode("save", Path(spawn_fallback))
+            self.message = open_hint(m.path, reason="no display (DISPLAY/WAYLAND_DISPLAY unset)")
+        self.mode = m
+        self._server: ServedViewer | None = None
+        self.url: str | None = None
+        self.grpc_url: str | None = None
+        self.web_port: int | None = None
+        self.grpc_port: int | None = None
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id,
+                                      send_properties=True)
+        if recording_name:
+            self.rec.send_recording_name(recording_name)
+        bp = blueprint(scene)
+        if m.kind == "save":
+            m.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(m.path, default_blueprint=bp)
+            if self.message is None:
+                self.message = open_hint(m.path)
+        elif m.kind == "spawn":
+            rr.spawn(memory_limit=_mib(self.budget_bytes) if bounded else "75%",
+                     hide_welcome_screen=True, executable_path=_rerun_executable(),
+                     default_blueprint=bp, recording=self.rec)
+        else:
+            wp = web_port if web_port is not None else self.view.web_port
+            gp = grpc_port if grpc_port is not None else self.view.grpc_port
+            limit = _mib(self.budget_bytes) if bounded else "25%"
+            self._server = ServedViewer(wp, gp, limit)
+            self.rec.connect_grpc(self._server.grpc_url, default_blueprint=bp)
+            self.web_port, self.grpc_port = wp, gp
+            self.grpc_url, self.url = self._server.grpc_url, self._server.url
+            self.message = f"serving the Rerun web viewer at {self.url} (Ctrl-C stops it)"
+        self._closed = False
+        self._rows = _Rows(self.rec, batch)
+        # per-target overlay state: positions after the coarse and fine moves, per camera
+        self._reach: list[list[tuple[float, float]]] = [[], []]
+        self._trajectory: deque = deque(maxlen=self.view.trajectory_moves)
+        self._last_truth: GroundTruthEvent | None = None
+        self._series_named: set[str] = set()
+        self._light_colour: list = [None, None]
+        self._png_entities = [False, False]
+        self.frames_logged = 0
+        self._log_static_scene()
+
+    @classmethod
+    def from_option(cls, mode: str, view: ViewConfig | None = None, *,
+                    recording_name: str | None = None, scene: Config | None = None,
+                    spawn_fallback: str | Path | None = None) -> "RerunView":
+        """The live view of a session's ``--view MODE`` (blocks briefly for spawn and
+        serve). Without a display "spawn" saves to ``spawn_fallback`` (default:
+        RECORDING_NAME.rrd in the working folder) and says so in :attr:`message`."""
+        fallback = spawn_fallback or Path(f"{recording_name or 'softarm'}.rrd")
+        return cls(mode, view, scene=scene, recording_name=recording_name,
+                   spawn_fallback=fallback, bounded=True, batch=1)
+
+    # ------------------------------------------------------------------ plumbing
+    def _time(self, step: int, move: int, t_s: float) -> None:
+        self._rows.set_time(step, move, t_s)
+
+    def _now(self) -> None:
+        """Set the stream's own clock to the rows' (for the few rows logged directly)."""
+        step, move, t_s = self._rows.times
+        if step is not None:
+            self.rec.set_time(T.RR_TIMELINE_STEP, sequence=step)
+            self.rec.set_time(T.RR_TIMELINE_MOVE, sequence=move)
+            self.rec.set_time(T.RR_TIMELINE_CLOCK, duration=t_s)
+
+    def _name_series(self, entity: str, names: Sequence[str], points: bool = False) -> None:
+        """Give a multi-series entity its legend once (static)."""
+        if entity in self._series_named:
+            return
+        self._series_named.add(entity)
+        style = rr.SeriesPoints(names=list(names), marker_sizes=[3.0] * len(names)) if points \
+            else rr.SeriesLines(names=list(names))
+        self.rec.log(entity, style, static=True)
+
+    def _log_static_scene(self) -> None:
+        # Sizes, colours and legends are static, logged once: per-row styling costs more
+        # than the positions themselves, and replay has to keep up 1000 frames/s. Static
+        # data outlives Clear and shadows temporal data of the same component only.
+        # Shorter per-instance batches are clamped to their last value, so
+        # colours [coarse, fine] colour the first reach point as coarse, the rest as fine.
+        rec = self.rec
+        rec.log(T.RR_ARM, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        P2, L2 = rr.Points2D.from_fields, rr.LineStrips2D.from_fields
+        P3, L3 = rr.Points3D.from_fields, rr.LineStrips3D.from_fields
+        for ent in T.CAMERA_ENTITIES:
+            rec.log(f"{ent}/{T.RR_LIGHTS}", P2(radii=[3.0]), static=True)
+            rec.log(f"{ent}/{T.RR_TARGET}", P2(radii=[6.0], colors=[C_TARGET]), static=True)
+            rec.log(f"{ent}/{T.RR_REACH_POINTS}", P2(radii=[4.0, 2.5],
+                                                     colors=[C_COARSE, C_FINE]), static=True)
+            rec.log(f"{ent}/{T.RR_REACH_PATH}", L2(radii=[0.8], colors=[C_PATH]), static=True)
+            rec.log(f"{ent}/{T.RR_MAP_NEURONS}", P2(radii=[1.5], colors=[C_NEURON]), static=True)
+            rec.log(f"{ent}/{T.RR_MAP_EDGES}", L2(radii=[0.6], colors=[C_EDGE]), static=True)
+        rec.log(T.RR_ARM_GRIPPER, P3(radii=[8.0, 8.0, 12.0],
+                                     colors=[C_LIGHT_OK, C_LIGHT_OK, C_GRIPPER]), static=True)
+        rec.log(T.RR_ARM_TRAJECTORY, L3(radii=[2.0], colors=[C_PATH]), static=True)
+        rec.log(T.RR_ARM_CHAIN, L3(radii=[12.0], colors=[C_ARM]), static=True)
+        rec.log(T.RR_ARM_TARGET, P3(radii=[15.0], colors=[C_TARGET]), static=True)
+        self._name_series(T.RR_ERROR, T.RR_ERROR_SERIES)
+        self._name_series(T.RR_STEP_ERROR, T.RR_STEP_ERROR_SERIES, points=True)
+        self._name_series(T.RR_FINE_MOVES, ["fine moves"], points=True)
+        self._name_series(T.RR_TOLERANCE, ["tol(t), eq. 13"])
+        if self.scene is None:
+            return
+        cfg = self.scene
+        rec.log(T.RR_ARM_MOUNT, rr.Points3D([[0.0, 0.0, cfg.plant.mount_height_mm]],
+                                            radii=[20.0], colors=[C_ARM]), static=True)
+        for ent, cam in zip(T.RR_ARM_CAMERAS, (cfg.camera1, cfg.camera2)):
+            rec.log(ent, rr.Transform3D(translation=cam.position_mm,
+                                        mat3x3=_camera_rotation(cam)), static=True)
+            rec.log(ent, rr.Pinhole(fov_y=math.radians(cam.fovy_deg),
+                                    aspect_ratio=cam.width_px / cam.height_px,
+                                    camera_xyz=rr.ViewCoordinates.RDF,
+                                    image_plane_distance=300.0), static=True)
+
+    # ------------------------------------------------------------------ EventSink
+    def emit(self, event: Event) -> None:
+        """Log one event (see the module docstring for what goes where)."""
+        if isinstance(event, Observation):
+            self.log_observation(event)
+        elif isinstance(event, Move):
+            self._move(event)
+        elif isinstance(event, Target):
+            self._target(event)
+        elif isinstance(event, GroundTruthEvent):
+            self._ground_truth(event)
+        elif isinstance(event, PressureCommandEvent):
+            self._time(event.step, event.move, event.t_s)
+            n = len(event.pressures_psi)
+            self._name_series(T.RR_PRESSURES, [f"joint {j + 1}" for j in range(n)])
+            self._rows.add("scalars", T.RR_PRESSURES, event.pressures_psi)
+        elif isinstance(event, StepSummary):
+            self._summary(event)
+        elif isinstance(event, NeuralMap):
+            self._neural_map(event)
+        elif isinstance(event, Note):
+            self._time(event.step, event.move, event.t_s)
+            self._now()
+            level = rr.TextLogLevel.WARN if event.level == "warning" else rr.TextLogLevel.INFO
+            self.rec.log(T.RR_NOTES, rr.TextLog(event.text, level=level))
+        # NetworkSnapshot and anything unknown: nothing to draw
+
+    def flush(self) -> None:
+        """Send buffered rows and wait until everything logged so far is out (blocks)."""
+        self._rows.flush()
+        self.rec.flush()
+
+    def close(self) -> None:
+        """Flush everything and end the stream (blocks until written or sent). In serve
+        mode this also stops the server: call :meth:`hold` first to keep serving."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.flush()
+            self.rec.disconnect()
+        finally:
+            if self._server is not None:
+                self._server.stop()
+
+    def hold(self, seconds: float | None = None) -> None:
+        """Serve mode: block so a browser can keep looking, until Ctrl-C (or ``seconds``).
+
+        Returns at once in the other modes."""
+        if self.mode.kind != "serve":
+            return
+        self.flush()
+        end = None if seconds is None else time.monotonic() + seconds
+        try:
+            while end is None or time.monotonic() < end:
+                time.sleep(0.2 if end is None else min(0.2, max(0.0, end - time.monotonic())))
+        except KeyboardInterrupt:
+            pass
+
+    # ------------------------------------------------------------------ events
+    def log_frame(self, camera: int, frame: np.ndarray | bytes) -> None:
+        """Log one camera frame (camera 0 or 1) at the current time: raw uint8 (H, W)
+        array or PNG bytes (logged as they are, without decoding)."""
+        ent = f"{T.CAMERA_ENTITIES[camera]}/{T.RR_IMAGE}"
+        if not isinstance(frame, (bytes, bytearray, memoryview)) and self.view.encode_frames:
+            import cv2  # only the live path needs it
+
+            ok, buf = cv2.imencode(".png", np.asarray(frame))
+            if not ok:
+                raise ValueError(f"camera {camera + 1}: cannot PNG-encode a frame of shape "
+                                 f"{np.shape(frame)}; expected uint8 (H, W)")
+            frame = buf.tobytes()
+        if isinstance(frame, (bytes, bytearray, memoryview)):
+            # the blob alone: the media type (image/png) is static, logged once
+            if not self._png_entities[camera]:
+                self._png_entities[camera] = True
+                self.rec.log(ent, rr.EncodedImage.from_fields(media_type="image/png"),
+                             static=True)
+            self._rows.add("png", ent, bytes(frame))
+        else:
+            self._now()
+            self.rec.log(ent, rr.Image(np.asarray(frame), color_model="L"))
+        self.frames_logged += 1
+
+    def log_observation(self, obs: Observation,
+                        encoded_frames: Sequence[bytes] | None = None) -> None:
+        """Log an observation's frames (``encoded_frames`` when given, else ``obs.frames``)
+        and the lights vision found in them."""
+        self._time(obs.step, obs.move, obs.t_s)
+        frames = encoded_frames if encoded_frames is not None else obs.frames
+        for i, frame in enumerate(frames[:2]):
+            if frame is not None:
+                self.log_frame(i, frame)
+        seen = set()
+        for det in obs.detections:
+            i = det.camera - 1
+            if not 0 <= i < 2:
+                continue
+            seen.add(i)
+            ent = f"{T.CAMERA_ENTITIES[i]}/{T.RR_LIGHTS}"
+            colour = C_LIGHT_OK if det.status == "ok" else C_LIGHT_BAD
+            if self._light_colour[i] != colour:  # a colour row only when it changes
+                self._light_colour[i] = colour
+                self._now()
+                self.rec.log(ent, rr.Points2D.from_fields(colors=[colour]))
+            self._rows.add("points2d", ent, np.asarray(det.lights_px, np.float32).reshape(-1, 2))
+        for i in {0, 1} - seen:  # no detection reported: show none rather than stale ones
+            self._rows.add("points2d", f"{T.CAMERA_ENTITIES[i]}/{T.RR_LIGHTS}",
+                           np.zeros((0, 2), np.float32))
+
+    def _target(self, ev: Target) -> None:
+        self._time(ev.step, ev.move, ev.t_s)
+        self._reach = [[], []]
+        u = ev.u
+        for i, ent in enumerate(T.CAMERA_ENTITIES):
+            self._rows.add("points2d", f"{ent}/{T.RR_TARGET}", [[u[2 * i], u[2 * i + 1]]])
+            # the last target's reach goes (its points and path)
+            self._rows.add("clear", f"{ent}/{T.RR_REACH}", True)
+        gt = self._last_truth
+        if gt is not None and gt.move == ev.move:
+            self._rows.add("points3d", T.RR_ARM_TARGET, [gt.gripper_mm])
+
+    def _move(self, ev: Move) -> None:
+        self._time(ev.step, ev.move, ev.t_s)
+        self._rows.add("scalars", T.RR_ERROR, (ev.error_px, ev.error_euclid_px, ev.tolerance_px))
+        if ev.kind == "coarse":
+            self._reach = [[], []]
+        for i, ent in enumerate(T.CAMERA_ENTITIES):
+            reach = self._reach[i]
+            reach.append((ev.u[2 * i], ev.u[2 * i + 1]))
+            pts = np.asarray(reach, dtype=np.float32)
+            self._rows.add("points2d", f"{ent}/{T.RR_REACH_POINTS}", pts)
+            if len(reach) >= 2:
+                self._rows.add("strips2d", f"{ent}/{T.RR_REACH_PATH}", [pts])
+
+    def _summary(self, ev: StepSummary) -> None:
+        self._time(ev.step, ev.move, ev.t_s)
+        self._rows.add("scalars", T.RR_FINE_MOVES, (ev.fine_moves,))
+        self._rows.add("scalars", T.RR_TOLERANCE, (ev.tolerance_px,))
+        self._rows.add("scalars", T.RR_STEP_ERROR, (ev.coarse_error_px, ev.final_error_px))
+        # the gripper's trail, once a step: per move it would cost as much as the frames
+        if len(self._trajectory) >= 2:
+            self._rows.add("strips3d", T.RR_ARM_TRAJECTORY,
+                           [np.asarray(self._trajectory, dtype=np.float32)])
+
+    def _neural_map(self, ev: NeuralMap) -> None:
+        if ev.step % self.view.map_every != 0:
+            return
+        self._time(ev.step, ev.move, ev.t_s)
+        w = np.asarray(ev.w_px, dtype=np.float32).reshape(-1, 4)
+        edges = np.asarray(ev.edges, dtype=np.int64).reshape(-1, 2)
+        edges = edges[(edges >= 0).all(axis=1) & (edges < len(w)).all(axis=1)]
+        for i, ent in enumerate(T.CAMERA_ENTITIES):
+            xy = w[:, 2 * i:2 * i + 2]
+            self._rows.add("points2d", f"{ent}/{T.RR_MAP_NEURONS}", xy)
+            self._rows.add("strips2d", f"{ent}/{T.RR_MAP_EDGES}", xy[edges])
+
+    def _ground_truth(self, ev: GroundTruthEvent) -> None:
+        self._time(ev.step, ev.move, ev.t_s)
+        self._last_truth = ev
+        pts = list(ev.lights_mm)[:2] + [ev.gripper_mm]
+        self._rows.add("points3d", T.RR_ARM_GRIPPER, pts)
+        self._trajectory.append(tuple(ev.gripper_mm))
+        joints = getattr(ev, "joint_positions_mm", None)  # not in the vocabulary yet
+        if joints is not None and len(joints):
+            chain = np.asarray([tuple(p) for p in joints] + [tuple(ev.gripper_mm)], np.float32)
+            self._rows.add("strips3d", T.RR_ARM_CHAIN, [chain])
+        temps = ev.tube_temperature_c
+        if temps:
+            self._name_series(T.RR_TEMPERATURES, [f"joint {j + 1}" for j in range(len(temps))])
+            self._rows.add("scalars", T.RR_TEMPERATURES, temps)
+
+    # ------------------------------------------------------------------ context
+    def __enter__(self) -> "RerunView":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
