@@ -87,7 +87,8 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
             raise UsageError("--resume uses the recorded config and random state; drop --config, "
                              "--set and --seed")
     result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
-                              progress_factory=lambda total, first: ui.StepProgress(total, first))
+                              progress_factory=lambda total, first: ui.StepProgress(total, first),
+                              say=ui.console.print)
     table = report.step_table(result.outcome.summaries)
     ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
                                                      else 50), f"{result.out}"))
@@ -113,7 +114,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
         raise UsageError(f"--start {start!r}: allowed target or random")
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
-    summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress)
+    summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
+                                    say=ui.console.print)
     stats = report.evaluation_stats(summaries)
     stats["start"] = start
     if as_json:
@@ -176,10 +178,12 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
         mode = "serve"
     else:
         mode = rp.default_replay_mode(run)
-    result = rp.replay(run, mode, web_port=web_port, grpc_port=grpc_port)
-    for w in getattr(result, "warnings", []) or []:
-        typer.echo(f"warning: {w}", err=True)
-    typer.echo(getattr(result, "message", str(result)))
+    def ready(result) -> None:  # before a served viewer blocks, say where it is
+        for w in result.warnings:
+            typer.echo(f"warning: {w}", err=True)
+        typer.echo(result.message)
+
+    rp.replay(run, mode, web_port=web_port, grpc_port=grpc_port, on_ready=ready)
 
 
 # ----------------------------------------------------------------------------- characterize

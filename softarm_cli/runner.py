@@ -81,12 +81,26 @@ def run_info(kind: str, argv: list[str], seed: int) -> dict:
     return {"kind": kind, "command_line": " ".join(argv), "seed": str(seed)}
 
 
-def make_view(mode: str | None, cfg: Config, name: str) -> EventSink | None:
+def make_view(mode: str | None, cfg: Config, name: str, fallback: Path,
+              say=print) -> EventSink | None:
+    """The live Rerun view of ``--view MODE`` (None without one); says where it is."""
     if not mode:
         return None
     from softarm_cli.viz.view import RerunView
 
-    return RerunView.from_option(mode, cfg.view, recording_name=name)
+    view = RerunView.from_option(mode, cfg.view, recording_name=name, scene=cfg,
+                                 spawn_fallback=fallback)
+    if view.message:
+        say(view.message)
+    return view
+
+
+def _hold(view: EventSink | None, say=print) -> None:
+    """A served viewer stays up after the session until Ctrl-C (only on a terminal)."""
+    if view is not None and getattr(view, "mode", None) is not None \
+            and view.mode.kind == "serve" and sys.stdin.isatty():
+        say("session finished; the viewer is still served - Ctrl-C to stop it")
+        view.hold()
 
 
 @dataclass
@@ -96,7 +110,8 @@ class TrainRun:
 
 
 def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | None,
-              view: str | None, argv: list[str], on_step=None, progress_factory=None) -> TrainRun:
+              view: str | None, argv: list[str], on_step=None, progress_factory=None,
+              say=print) -> TrainRun:
     """Train (or resume) and record to ``out``. Blocks until done or stopped."""
     from softarm_cli.record.reader import open_recording
     from softarm_cli.record.writer import McapRecorder
@@ -130,7 +145,8 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     sink = None
     try:
         recorder = McapRecorder(out, dump_toml(cfg), info)
-        sink = FanOut(recorder, make_view(view, cfg, out.stem))
+        live = make_view(view, cfg, out.stem, out.with_suffix(".rrd"), say=say)
+        sink = FanOut(recorder, live)
         with stop_on_signals() as stop:
             session = PositionSession(arm, net, cfg, sink, rng, learn=True,
                                       start=cfg.targets.start, stop=stop)
@@ -139,6 +155,8 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
                     outcome = train(session, first_step, last_step, on_step=bar.update)
             else:
                 outcome = train(session, first_step, last_step, on_step=on_step)
+        recorder.close()  # the recording is complete before anyone waits on the viewer
+        _hold(live, say)
     finally:
         try:
             if sink is not None:
@@ -159,21 +177,26 @@ def load_trained(run: Path) -> tuple[Config, NeuralMap, object]:
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
-                 progress_factory=None) -> list:
+                 progress_factory=None, say=print) -> list:
     """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
     from softarm_cli.record.events import ListSink
 
     cfg, net, _ = load_trained(run)
     arm = make_arm(cfg, seed=seed)
-    sink = FanOut(ListSink(), make_view(view, cfg, f"{run.stem}-evaluate"))
+    name = f"{run.stem}-evaluate"
+    live = make_view(view, cfg, name, run.with_name(name + ".rrd"), say=say)
+    sink = FanOut(ListSink(), live)
     try:
         with stop_on_signals() as stop:
             session = PositionSession(arm, net, cfg, sink, np.random.default_rng(seed),
                                       learn=False, start=start, stop=stop)
             if progress_factory is None:
-                return evaluate(session, targets)
-            with progress_factory(targets, 0) as bar:
-                return evaluate(session, targets, on_step=bar.update)
+                result = evaluate(session, targets)
+            else:
+                with progress_factory(targets, 0) as bar:
+                    result = evaluate(session, targets, on_step=bar.update)
+        _hold(live, say)
+        return result
     finally:
         try:
             sink.close()

@@ -50,6 +50,7 @@ class GroundTruth:
     lights_mm: tuple[tuple[float, float, float], ...]  # world position of the two lights
     lights_px: tuple[tuple[float, float], ...]  # projection: cam1 light1, cam1 light2, cam2 l1, cam2 l2
     gripper_mm: tuple[float, float, float]  # midpoint of the two lights, world frame
+    joint_positions_mm: tuple[tuple[float, float, float], ...] = ()  # mount, joints 2-4, roll
 
 
 @runtime_checkable
@@ -88,6 +89,11 @@ class Arm(Protocol):
 
     def ground_truth(self) -> GroundTruth | None:
         """Joint angles, temperatures and light positions where the backend knows them."""
+        ...
+
+    @property
+    def last_command(self) -> PressureCommand | None:
+        """The last pressure command sent (None before the first)."""
         ...
 
     def safe_stop(self) -> None:

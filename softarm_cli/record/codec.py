@@ -235,6 +235,8 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "tube_temperature_c": "simulated rubber tube temperatures, degrees C",
         "lights_mm": "world position (x, y, z) of each light, mm",
         "gripper_mm": "world position (x, y, z) of the gripper, mm",
+        "joint_positions_mm": "world positions of the mount, joints 2-4 and the wrist roll "
+                              "body (the arm's chain), mm",
     },
     "StepSummary": {
         "tolerance_px": "tolerance tol(t) of eq. (13) for this step, px",

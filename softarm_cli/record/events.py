@@ -96,6 +96,7 @@ class GroundTruthEvent:
     tube_temperature_c: tuple[float, ...]
     lights_mm: tuple[tuple[float, float, float], ...]
     gripper_mm: tuple[float, float, float]
+    joint_positions_mm: tuple[tuple[float, float, float], ...] = ()  # mount .. wrist roll
 
 
 @dataclass(frozen=True)

@@ -725,8 +725,8 @@ class RerunView:
         pts = list(ev.lights_mm)[:2] + [ev.gripper_mm]
         self._rows.add("points3d", T.RR_ARM_GRIPPER, pts)
         self._trajectory.append(tuple(ev.gripper_mm))
-        joints = getattr(ev, "joint_positions_mm", None)  # not in the vocabulary yet
-        if joints is not None and len(joints):
+        joints = ev.joint_positions_mm
+        if len(joints):
             chain = np.asarray([tuple(p) for p in joints] + [tuple(ev.gripper_mm)], np.float32)
             self._rows.add("strips3d", T.RR_ARM_CHAIN, [chain])
         temps = ev.tube_temperature_c

@@ -73,6 +73,9 @@ class SimArm:
         assert act == list(range(5))
         self._grip = [m.actuator(n).id for n in FINGER_ACTUATORS]
         self._light_geoms = [m.geom(n).id for n in LIGHT_GEOMS]
+        # the chain drawn in 3D views: shoulder (mount), joints 2, 3, 4 and the roll body
+        self._chain_bodies = [m.body(n).id for n in ("mount", "upper_arm", "lower_arm", "wrist",
+                                                     "roll")]
         self._cams = [m.camera(n).id for n in CAMERAS]
         self._cam_cfg = (cfg.camera1, cfg.camera2)
 
@@ -377,6 +380,8 @@ class SimArm:
             lights_mm=tuple(tuple(float(v) for v in p) for p in lights),
             lights_px=tuple(tuple(float(v) for v in p) for cam in px for p in cam),
             gripper_mm=tuple(float(v) for v in mid),
+            joint_positions_mm=tuple(tuple(float(v) * 1e3 for v in self.data.xpos[b])
+                                     for b in self._chain_bodies),
         )
 
     # ------------------------------------------------------------------ safety
