@@ -135,17 +135,22 @@ def converter(tp) -> Callable[[Any], Any]:
 
 
 @cache
-def _field_converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any]], ...]:
+def _field_converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any], bool], ...]:
+    """(name, converter, optional) per JSON field; optional fields have a default, so
+    recordings made before the field existed still read."""
     hints = _hints(cls)
-    return tuple((f.name, converter(hints[f.name])) for f in dataclasses.fields(cls)
-                 if f.name not in _NOT_JSON.get(cls, ()))
+    return tuple((f.name, converter(hints[f.name]),
+                  f.default is not dataclasses.MISSING
+                  or f.default_factory is not dataclasses.MISSING)
+                 for f in dataclasses.fields(cls) if f.name not in _NOT_JSON.get(cls, ()))
 
 
 def dataclass_from_json(cls: type, obj: dict, **given):
     """``cls(**fields)`` from a JSON object; ``given`` supplies the fields that are not
-    in JSON (frames, arrays; see _NOT_JSON). Extra keys in ``obj`` are ignored."""
-    kwargs = {name: conv(obj[name]) for name, conv in _field_converters(cls)
-              if name not in given}
+    in JSON (frames, arrays; see _NOT_JSON). Extra keys in ``obj`` are ignored; a
+    missing key of a field with a default takes the default."""
+    kwargs = {name: conv(obj[name]) for name, conv, optional in _field_converters(cls)
+              if name not in given and (name in obj or not optional)}
     kwargs.update(given)
     return cls(**kwargs)
 

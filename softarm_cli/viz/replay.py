@@ -16,14 +16,12 @@ message lists (``frame_sequence``); they are written just before it.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import json
 import time
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Iterator
 
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.records import Channel, Message, Metadata
@@ -49,62 +47,9 @@ _TOPIC_CLASSES: dict[str, type] = {
 }
 
 
-# ----------------------------------------------------------------- fast JSON -> events
-# codec.event_from_json walks the type hints for every value; replay has to decode
-# ~10,000 events a second, so the same rules are compiled into one converter per
-# field, once per class. tests/viz checks that both agree on every message of a
-# recording; NeuralMap (once a step, numpy arrays) still goes through codec.
-
-def _compile(tp) -> Callable[[Any], Any]:
-    optional, tp = codec._is_optional(tp)
-    if tp is float:
-        def conv(v):
-            return codec._NONFINITE[v] if isinstance(v, str) else float(v)
-    elif tp in (int, bool, str):
-        conv = tp
-    elif typing.get_origin(tp) is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            item = _compile(args[0])
-            def conv(v, item=item):
-                return tuple([item(x) for x in v])
-        else:
-            items = [_compile(a) for a in args]
-            def conv(v, items=items):
-                if len(v) != len(items):
-                    raise ValueError(f"expected {len(items)} values, got {len(v)}")
-                return tuple([c(x) for c, x in zip(items, v)])
-    elif dataclasses.is_dataclass(tp):
-        conv = _decoder(tp)
-    else:
-        raise ValueError(f"no JSON reading for type {tp}")
-    if optional:
-        inner = conv
-        def conv(v, inner=inner):
-            return None if v is None else inner(v)
-    return conv
-
-
-@functools.cache
-def _decoder(cls: type) -> Callable[..., Any]:
-    """``decode(obj, **given) -> cls`` with the rules of codec.from_json_value."""
-    hints = codec._hints(cls)
-    fields = [(f.name, _compile(hints[f.name])) for f in dataclasses.fields(cls)
-              if f.name not in codec._NOT_JSON.get(cls, ())]
-
-    def decode(obj: dict, **given):
-        kwargs = {name: conv(obj[name]) for name, conv in fields}
-        kwargs.update(given)
-        return cls(**kwargs)
-
-    return decode
-
-
 def decode_event(cls: type, obj: dict, **given):
-    """The event of ``cls`` in JSON message ``obj``; equal to codec.event_from_json."""
-    if cls is ev.NeuralMap:
-        return codec.event_from_json(cls, obj, **given)
-    return _decoder(cls)(obj, **given)
+    """The event of ``cls`` in JSON message ``obj`` (the reader's own rules)."""
+    return codec.event_from_json(cls, obj, **given)
 
 
 @dataclass

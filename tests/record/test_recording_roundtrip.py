@@ -145,3 +145,21 @@ def test_recorder_refuses_what_it_cannot_record(tmp_path):
 def test_unknown_kind_is_a_usage_error(run_file):
     with pytest.raises(UsageError, match="kinds"):
         list(open_recording(run_file).events(kinds=(int,)))
+
+
+def test_message_without_a_newer_optional_field_still_reads():
+    """Recordings made before GroundTruthEvent.joint_positions_mm existed decode with ()."""
+    from softarm_cli.record import codec
+    from softarm_cli.record.events import GroundTruthEvent
+
+    ev = GroundTruthEvent(3, 7, 1.5, (1.0,) * 5, (20.0,) * 5, ((1.0, 2.0, 3.0),) * 2,
+                          (1.0, 2.0, 3.0), ((0.0, 0.0, 1900.0),))
+    obj = codec.event_json(ev)
+    assert codec.event_from_json(GroundTruthEvent, obj) == ev
+    del obj["joint_positions_mm"]
+    old = codec.event_from_json(GroundTruthEvent, obj)
+    assert old.joint_positions_mm == () and old.gripper_mm == ev.gripper_mm
+    del obj["gripper_mm"]  # a required field stays required
+    import pytest
+    with pytest.raises(KeyError):
+        codec.event_from_json(GroundTruthEvent, obj)
