@@ -133,18 +133,13 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
                as_json: bool = typer.Option(False, "--json", help="print one JSON object")) -> None:
     """Draw the paper's Figs. 7, 8 and 9 from a recording and summarise it."""
     from softarm_cli import report, ui
-    from softarm_cli.record.events import StepSummary
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(_existing(run))
-    table = report.step_table(rec.events(kinds=(StepSummary,)))
-    if table["step"].size == 0:
-        raise UsageError(f"{run}: the recording has no completed learning step")
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
-    paths = report.draw_figures(table, out_dir, title=f"({run.name})")
-    result = {"recording": str(run), "truncated": rec.truncated, "windows": report.windows(table),
-              "headline": report.headline(table), "figures": [str(p) for p in paths]}
-    for w in getattr(rec, "warnings", []):
+    result = report.build_report(rec, out_dir)
+    paths = result["figures"]
+    for w in rec.warnings:
         typer.echo(f"warning: {w}", err=True)
     if as_json:
         typer.echo(json.dumps(result))
@@ -228,10 +223,12 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
                                            help="tube-1 pressures in psi, joints 1.. (e.g. 30,42,44)"),
              out_dir: Path = typer.Option(Path("recordings/pose"), "--out-dir",
                                           help="folder for camera1.png and camera2.png"),
-             config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+             config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+             view: Optional[str] = ViewOpt) -> None:
     """Move the arm to given pressures; print u, orientation and joint angles; save both frames."""
     import cv2
 
+    from softarm_cli import runner, ui
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.sessions.pose import pose
     from softarm_cli.vision.lights import draw_detections
@@ -242,10 +239,16 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
     cfg = _cfg(config, set_)
     arm = make_arm(cfg, seed=cfg.run.seed)
+    live = None
     try:
-        result = pose(arm, cfg, values)
+        live = runner.make_view(view, cfg, "pose", out_dir / "pose.rrd", say=ui.console.print)
+        result = pose(arm, cfg, values, live)
     finally:
-        arm.close()
+        try:
+            if live is not None:
+                live.close()
+        finally:
+            arm.close()
     out_dir.mkdir(parents=True, exist_ok=True)
     obs = result.observation
     files = []

@@ -226,6 +226,11 @@ class NetworkConfig:
                                     0.0, 100.0)
     edge_max_age: int = _f(30, "competitive Hebbian edges not refreshed in this many wins of "
                            "either end neuron are dropped", 1, 1_000_000)
+    init_targets: int = _f(0, "0: w starts uniform over the central half of each image (the "
+                           "paper's random start); K > 0: w starts at K observed target "
+                           "positions (babbling; pressures stay random)", 0, 100_000)
+    init_spread_px: float = _f(3.0, "with init_targets: random spread of w around the observed "
+                               "targets", 0.0, 1000.0)
 
 
 @dataclass(frozen=True)

@@ -140,6 +140,70 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     return paths
 
 
+def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Path,
+                    image_size: tuple[tuple[int, int], tuple[int, int]] = ((565, 350), (565, 350)),
+                    title: str = "") -> Path:
+    """The neural map projected into both cameras (w_k's x1, y1 and x2, y2) with its
+    competitive Hebbian edges, as the network stood at ``step``: neural-map.png."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    w = np.asarray(w_px, dtype=float).reshape(-1, 4)
+    e = np.asarray(edges, dtype=int).reshape(-1, 2)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for cam, ax in enumerate(axes):
+        xy = w[:, 2 * cam:2 * cam + 2]
+        if len(e):
+            ax.add_collection(LineCollection(xy[e], colors="tab:gray", linewidths=0.6))
+        ax.plot(xy[:, 0], xy[:, 1], "o", ms=3, color="tab:orange")
+        width, height = image_size[cam]
+        ax.set_xlim(0, width)
+        ax.set_ylim(height, 0)  # image coordinates: y grows downwards
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"x{cam + 1} [px]")
+        ax.set_ylabel(f"y{cam + 1} [px]")
+        ax.set_title(f"camera {cam + 1}")
+    fig.suptitle(f"neural map at step {step}: {len(w)} neurons, {len(e)} edges {title}")
+    path = out_dir / "neural-map.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def build_report(rec, out_dir: Path) -> dict:
+    """Figures and statistics of a recording (blocks on reading it): the JSON of
+    `softarm report`. Raises UsageError when it holds no completed learning step."""
+    from softarm_cli.config import config_from_toml
+    from softarm_cli.errors import SoftarmError, UsageError
+    from softarm_cli.record.events import NeuralMap
+
+    summaries, last_map = [], None
+    for e in rec.events(kinds=(StepSummary, NeuralMap)):
+        if isinstance(e, StepSummary):
+            summaries.append(e)
+        else:
+            last_map = e
+    table = step_table(summaries)
+    if table["step"].size == 0:
+        raise UsageError(f"{rec.path}: the recording has no completed learning step")
+    title = f"({Path(rec.path).name})"
+    paths = draw_figures(table, out_dir, title=title)
+    if last_map is not None:
+        try:
+            cfg = config_from_toml(rec.config_toml)
+            sizes = tuple((c.width_px, c.height_px) for c in (cfg.camera1, cfg.camera2))
+        except SoftarmError:  # no or foreign config: the paper's camera size
+            sizes = ((565, 350), (565, 350))
+        paths.append(draw_neural_map(last_map.w_px, last_map.edges, last_map.step, out_dir,
+                                     sizes, title=title))
+    return {"recording": str(rec.path), "truncated": rec.truncated, "windows": windows(table),
+            "headline": headline(table), "figures": [str(p) for p in paths]}
+
+
 def _pct(x: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(x, dtype=float), q)) if len(x) else float("nan")
 

@@ -139,7 +139,8 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     if resume is not None:
         info["resumed_from"] = str(resume)
         info["resumed_at_step"] = str(first_step)
-    if net is None:
+    fresh = net is None
+    if fresh:
         net = initial_network(cfg, rng)
     arm = make_arm(cfg, seed=cfg.run.seed)
     sink = None
@@ -150,6 +151,9 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
         with stop_on_signals() as stop:
             session = PositionSession(arm, net, cfg, sink, rng, learn=True,
                                       start=cfg.targets.start, stop=stop)
+            if fresh and cfg.network.init_targets > 0:
+                session.net = initial_network(cfg, rng,
+                                              session.observe_targets(cfg.network.init_targets))
             if progress_factory is not None:
                 with progress_factory(last_step, first_step) as bar:
                     outcome = train(session, first_step, last_step, on_step=bar.update)

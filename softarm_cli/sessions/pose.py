@@ -8,7 +8,7 @@ from typing import Sequence
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
-from softarm_cli.record.events import ListSink, Observation
+from softarm_cli.record.events import EventSink, FanOut, ListSink, Observation
 from softarm_cli.sessions.observe import Eye
 
 
@@ -19,8 +19,11 @@ class PoseResult:
     truth: GroundTruth | None
 
 
-def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float]) -> PoseResult:
-    """Joints given (1 to 5 values, psi) are set; the others stay at their home pressures."""
+def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
+         sink: EventSink | None = None) -> PoseResult:
+    """Joints given (1 to 5 values, psi) are set; the others stay at their home pressures.
+
+    The command, observation and ground truth also go to ``sink`` (a live view) if given."""
     if not 1 <= len(pressures_psi) <= 5:
         raise UsageError(f"--pressures: give 1 to 5 values in psi, got {len(pressures_psi)}")
     full = list(cfg.arm.home_pressure_psi)
@@ -28,9 +31,9 @@ def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float]) -> PoseResult:
     for j, (p, tot) in enumerate(zip(full, cfg.arm.total_pressure_psi)):
         if not 0.0 <= p <= tot:
             raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside 0..{tot}")
-    sink = ListSink()
-    eye = Eye(arm, cfg, sink)
+    kept = ListSink()
+    eye = Eye(arm, cfg, FanOut(kept, sink))
     sent = eye.send(full)
     eye.look("pose")
-    obs = next(e for e in sink.events if isinstance(e, Observation))
+    obs = next(e for e in kept.events if isinstance(e, Observation))
     return PoseResult(sent, obs, eye.last_truth)

@@ -63,15 +63,29 @@ def draw_pressures(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(lo, hi)
 
 
-def initial_network(cfg: Config, rng: np.random.Generator) -> NeuralMap:
-    """A fresh network: w over the camera images, P over the target pressure range."""
-    w, h = cfg.camera1.width_px, cfg.camera1.height_px
-    w2, h2 = cfg.camera2.width_px, cfg.camera2.height_px
-    vis_lo = np.array([0.25 * w, 0.25 * h, 0.25 * w2, 0.25 * h2])
-    vis_hi = np.array([0.75 * w, 0.75 * h, 0.75 * w2, 0.75 * h2])
-    return NeuralMap.initial(cfg.network, rng, vis_lo, vis_hi,
-                             np.asarray(cfg.targets.pressure_min_psi),
-                             np.asarray(cfg.targets.pressure_max_psi))
+def initial_network(cfg: Config, rng: np.random.Generator,
+                    seen_px: np.ndarray | None = None) -> NeuralMap:
+    """A fresh network, P uniform over the target pressure range (psi).
+
+    Without ``seen_px``, w is uniform over the central half of each camera image; with
+    target positions already observed ((K, 4) px), w starts at randomly chosen ones
+    plus ``network.init_spread_px`` of noise, and the Jacobians' scale follows their
+    spread. Only visual positions are used: the network still never sees a pressure."""
+    p_lo = np.asarray(cfg.targets.pressure_min_psi)
+    p_hi = np.asarray(cfg.targets.pressure_max_psi)
+    if seen_px is None:
+        w, h = cfg.camera1.width_px, cfg.camera1.height_px
+        w2, h2 = cfg.camera2.width_px, cfg.camera2.height_px
+        vis_lo = np.array([0.25 * w, 0.25 * h, 0.25 * w2, 0.25 * h2])
+        vis_hi = np.array([0.75 * w, 0.75 * h, 0.75 * w2, 0.75 * h2])
+        return NeuralMap.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
+    seen = np.asarray(seen_px, dtype=float).reshape(-1, 4)
+    vis_lo, vis_hi = seen.min(axis=0), seen.max(axis=0)
+    vis_hi = np.maximum(vis_hi, vis_lo + 1.0)  # a degenerate sample still gives a box
+    net = NeuralMap.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
+    pick = rng.integers(len(seen), size=len(net.w))
+    net.w[:] = seen[pick] + rng.normal(0.0, cfg.network.init_spread_px, size=net.w.shape)
+    return net
 
 
 @dataclass
@@ -109,6 +123,18 @@ class PositionSession:
         from softarm_cli.errors import ArmError
         raise ArmError(f"no target with both lights visible in {MAX_TARGET_ATTEMPTS} tries; "
                        "check the cameras, lights and targets.pressure_* ranges")
+
+    def observe_targets(self, k: int) -> np.ndarray:
+        """Babbling before learning: k random target postures, their u (k, 4) px (blocks).
+
+        Recorded as ordinary target observations (purpose "babble") of step 0."""
+        seen = []
+        while len(seen) < k:
+            self.eye.send_position(draw_pressures(self.cfg, self.rng))
+            s = self.eye.look("babble")  # short: not interrupted by the stop flag
+            if s.ok:
+                seen.append(s.u)
+        return np.asarray(seen, dtype=float)
 
     def step(self, t: int, tolerance_step: int | None = None) -> StepSummary | None:
         """One learning (or evaluation) step at time t; None when the lights were lost.

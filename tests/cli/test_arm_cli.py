@@ -66,3 +66,16 @@ def test_bench_observe_prints_numbers():
         d = data[label]
         assert d["observations"] == 5 and d["observations_per_s"] > 0
         assert d["physics_ms"] > 0 and d["render_ms"] > 0 and d["detect_ms"] > 0
+
+
+def test_arm_pose_live_view_saves_rrd(tmp_path):
+    from softarm_cli.record import topics as T
+    from softarm_cli.viz.rrd import read_rrd
+
+    rrd = tmp_path / "pose.rrd"
+    res = runner.invoke(app, ["arm", "pose", "--pressures", "30,45,47", "--out-dir",
+                              str(tmp_path), "--view", f"save:{rrd}"])
+    assert res.exit_code == 0, res.output
+    contents = read_rrd(rrd)
+    for cam in T.CAMERA_ENTITIES:
+        assert len(contents.rows(f"{cam}/{T.RR_IMAGE}", "EncodedImage:blob")) == 1

@@ -51,3 +51,28 @@ def test_frozen_network_does_not_learn():
     after = net.to_arrays()
     for k in ("w", "P", "A"):
         assert np.array_equal(before[k], after[k])
+
+
+def test_babbling_start_puts_neurons_on_observed_targets(tmp_path):
+    from typer.testing import CliRunner
+
+    from softarm_cli.cli import app
+    from softarm_cli.record.events import Observation
+    from softarm_cli.record.reader import open_recording
+
+    out = tmp_path / "babble.mcap"
+    res = CliRunner().invoke(app, ["train", "--steps", "1", "--out", str(out), "--set",
+                                   "network.init_targets=12", "--set",
+                                   "network.init_spread_px=2.0"])
+    assert res.exit_code == 0, res.output
+    rec = open_recording(out)
+    babble = [o.u for o in rec.events(kinds=(Observation,))
+              if o.purpose == "babble" and o.u is not None]
+    assert len(babble) == 12
+    seen = np.asarray(babble)
+    # the snapshot after step 0: every neuron lies near one of the observed targets
+    w = rec.load_snapshot("final").arrays["w"]
+    nearest = np.min(np.linalg.norm(w[:, None, :] - seen[None], axis=2), axis=1)
+    # 4-D noise of 2 px has a mean norm of about 3.8 px; the image-wide start gives tens of px
+    assert np.median(nearest) < 8.0
+    assert w.shape == (200, 4)

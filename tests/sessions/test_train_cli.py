@@ -96,7 +96,9 @@ def test_report_json_and_figures(small_run, tmp_path):
     steps = [e for e in open_recording(small_run).events(kinds=(StepSummary,))]
     assert w["max_fine_moves"] == max(s.fine_moves for s in steps)
     assert w["mean_fine_moves"] == pytest.approx(np.mean([s.fine_moves for s in steps]))
-    for name in ("fig7-final-error.png", "fig8-fine-moves.png", "fig9-fine-move-histogram.png"):
+    assert str(tmp_path / "neural-map.png") in data["figures"]
+    for name in ("fig7-final-error.png", "fig8-fine-moves.png", "fig9-fine-move-histogram.png",
+                 "neural-map.png"):
         png = tmp_path / name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -144,7 +146,8 @@ def test_bad_inputs_one_line_exit_2(tmp_path, small_run):
 
 
 @pytest.mark.slow
-def test_sigint_stops_cleanly_with_readable_recording(softarm_exe, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_cleanly_with_readable_recording(softarm_exe, tmp_path, signum):
     out = tmp_path / "interrupted.mcap"
     proc = subprocess.Popen([softarm_exe, "train", "--steps", "100000", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -153,7 +156,7 @@ def test_sigint_stops_cleanly_with_readable_recording(softarm_exe, tmp_path):
         time.sleep(1.0)
         if out.exists() and out.stat().st_size > 200_000:
             break
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr
     assert "Traceback" not in stderr
