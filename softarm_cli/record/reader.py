@@ -4,16 +4,23 @@
 then streams the events in log-time order (the arm's clock; ties keep the order in
 which they were emitted), rebuilt into the same dataclasses the session emitted.
 
-A finished file is read through its summary (``mcap.reader.SeekingReader``). A file
+A finished file is read through its summary (``mcap.reader.SeekingReader``), whose
+chunk index says where each chunk is and which channels and time range it holds. A file
 without a summary -- the process was killed, or the copy was taken while it was still
 being written -- is read by the non-seeking fallback: one linear pass over its records
 (``mcap.stream_reader.StreamReader``, the parser under ``NonSeekingReader``) that stops
 cleanly at the first incomplete record and keeps everything before it. Only complete
 chunks hold messages, and the recorder closes a chunk after every learning step, so
 such a file yields every learning step up to the last one that finished. The linear
-pass notes each chunk's offset and time range, so events stream in log-time order
-without holding the file's frames in memory (``NonSeekingReader.iter_messages`` with
-``log_time_order=True`` would load the whole file).
+pass notes each chunk's offset, channels and time range itself.
+
+Either way the messages then come from one walk over the chunks in file order, merged
+by log time with a heap that holds only the chunks that can still overlap (with a
+monotonic clock, one chunk at a time), so the file's frames are never all in memory
+(``NonSeekingReader.iter_messages`` with ``log_time_order=True`` would load the whole
+file). The order is mcap's own -- (log time, chunk offset, place in the chunk) -- but
+keyed by plain tuples: ``SeekingReader.iter_messages`` compares its queue entries in
+Python and spent about a quarter of a replay's reading time doing so.
 
 Opening reads the file's index (or, when truncated, scans it once, decompressing the
 chunks); ``events()`` blocks while it reads and decodes each chunk.
@@ -71,6 +78,7 @@ class _ChunkRef:
     offset: int  # file offset of the Chunk record (its opcode byte)
     start_ns: int
     end_ns: int
+    channels: frozenset[int] | None = None  # channel ids of its messages; None: unknown
 
 
 @dataclass(frozen=True)
@@ -107,7 +115,6 @@ class Recording:
         self.warnings: list[str] = []
         self.metadata: dict[str, dict[str, str]] = {}
         self.truncated = False
-        self._scanned = False  # read by the linear pass (truncated or unindexed)
         self._channels: dict[int, Channel] = {}
         self._chunks: list[_ChunkRef] = []
         self._attachments: list[_AttachmentRef] = []
@@ -157,12 +164,20 @@ class Recording:
 
     # ---------------------------------------------------------------- events
 
-    def events(self, kinds: Iterable[type] | None = None) -> Iterator[ev.Event]:
+    def events(self, kinds: Iterable[type] | None = None, *,
+               encoded_frames: bool = False) -> Iterator[ev.Event]:
         """The recorded events in log-time order, rebuilt into the events.py dataclasses.
 
         ``kinds``: only these event types (e.g. ``(Move, StepSummary)``). Unless
         Observation is asked for, camera messages are skipped and no PNG is decoded
         (their chunks are still decompressed), which makes such a pass ~7-10x faster.
+
+        ``encoded_frames``: when True, an Observation's ``frames`` are the PNG bytes of
+        its camera messages (the ``data`` of each ``foxglove.CompressedImage``, one per
+        camera, as recorded) instead of decoded uint8 (H, W) arrays; nothing is decoded.
+        For passing frames on as they are (``softarm replay`` logs them to Rerun as
+        ``EncodedImage``); ``codec.decode_png`` turns one into the array. Everything
+        else about the events is the same.
         Blocks per chunk.
         """
         wanted = ALL_EVENT_TYPES if kinds is None else tuple(kinds)
@@ -180,9 +195,9 @@ class Recording:
                 key=lambda item: item[:3])
         else:
             stream = ((0, 0, 0, item) for item in stream)
-        yield from self._decode(stream)
+        yield from self._decode(stream, encoded_frames)
 
-    def _decode(self, stream) -> Iterator[ev.Event]:
+    def _decode(self, stream, encoded_frames: bool = False) -> Iterator[ev.Event]:
         pending_frames: dict[int, bytes] = {}
         incomplete = 0
         for _t, _seq, source, item in stream:
@@ -203,8 +218,9 @@ class Recording:
                 except KeyError:
                     incomplete += 1
                     continue
-                frames = tuple(codec.decode_png(CompressedImage.FromString(b).data)
-                               for b in images)
+                pngs = (CompressedImage.FromString(b).data for b in images)
+                frames = (tuple(pngs) if encoded_frames
+                          else tuple(codec.decode_png(png) for png in pngs))
                 yield codec.event_from_json(cls, obj, frames=frames)
             else:
                 yield codec.event_from_json(cls, obj)
@@ -221,25 +237,20 @@ class Recording:
         ids = {cid for cid, ch in self._channels.items() if ch.topic in want_topics}
         if not ids:
             return
-        if not self.truncated and not self._scanned:
-            with open(self.path, "rb") as f:
-                reader = SeekingReader(f)
-                for _schema, channel, message in reader.iter_messages(
-                        topics=sorted(want_topics), log_time_order=True):
-                    yield channel.topic, message
-            return
-        yield from self._scan_messages(ids)
+        yield from self._chunk_messages(ids)
 
-    def _scan_messages(self, ids: set[int]) -> Iterator[tuple[str, Message]]:
+    def _chunk_messages(self, ids: set[int]) -> Iterator[tuple[str, Message]]:
         # Chunks in file order; a message may leave the heap once no later chunk can
         # start before it. With a monotonic clock that is one chunk of messages at a time.
-        later_start = [math.inf] * (len(self._chunks) + 1)
-        for i in range(len(self._chunks) - 1, -1, -1):
-            later_start[i] = min(self._chunks[i].start_ns, later_start[i + 1])
+        # Ties in log time go by file order (the counter), as in mcap's own reader.
+        chunks = [c for c in self._chunks if c.channels is None or not c.channels.isdisjoint(ids)]
+        later_start = [math.inf] * (len(chunks) + 1)
+        for i in range(len(chunks) - 1, -1, -1):
+            later_start[i] = min(chunks[i].start_ns, later_start[i + 1])
         heap: list = []
         order = itertools.count()
         with open(self.path, "rb") as f:
-            for i, ref in enumerate(self._chunks):
+            for i, ref in enumerate(chunks):
                 for rec in breakup_chunk(self._read_record(f, ref.offset, Chunk)):
                     if isinstance(rec, Message) and rec.channel_id in ids:
                         heapq.heappush(heap, (rec.log_time, next(order), rec))
@@ -335,6 +346,10 @@ class Recording:
         f.seek(0)
         for md in SeekingReader(f).iter_metadata():
             self.metadata[md.name] = dict(md.metadata)
+        self._chunks = sorted(
+            (_ChunkRef(c.chunk_start_offset, c.message_start_time, c.message_end_time,
+                       frozenset(c.message_index_offsets) or None)
+             for c in summary.chunk_indexes), key=lambda c: c.offset)
         self._attachments = [_AttachmentRef(a.offset, a.name, a.media_type, a.log_time)
                              for a in summary.attachment_indexes]
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
@@ -345,7 +360,6 @@ class Recording:
     def _scan(self, f, size: int) -> None:
         """One linear pass: channels, chunk offsets, metadata, attachment offsets. Stops
         at the first incomplete record and keeps what came before it."""
-        self._scanned = True
         f.seek(0)
         records = StreamReader(f, emit_chunks=True).records
         pos = MAGIC_SIZE
@@ -369,16 +383,16 @@ class Recording:
                     break
             start, pos = pos, f.tell()
             if isinstance(rec, Chunk):
-                n = 0
+                in_chunk: set[int] = set()
                 for r in inner:
                     if isinstance(r, Channel):
                         self._channels[r.id] = r
                     elif isinstance(r, Message):
                         counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
-                        n += 1
-                if n:
+                        in_chunk.add(r.channel_id)
+                if in_chunk:
                     self._chunks.append(_ChunkRef(start, rec.message_start_time,
-                                                  rec.message_end_time))
+                                                  rec.message_end_time, frozenset(in_chunk)))
             elif isinstance(rec, Channel):
                 self._channels[rec.id] = rec
             elif isinstance(rec, Schema):

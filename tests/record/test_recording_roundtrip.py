@@ -3,12 +3,17 @@ every event, metadata record and snapshot must come back exactly."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
+import shutil
 
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.reader import make_reader
 
 from softarm_cli.errors import RecordingError, UsageError
+from softarm_cli.record import codec
 from softarm_cli.record import events as ev
 from softarm_cli.record import topics
 from softarm_cli.record.reader import open_recording
@@ -35,6 +40,55 @@ def test_frames_are_pixel_exact_uint8_one_per_camera(run_file, run_events):
             assert np.array_equal(fa, fb)
     # camera k's frame is camera k's, not swapped
     assert not np.array_equal(read[0].frames[0], read[0].frames[1])
+
+
+@pytest.mark.parametrize("cut", [False, True], ids=["finished", "truncated"])
+def test_encoded_frames_are_the_recorded_png_bytes(tmp_path, run_file, run_events, assert_same,
+                                                   cut):
+    """events(encoded_frames=True): the same events, frames the PNG bytes as recorded,
+    which decode to exactly the written frames; for a finished and a cut-off file."""
+    path, written = run_file, run_events
+    if cut:  # a copy taken while the recorder is still writing step 2 (as if killed)
+        stop = next(i for i, e in enumerate(run_events) if isinstance(e, ev.Target)
+                    and e.step == 2)
+        live = tmp_path / "live.mcap"
+        rec = McapRecorder(live, "k = 1", {})
+        for e in run_events[:stop + 4]:
+            rec.emit(e)
+        path = tmp_path / "killed.mcap"
+        shutil.copyfile(live, path)
+        rec.close()
+    r = open_recording(path)
+    assert r.truncated is cut
+    decoded = list(r.events())
+    encoded = list(r.events(encoded_frames=True))
+    assert len(encoded) == len(decoded) > 0
+    if cut:
+        assert len(encoded) < len(written)
+        assert [e.step for e in encoded if isinstance(e, ev.StepSummary)] == [0, 1]
+    n_obs = 0
+    for i, (w, a, b) in enumerate(zip(written, decoded, encoded)):
+        assert type(b) is type(w), f"event {i}"
+        if not isinstance(b, ev.Observation):
+            assert_same(w, b, f"event {i}")
+            continue
+        n_obs += 1
+        assert type(b.frames) is tuple and len(b.frames) == 2
+        assert all(type(f) is bytes and f.startswith(b"\x89PNG\r\n\x1a\n") for f in b.frames)
+        assert_same(dataclasses.replace(w, frames=()), dataclasses.replace(b, frames=()),
+                    f"event {i}")
+        for k, (fw, fa, fb) in enumerate(zip(w.frames, a.frames, b.frames)):
+            assert_same(fw, codec.decode_png(fb), f"event {i} frame {k}")
+            assert_same(fa, codec.decode_png(fb), f"event {i} frame {k}")
+    assert n_obs > 0
+    if not cut:  # byte for byte the CompressedImage.data of the camera messages
+        recorded = {t: [] for t in topics.CAMERA_TOPICS}
+        with open(path, "rb") as f:
+            for _s, c, m in make_reader(f).iter_messages(topics=topics.CAMERA_TOPICS):
+                recorded[c.topic].append(CompressedImage.FromString(m.data).data)
+        obs = [e for e in encoded if isinstance(e, ev.Observation)]
+        for k, t in enumerate(topics.CAMERA_TOPICS):
+            assert [o.frames[k] for o in obs] == recorded[t]
 
 
 def test_kinds_filter_returns_only_those_kinds_in_order(run_file, run_events, assert_same):

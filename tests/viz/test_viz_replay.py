@@ -1,9 +1,9 @@
 """`softarm replay`: an MCAP recording written by the real recorder, back into Rerun
-through the same view as the live one; truncated files; the fast JSON decoding."""
+through the same view as the live one; truncated files; what the reader hands it."""
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import shutil
 
 import cv2
@@ -16,9 +16,10 @@ from softarm_cli.config import dump_toml
 from softarm_cli.errors import RecordingError
 from softarm_cli.record import codec, topics as T
 from softarm_cli.record import events as ev
+from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
 from softarm_cli.viz.bench import bench_replay
-from softarm_cli.viz.replay import _TOPIC_CLASSES, decode_event, iter_recording, replay
+from softarm_cli.viz.replay import REPLAY_KINDS, replay
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import RerunView
 
@@ -111,37 +112,36 @@ def test_truncated_recording_replays_what_is_readable(tmp_path, cfg, events):
 
 
 def test_not_a_recording(tmp_path):
+    """The reader's one-line RecordingError, before any view is made."""
+    out = tmp_path / "x.rrd"
     with pytest.raises(RecordingError, match="does not exist"):
-        replay(tmp_path / "nope.mcap", f"save:{tmp_path / 'x.rrd'}", hold=False)
+        replay(tmp_path / "nope.mcap", f"save:{out}", hold=False)
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"this is not mcap at all" * 10)
-    with pytest.raises(RecordingError, match="not a readable MCAP"):
-        list(iter_recording(junk))
+    with pytest.raises(RecordingError, match="not an MCAP file") as exc:
+        replay(junk, f"save:{out}", hold=False)
+    assert "\n" not in str(exc.value)
+    assert not out.exists()
 
 
-def test_every_message_decodes_into_its_event(recording):
-    """replay decodes each of our JSON channels into the event class of its topic."""
-    seen = set()
-    with open(recording, "rb") as f:
-        for _s, channel, msg in make_reader(f).iter_messages():
-            cls = _TOPIC_CLASSES.get(channel.topic)
-            if cls is None or cls is ev.NeuralMap:
-                continue
-            obj = json.loads(msg.data)
-            given = {"frames": ()} if cls is ev.Observation else {}
-            event = decode_event(cls, obj, **given)
-            assert type(event) is cls and event.step == obj["step"] and event.move == obj["move"]
-            seen.add(cls)
-    assert len(seen) >= 6
-    # non-finite floats travel as strings; None where allowed
-    move = ev.Move(1, 2, 3.0, "fine", 1, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (1.0,) * 4,
-                   float("inf"), float("nan"), 1.5, False)
-    obj = json.loads(codec.dumps(codec.event_json(move)))
-    back = decode_event(ev.Move, obj)
-    assert back.error_px == float("inf") and np.isnan(back.error_euclid_px)
-    obs = ev.Observation(0, 0, 0.0, "pose", (), (), None, None, False, 6.0)
-    obj = json.loads(codec.dumps(codec.event_json(obs)))
-    assert decode_event(ev.Observation, obj, frames=()) == obs
+def test_replay_reads_every_drawn_event_in_emit_order(recording, events):
+    """What replay feeds the view: the reader's events, snapshots left out, frames the
+    recorded PNG bytes (never decoded) of the very pixels the live view got."""
+    got = list(open_recording(recording).events(REPLAY_KINDS, encoded_frames=True))
+    want = [e for e in events if not isinstance(e, ev.NetworkSnapshot)]
+    assert [type(e) for e in got] == [type(e) for e in want]
+    n_obs = 0
+    for a, b in zip(want, got):
+        assert (a.step, a.move, a.t_s) == (b.step, b.move, b.t_s)
+        if isinstance(b, ev.Observation):
+            n_obs += 1
+            assert all(type(f) is bytes for f in b.frames) and len(b.frames) == 2
+            for fa, fb in zip(a.frames, b.frames):
+                np.testing.assert_array_equal(codec.decode_png(fb), fa)
+            assert dataclasses.replace(a, frames=()) == dataclasses.replace(b, frames=())
+        elif not isinstance(b, ev.NeuralMap):  # arrays: compared in the .rrd tests
+            assert a == b
+    assert n_obs > 0
 
 
 def test_default_mode_without_a_display_saves_beside_the_recording(tmp_path, recording,
