@@ -58,11 +58,6 @@ def _scene(rec: Recording) -> Config | None:
         return None  # a config of another version: the view only loses the camera frusta
 
 
-def _is_cut_off_warning(rec: Recording, text: str) -> bool:
-    # the reader's own line about a cut-off file; replay words its own instead
-    return rec.truncated and text.startswith(f"{rec.path} was cut off")
-
-
 def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = None,
            grpc_port: int | None = None, view: ViewConfig | None = None,
            hold: bool | float = True, application_id: str = "softarm",
@@ -98,17 +93,15 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
             last = e
             if isinstance(e, ev.StepSummary):
                 steps.add(e.step)
-        warnings = []
+        # the reader's findings (cut off, damaged chunk, incomplete observations), as it
+        # words them, then where the replay got to
+        warnings = list(rec.warnings)
         if rec.truncated:
             where = f"step {last.step}, move {last.move}" if last is not None else "the start"
-            kept = sum(rec.message_counts.values())
-            warn = (f"{p} is truncated (no summary, the run was probably killed; {kept} "
-                    f"messages readable); replayed what is readable, up to {where}")
+            warn = f"{p} is truncated; replayed what is readable, up to {where}"
             warnings.append(warn)
             if last is not None:
                 rv.emit(ev.Note(last.step, last.move, last.t_s, "warning", warn))
-        # the reader's other findings: a damaged chunk, incomplete observations, ...
-        warnings += [w for w in rec.warnings if not _is_cut_off_warning(rec, w)]
         if rv.mode.kind == "serve":
             rv.flush()  # the server must stay up for the browser: no close yet
         else:

@@ -101,7 +101,8 @@ def test_truncated_recording_replays_what_is_readable(tmp_path, cfg, events):
     out = tmp_path / "killed.rrd"
     result = replay(killed, f"save:{out}", hold=False)
     assert result.truncated
-    assert len(result.warnings) == 1 and "truncated" in result.warnings[0]
+    assert any("cut off" in w for w in result.warnings)  # the reader's finding
+    assert "truncated" in result.warnings[-1] and "up to step" in result.warnings[-1]
     assert result.steps == 6  # steps 0-5 were flushed at their StepSummary
     rrd = read_rrd(out)
     steps = [r.times["step"] for r in rrd.rows(T.RR_FINE_MOVES, "Scalars:scalars")]
