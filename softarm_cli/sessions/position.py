@@ -14,6 +14,7 @@ which they check after every move.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -24,6 +25,7 @@ from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config
 from softarm_cli.control.network import NeuralMap, learning_rate, tolerance_px
 from softarm_cli.control.schedules import extra_move, move_kind
+from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMap as NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
 from softarm_cli.sessions.observe import Eye
@@ -120,7 +122,6 @@ class PositionSession:
             self._check_stop()
             if sighting.ok:
                 return sent, np.asarray(sighting.u, dtype=float), sighting
-        from softarm_cli.errors import ArmError
         raise ArmError(f"no target with both lights visible in {MAX_TARGET_ATTEMPTS} tries; "
                        "check the cameras, lights and targets.pressure_* ranges")
 
@@ -154,6 +155,7 @@ class PositionSession:
 
         ranking = net.ranking(u)
         p_bar = net.coarse(u, ranking)
+        before = np.asarray(eye.commanded[:3])  # the target's or the random posture's
         sent = np.asarray(eye.send_position(p_bar))
         p_coarse = sent.copy()
         s = eye.look("coarse")
@@ -164,7 +166,7 @@ class PositionSession:
         v_coarse = v.copy()
         coarse_err, coarse_euc = _err(u, v)
         self.sink.emit(Move(t, eye.move - 1, self.arm.now(), "coarse", 0, tuple(map(float, sent)),
-                            tuple(map(float, sent - np.asarray(p_target))), tuple(map(float, v)),
+                            tuple(map(float, sent - before)), tuple(map(float, v)),
                             coarse_err, coarse_euc, tol, coarse_err <= tol))
         err, euc = coarse_err, coarse_euc
         n_fine = n_extra = n_updates = 0
@@ -233,13 +235,11 @@ class PositionSession:
 
 
 def _rng_state_json(rng: np.random.Generator) -> str:
-    import json
     return json.dumps(rng.bit_generator.state)
 
 
 def rng_from_snapshot(arrays: dict) -> np.random.Generator:
     """The session's random generator exactly as it was at the snapshot."""
-    import json
     state = json.loads(str(arrays["session_rng_state"]))
     bitgen = getattr(np.random, state["bit_generator"])()
     bitgen.state = state
@@ -276,7 +276,6 @@ def train(session: PositionSession, first_step: int, last_step: int,
                 session.eye.note(f"step {t}: the lights were lost during the reach; "
                                  "drawing a new target for the same step")
                 if lost > 10 * (t - first_step + 1) + 50:
-                    from softarm_cli.errors import ArmError
                     raise ArmError("the lights are lost on most reaches; check the cameras "
                                    "and the target range")
                 continue
@@ -311,7 +310,6 @@ def evaluate(session: PositionSession, targets: int,
         if s is None:
             lost += 1
             if lost > 10 * targets + 50:
-                from softarm_cli.errors import ArmError
                 raise ArmError("the lights are lost on most reaches; check the cameras")
             continue
         out.append(s)

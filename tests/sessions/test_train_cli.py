@@ -58,6 +58,15 @@ def test_train_records_every_step_and_move(small_run):
         assert len(o.frames) == 2 and o.frames[0].shape == (350, 565)
     # the move index grows by one per observation over the whole run
     assert [o.move for o in obs] == list(range(len(obs)))
+    # dP of every move is the change from the command before it (the target's, for the
+    # coarse move of the paper's start posture)
+    target_of = {t.step: t for t in targets}
+    for s in steps:
+        mine = [m for m in moves if m.step == s.step]
+        prev = np.asarray(target_of[s.step].pressures_psi)
+        for m in mine:
+            assert np.allclose(np.asarray(m.pressures_psi) - m.dp_psi, prev, atol=1e-9)
+            prev = np.asarray(m.pressures_psi)
     # final error and tolerance agree with the moves
     for s in steps:
         last = [m for m in moves if m.step == s.step][-1]
