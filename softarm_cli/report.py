@@ -83,6 +83,15 @@ def headline(table: dict[str, np.ndarray]) -> dict:
     return out
 
 
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> list[Path]:
     """Write fig7-final-error.png, fig8-fine-moves.png, fig9-fine-move-histogram.png."""
     import matplotlib
@@ -102,10 +111,7 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     ax.set_title(f"Fig. 7: final error per step {title}")
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
-    paths.append(out_dir / "fig7-final-error.png")
-    fig.tight_layout()
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / "fig7-final-error.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(steps, table["fine_moves"], ".", ms=2)
@@ -118,10 +124,7 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     ax.set_ylabel("fine moves to reach tolerance")
     ax.set_title(f"Fig. 8: fine moves per step {title}")
     ax.grid(alpha=0.3)
-    paths.append(out_dir / "fig8-fine-moves.png")
-    fig.tight_layout()
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / "fig8-fine-moves.png"))
 
     mature = (steps >= MATURE_FROM) & (steps <= MATURE_TO)
     sel = table["fine_moves"][mature] if mature.any() else table["fine_moves"][steps > 250]
@@ -133,10 +136,7 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     ax.set_ylabel("targets")
     ax.set_title(f"Fig. 9: histogram of fine moves, {label} {title}")
     ax.grid(alpha=0.3)
-    paths.append(out_dir / "fig9-fine-move-histogram.png")
-    fig.tight_layout()
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / "fig9-fine-move-histogram.png"))
     return paths
 
 
@@ -167,11 +167,7 @@ def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Pat
         ax.set_ylabel(f"y{cam + 1} [px]")
         ax.set_title(f"camera {cam + 1}")
     fig.suptitle(f"neural map at step {step}: {len(w)} neurons, {len(e)} edges {title}")
-    path = out_dir / "neural-map.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, out_dir / "neural-map.png")
 
 
 def build_report(rec, out_dir: Path) -> dict:
