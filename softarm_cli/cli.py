@@ -106,6 +106,12 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
              start: str = typer.Option("target", "--start",
                                        help="posture before the coarse move: target or random"),
              as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+             warm_up: int = typer.Option(0, "--warm-up", min=0,
+                                         help="targets reached first, not counted (warms "
+                                              "the tubes as training did)"),
+             rest_s: float = typer.Option(0.0, "--rest-s", min=0.0,
+                                          help="then hold still this long, s (3600: the "
+                                               "paper's one-hour pause)"),
              view: Optional[str] = ViewOpt) -> None:
     """Reach fresh targets with a recording's final network, learning frozen."""
     from softarm_cli import report, runner, ui
@@ -115,9 +121,9 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
-                                    say=ui.console.print)
+                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s)
     stats = report.evaluation_stats(summaries)
-    stats["start"] = start
+    stats.update(start=start, warm_up=warm_up, rest_s=rest_s)
     if as_json:
         typer.echo(json.dumps(stats))
     else:

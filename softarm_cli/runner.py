@@ -181,7 +181,8 @@ def load_trained(run: Path) -> tuple[Config, NeuralMap, object]:
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
-                 progress_factory=None, say=print) -> list:
+                 progress_factory=None, say=print, warm_up: int = 0,
+                 rest_s: float = 0.0) -> list:
     """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
     from softarm_cli.record.events import ListSink
 
@@ -195,10 +196,11 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
             session = PositionSession(arm, net, cfg, sink, np.random.default_rng(seed),
                                       learn=False, start=start, stop=stop)
             if progress_factory is None:
-                result = evaluate(session, targets)
+                result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
             else:
-                with progress_factory(targets, 0) as bar:
-                    result = evaluate(session, targets, on_step=bar.update)
+                with progress_factory(warm_up + targets, 0) as bar:
+                    result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
+                                      rest_s=rest_s)
         _hold(live, say)
         return result
     finally:

@@ -294,27 +294,38 @@ def train(session: PositionSession, first_step: int, last_step: int,
 
 
 def evaluate(session: PositionSession, targets: int,
-             on_step: Callable[[StepSummary], None] | None = None) -> list[StepSummary]:
+             on_step: Callable[[StepSummary], None] | None = None,
+             warm_up: int = 0, rest_s: float = 0.0) -> list[StepSummary]:
     """Reach ``targets`` fresh targets with learning frozen (blocks); returns their summaries.
 
-    The tolerance is that of a mature network (tol at a step far beyond the schedule)."""
+    The tolerance is that of a mature network (tol at a step far beyond the schedule).
+    ``warm_up`` targets are reached first and not counted (the tubes warm with use, as
+    they did during training); then the arm holds its pressures for ``rest_s`` seconds
+    (the paper's one-hour pause: the tubes cool and creep). Steps are numbered on from
+    the warm-up, so the recorded events stay in order."""
     assert not session.learn
-    out: list[StepSummary] = []
     mature = 10_000
     lost = 0
-    while len(out) < targets:
+    done: list[StepSummary] = []
+    total = warm_up + targets
+    while len(done) < total:
+        if len(done) == warm_up and rest_s > 0:
+            session.eye.step = len(done)  # the pause belongs to the first measured step
+            session.eye.note(f"resting {rest_s:g} s before the measured targets", "info")
+            session.arm.rest(rest_s)
+            rest_s = 0.0
         try:
-            s = session.step(len(out), tolerance_step=mature)
+            s = session.step(len(done), tolerance_step=mature)
         except Stopped:
             break
         if s is None:
             lost += 1
-            if lost > 10 * targets + 50:
+            if lost > 10 * total + 50:
                 raise ArmError("the lights are lost on most reaches; check the cameras")
             continue
-        out.append(s)
+        done.append(s)
         if on_step is not None:
             on_step(s)
         if session.stop():
             break
-    return out
+    return done[warm_up:]

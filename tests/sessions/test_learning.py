@@ -76,3 +76,25 @@ def test_babbling_start_puts_neurons_on_observed_targets(tmp_path):
     # 4-D noise of 2 px has a mean norm of about 3.8 px; the image-wide start gives tens of px
     assert np.median(nearest) < 8.0
     assert w.shape == (200, 4)
+
+
+def test_evaluate_warm_up_then_rest_like_the_papers_pause():
+    from softarm_cli.record.events import Note
+    from softarm_cli.sessions.position import evaluate
+
+    cfg = load_config(None)
+    rng = np.random.default_rng(5)
+    arm = SimArm(cfg, seed=5)
+    net = initial_network(cfg, rng)
+    train(PositionSession(arm, net, cfg, ListSink(), rng), 0, 10)
+    sink = ListSink()
+    session = PositionSession(arm, net, cfg, sink, rng, learn=False)
+    measured = evaluate(session, 2, warm_up=3, rest_s=3600.0)
+    arm.close()
+    assert [s.step for s in measured] == [3, 4]  # numbered on from the warm-up
+    summaries = [e for e in sink.events if isinstance(e, StepSummary)]
+    assert [s.step for s in summaries] == [0, 1, 2, 3, 4]
+    rest = [e for e in sink.events if isinstance(e, Note) and "resting" in e.text]
+    assert len(rest) == 1 and rest[0].step == 3
+    # the hour passed on the arm's clock between the warm-up and the measured targets
+    assert summaries[3].t_s - summaries[2].t_s > 3600.0
