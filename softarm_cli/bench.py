@@ -55,7 +55,11 @@ def _timed_locate():
 
 
 def bench_observe(cfg: Config, n: int = 200) -> dict:
-    """Observations per second for fine-move-sized (±0.5 psi) and target-sized moves."""
+    """Observations per second for fine-move-sized (±0.5 psi) and target-sized moves.
+
+    An observation is what a session does per move: command + settle + capture (both
+    cameras) + light detection. The first capture, which creates the GL context, is
+    not timed. Wall time: the numbers depend on the machine's load."""
     arm = make_arm(cfg, seed=cfg.run.seed)
     rng = np.random.default_rng(0)
     lo, hi = np.array(cfg.targets.pressure_min_psi), np.array(cfg.targets.pressure_max_psi)
@@ -67,10 +71,12 @@ def bench_observe(cfg: Config, n: int = 200) -> dict:
             p[:3] = rng.uniform(lo, hi)
             arm.command(p)
             arm.settle()
+            arm.capture()
             t_phys0 = arm.timings.get("physics", 0.0)
             t_rend0 = arm.timings.get("render", 0.0)
-            detect = 0.0
-            settle_sim = 0.0
+            steps0 = getattr(arm, "physics_steps", 0)
+            detect = settle_sim = 0.0
+            unsettled = failed = 0
             t0 = time.perf_counter()
             for _ in range(n):
                 if size is None:
@@ -78,10 +84,12 @@ def bench_observe(cfg: Config, n: int = 200) -> dict:
                 else:
                     p[:3] = np.clip(p[:3] + rng.uniform(-size, size, 3), lo, hi)
                 arm.command(p)
-                settle_sim += arm.settle().duration_s
+                settled = arm.settle()
+                settle_sim += settled.duration_s
+                unsettled += not settled.settled
                 frames = arm.capture()
                 t1 = time.perf_counter()
-                locate(frames, cfg.vision)
+                failed += not locate(frames, cfg.vision).ok
                 detect += time.perf_counter() - t1
             wall = time.perf_counter() - t0
             physics = arm.timings.get("physics", 0.0) - t_phys0
@@ -95,6 +103,9 @@ def bench_observe(cfg: Config, n: int = 200) -> dict:
                 "detect_ms": 1e3 * detect / n,
                 "other_ms": 1e3 * (wall - physics - render - detect) / n,
                 "simulated_settle_s": settle_sim / n,
+                "physics_steps": (getattr(arm, "physics_steps", 0) - steps0) / n,
+                "unsettled": unsettled,
+                "detections_failed": failed,
             }
     finally:
         arm.close()
