@@ -37,12 +37,18 @@ def test_fine_moves_fall_at_fixed_tolerance():
         assert m.index % 6 == 0
 
 
-def test_frozen_network_does_not_learn():
+def _trained(seed: int, steps: int):
+    """A sim arm and a network trained on it for a few steps (the paper's defaults)."""
     cfg = load_config(None)
-    rng = np.random.default_rng(0)
-    arm = SimArm(cfg, seed=0)
+    rng = np.random.default_rng(seed)
+    arm = SimArm(cfg, seed=seed)
     net = initial_network(cfg, rng)
-    train(PositionSession(arm, net, cfg, ListSink(), rng), 0, 20)
+    train(PositionSession(arm, net, cfg, ListSink(), rng), 0, steps)
+    return cfg, rng, arm, net
+
+
+def test_frozen_network_does_not_learn():
+    cfg, rng, arm, net = _trained(0, 20)
     before = {k: v.copy() for k, v in net.to_arrays().items()}
     session = PositionSession(arm, net, cfg, ListSink(), rng, learn=False)
     done = [session.step(t, tolerance_step=10_000) for t in range(3)]
@@ -82,11 +88,7 @@ def test_evaluate_warm_up_then_rest_like_the_papers_pause():
     from softarm_cli.record.events import Note
     from softarm_cli.sessions.position import evaluate
 
-    cfg = load_config(None)
-    rng = np.random.default_rng(5)
-    arm = SimArm(cfg, seed=5)
-    net = initial_network(cfg, rng)
-    train(PositionSession(arm, net, cfg, ListSink(), rng), 0, 10)
+    cfg, rng, arm, net = _trained(5, 10)
     sink = ListSink()
     session = PositionSession(arm, net, cfg, sink, rng, learn=False)
     measured = evaluate(session, 2, warm_up=3, rest_s=3600.0)
