@@ -16,11 +16,14 @@ import typer
 from softarm_cli.config import Config, dump_toml, load_config
 from softarm_cli.errors import SoftarmError, UsageError
 
+# rich_markup_mode=None: a bad option is reported as click's plain "Error: ..." line
+# rather than a box drawn across the terminal
+_PLAIN = dict(no_args_is_help=True, rich_markup_mode=None)
 app = typer.Typer(help="Learned visuo-motor control of a pneumatic robot arm (SoftArm).",
-                  no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False)
-config_app = typer.Typer(help="Show the effective configuration.", no_args_is_help=True)
-arm_app = typer.Typer(help="Drive the arm by hand.", no_args_is_help=True)
-bench_app = typer.Typer(help="Benchmarks that print numbers.", no_args_is_help=True)
+                  pretty_exceptions_enable=False, add_completion=False, **_PLAIN)
+config_app = typer.Typer(help="Show the effective configuration.", **_PLAIN)
+arm_app = typer.Typer(help="Drive the arm by hand.", **_PLAIN)
+bench_app = typer.Typer(help="Benchmarks that print numbers.", **_PLAIN)
 app.add_typer(config_app, name="config")
 app.add_typer(arm_app, name="arm")
 app.add_typer(bench_app, name="bench")
@@ -137,7 +140,7 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object")) -> None:
-    """Draw the paper's Figs. 7, 8 and 9 from a recording and summarise it."""
+    """Draw the paper's figures 7, 8 and 9 from a recording and summarise it."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
@@ -195,7 +198,7 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or
                  out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
-    """Reproduce the paper's Figs. 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
+    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.sessions import characterize as ch
 
