@@ -168,7 +168,7 @@ class SimArm:
         """Run n control periods (blocks for the computation). Returns (periods run, settled)."""
         m, d, tubes = self.model, self.data, self.tubes
         dt_p, nstep = self._period, self._nstep
-        qvel, qpos, ctrl, bias = d.qvel, d.qpos, d.ctrl, m.actuator_biasprm
+        qvel = d.qvel
         thr = self._settle_speed
         hold = 0
         ran = 0
@@ -176,9 +176,7 @@ class SimArm:
         t0 = time.perf_counter()
         for _ in range(n):
             tubes.advance(dt_p)
-            c, k = tubes.linearised(qpos[:5].tolist())
-            ctrl[:5] = c
-            bias[:5, 1] = k
+            self._apply_torque()
             mujoco.mj_step(m, d, nstep)
             ran += 1
             if record is not None:
