@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.errors import ConfigError
 
 
@@ -418,10 +419,22 @@ def _validate_whole(cfg: Config, source: str) -> None:
         if hi > cfg.arm.pressure_max_psi:
             raise ConfigError(f"{source}: targets.pressure_max_psi[{j}] = {hi} exceeds "
                               f"arm.pressure_max_psi = {cfg.arm.pressure_max_psi}")
-    for j, (p, tot) in enumerate(zip(cfg.arm.home_pressure_psi, cfg.arm.total_pressure_psi)):
-        if p > tot:
-            raise ConfigError(f"{source}: arm.home_pressure_psi[{j}] = {p} exceeds "
-                              f"arm.total_pressure_psi[{j}] = {tot}")
+    pmax = cfg.arm.pressure_max_psi
+    for j, tot in enumerate(cfg.arm.total_pressure_psi):
+        if tot > 2 * pmax:
+            raise ConfigError(f"{source}: arm.total_pressure_psi[{j}] = {tot} leaves no allowed "
+                              f"pressure: both tubes must be at most arm.pressure_max_psi = "
+                              f"{pmax}, so the total may be at most {2 * pmax:g}")
+    lo, hi = pressure_limits(cfg.arm)
+    for j, p in enumerate(cfg.arm.home_pressure_psi):
+        if not lo[j] <= p <= hi[j]:
+            raise ConfigError(f"{source}: arm.home_pressure_psi[{j}] = {p} is outside joint "
+                              f"{j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi (both tubes within "
+                              f"0 .. arm.pressure_max_psi, their sum arm.total_pressure_psi)")
+    for j, (tlo, thi) in enumerate(zip(t.pressure_min_psi, t.pressure_max_psi)):
+        if tlo < lo[j] or thi > hi[j]:
+            raise ConfigError(f"{source}: targets.pressure_min_psi/max_psi[{j}] = {tlo}..{thi} "
+                              f"leaves joint {j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi")
     if cfg.plant.control_period_s < cfg.plant.timestep_s:
         raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
+from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
@@ -38,10 +39,9 @@ def _angle(arm: Arm, j: int) -> float:
     return float(gt.joint_angles_deg[j])
 
 
-def _pressure_range(arm: Arm, cfg: Config, j: int) -> tuple[float, float]:
-    total = float(cfg.arm.total_pressure_psi[j])
-    pmax = float(arm.pressure_max_psi)
-    return max(0.0, total - pmax), min(total, pmax)
+def _pressure_range(cfg: Config, j: int) -> tuple[float, float]:
+    lo, hi = pressure_limits(cfg.arm)
+    return float(lo[j]), float(hi[j])
 
 
 def _go(arm: Arm, pressures: Sequence[float]) -> bool:
@@ -62,7 +62,7 @@ def characterize_hysteresis(arm: Arm, cfg: Config, joint: int, steps: int = 40) 
     if steps < 2:
         raise UsageError(f"hysteresis sweep needs at least 2 steps, got {steps}")
     _angle(arm, j)  # fail early on an arm without joint angles
-    lo, hi = _pressure_range(arm, cfg, j)
+    lo, hi = _pressure_range(cfg, j)
     grid = [lo + (hi - lo) * i / steps for i in range(steps + 1)]
     p = [float(x) for x in cfg.arm.home_pressure_psi]
     unsettled = 0
@@ -109,7 +109,7 @@ def characterize_relaxation(arm: Arm, cfg: Config, joint: int, duration_s: float
     if duration_s <= 0 or sample_s <= 0:
         raise UsageError("relaxation needs a positive duration_s and sample_s")
     _angle(arm, j)
-    lo, hi = _pressure_range(arm, cfg, j)
+    lo, hi = _pressure_range(cfg, j)
     p = [float(x) for x in cfg.arm.home_pressure_psi]
     _go(arm, p)
     arm.rest(before_s)
@@ -157,7 +157,7 @@ def characterize_drift(arm: Arm, cfg: Config, joint: int, cycles: int = 40,
     if cycles < 2:
         raise UsageError(f"drift needs at least 2 cycles, got {cycles}")
     _angle(arm, j)
-    lo, hi = _pressure_range(arm, cfg, j)
+    lo, hi = _pressure_range(cfg, j)
     total = float(cfg.arm.total_pressure_psi[j])
     amp = total * amplitude_percent / 100.0
     p0 = float(cfg.arm.home_pressure_psi[j]) if pressure_psi is None else float(pressure_psi)

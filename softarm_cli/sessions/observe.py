@@ -13,6 +13,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from softarm_cli.arm.limits import clamp_pressures
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.record.events import (
@@ -43,10 +44,9 @@ class Eye:
         self.sink.emit(Note(self.step, self.move, self.arm.now(), level, text))
 
     def send(self, pressures_psi: Sequence[float]) -> tuple[float, ...]:
-        """Command all five joints (psi, clipped to 0..total); returns what was sent."""
-        total = np.asarray(self.cfg.arm.total_pressure_psi, dtype=float)
-        p = np.clip(np.asarray(pressures_psi, dtype=float), 0.0, total)
-        cmd = self.arm.command(p)
+        """Command all five joints (psi, clipped to each tube's allowed range); returns
+        what was sent."""
+        cmd = self.arm.command(clamp_pressures(self.cfg.arm, pressures_psi))
         self.commanded = tuple(cmd.pressures_psi)
         self.sink.emit(PressureCommandEvent(self.step, self.move, cmd.t_s,
                                             tuple(cmd.pressures_psi), tuple(cmd.counts)))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
@@ -28,9 +29,10 @@ def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
         raise UsageError(f"--pressures: give 1 to 5 values in psi, got {len(pressures_psi)}")
     full = list(cfg.arm.home_pressure_psi)
     full[:len(pressures_psi)] = pressures_psi
-    for j, (p, tot) in enumerate(zip(full, cfg.arm.total_pressure_psi)):
-        if not 0.0 <= p <= tot:
-            raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside 0..{tot}")
+    for j, (p, lo, hi) in enumerate(zip(full, *pressure_limits(cfg.arm))):
+        if not lo <= p <= hi:
+            raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside "
+                             f"{lo:g}..{hi:g}")
     kept = ListSink()
     eye = Eye(arm, cfg, FanOut(kept, sink))
     sent = eye.send(full)

@@ -277,7 +277,9 @@ def test_tube_torque_follows_eq_2(cfg):
     num = (tm.torque(th + h)[0] - tm.torque(th - h)[0]) / (2 * h)
     assert np.allclose(num, tm.torque(th)[1], rtol=1e-5)
     soft = TubeModel(load_config(None, ["arm.total_pressure_psi=[30, 30, 30, 30, 30]",
-                                        "arm.home_pressure_psi=[15, 15, 15, 15, 15]"]))
+                                        "arm.home_pressure_psi=[15, 15, 15, 15, 15]",
+                                        "targets.pressure_min_psi=[10, 10, 10]",
+                                        "targets.pressure_max_psi=[20, 20, 20]"]))
     assert np.all(soft.stiffness(np.zeros(5)) < tm.stiffness(np.zeros(5)))
 
 

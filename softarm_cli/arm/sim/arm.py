@@ -28,6 +28,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOINTS,
                                        LIGHT_GEOMS, build_mjcf)
@@ -57,8 +58,7 @@ class SimArm:
         self._levels = 2 ** self._bits - 1
         self._total = np.asarray(cfg.arm.total_pressure_psi, dtype=float)
         self._home = np.asarray(cfg.arm.home_pressure_psi, dtype=float)
-        self._lo = np.maximum(0.0, self._total - self.pressure_max_psi)
-        self._hi = np.minimum(self._total, self.pressure_max_psi)
+        self._lo, self._hi = pressure_limits(cfg.arm)
         self._rng = np.random.default_rng(seed)
         self._noise_psi = float(cfg.actuator.pressure_noise_psi)
 
