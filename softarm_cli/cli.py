@@ -282,7 +282,7 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
 def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
                   config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Observations per second (settle + render both cameras + detect), time split."""
-    from softarm_cli import bench
+    from softarm_cli.benchmarks import session as bench
 
     typer.echo(json.dumps(bench.bench_observe(_cfg(config, set_), n), indent=1))
 
@@ -292,7 +292,7 @@ def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
 def bench_train(steps: int = typer.Option(100, "--steps", min=1),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Learning steps per second with recording on, time split."""
-    from softarm_cli import bench
+    from softarm_cli.benchmarks import session as bench
 
     typer.echo(json.dumps(bench.bench_train(_cfg(config, set_), steps), indent=1))
 
@@ -301,7 +301,7 @@ def bench_train(steps: int = typer.Option(100, "--steps", min=1),
 @friendly
 def bench_replay(run: Path = typer.Argument(...)) -> None:
     """Camera frames per second of replaying a recording into an .rrd file."""
-    from softarm_cli.viz.bench import bench_replay as br
+    from softarm_cli.benchmarks.replay import bench_replay as br
 
     typer.echo(json.dumps(br(_existing(run)), indent=1))
 

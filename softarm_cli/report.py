@@ -175,10 +175,10 @@ def build_report(rec, out_dir: Path) -> dict:
     `softarm report`. Raises UsageError when it holds no completed learning step."""
     from softarm_cli.config import config_from_toml
     from softarm_cli.errors import SoftarmError, UsageError
-    from softarm_cli.record.events import NeuralMap
+    from softarm_cli.record.events import NeuralMapEvent
 
     summaries, last_map = [], None
-    for e in rec.events(kinds=(StepSummary, NeuralMap)):
+    for e in rec.events(kinds=(StepSummary, NeuralMapEvent)):
         if isinstance(e, StepSummary):
             summaries.append(e)
         else:

@@ -159,7 +159,7 @@ def dataclass_from_json(cls: type, obj: dict, **given):
 
 # Fields that are not plain JSON: frames travel as images, snapshot arrays as attachments.
 _NOT_JSON = {ev.Observation: ("frames",), ev.NetworkSnapshot: ("arrays",),
-             ev.NeuralMap: ("w_px", "edges")}
+             ev.NeuralMapEvent: ("w_px", "edges")}
 
 
 def event_json(event, **extra) -> dict:
@@ -168,11 +168,11 @@ def event_json(event, **extra) -> dict:
     skip = _NOT_JSON.get(type(event), ())
     out = {f.name: to_json_value(getattr(event, f.name))
            for f in dataclasses.fields(event) if f.name not in skip}
-    if isinstance(event, ev.NeuralMap):
+    if isinstance(event, ev.NeuralMapEvent):
         w = np.asarray(event.w_px, dtype=np.float64)
         e = np.asarray(event.edges)
         if w.ndim != 2 or e.size and (e.ndim != 2 or e.shape[1] != 2):
-            raise RecordingError(f"NeuralMap needs w_px (N, D) and edges (E, 2); got "
+            raise RecordingError(f"NeuralMapEvent needs w_px (N, D) and edges (E, 2); got "
                                  f"{w.shape} and {e.shape}")
         out["w_px"] = to_json_value(w)
         out["edges"] = to_json_value(e.astype(np.int64).reshape(-1, 2))
@@ -183,7 +183,7 @@ def event_json(event, **extra) -> dict:
 
 def event_from_json(cls: type, obj: dict, **given):
     """Rebuild an event of ``cls`` from its JSON message (``given``: frames for Observation)."""
-    if cls is ev.NeuralMap:
+    if cls is ev.NeuralMapEvent:
         dim = int(obj.get("dim", 4))
         w = np.asarray(obj["w_px"], dtype=np.float64).reshape(-1, dim)
         edges = np.asarray(obj["edges"], dtype=np.int64).reshape(-1, 2)
@@ -259,7 +259,7 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "mean_dw_px": "mean |delta w| over the updated neurons, px",
         "wall_s": "wall-clock time this step took, s",
     },
-    "NeuralMap": {
+    "NeuralMapEvent": {
         "w_px": "neuron positions in visual space, one row (x1, y1, x2, y2) per neuron, px",
         "edges": "competitive Hebbian edges as pairs of neuron indices (rows of w_px)",
         "dim": "length of each w_px row (4)",
@@ -290,7 +290,7 @@ SCHEMA_INFO: dict[type, tuple[str, str]] = {
                           "Never seen by the controller; for evaluation and reports only."),
     ev.StepSummary: ("softarm.StepSummary", "The outcome of one learning step and its "
                      "learning statistics."),
-    ev.NeuralMap: ("softarm.NeuralMap", "The neural map's neuron positions and topology after "
+    ev.NeuralMapEvent: ("softarm.NeuralMap", "The neural map's neuron positions and topology after "
                    "a learning step."),
     ev.Note: ("softarm.Note", "Something a person should know: a settle timeout, a failed "
               "detection, a cap."),
@@ -352,13 +352,13 @@ def json_schema(cls: type) -> dict:
     if cls is ev.Observation:
         extra["frame_sequence"] = {"type": "array", "items": {"type": "integer"},
                                    "description": LIGHTS_EXTRA_DOC["frame_sequence"]}
-    if cls is ev.NeuralMap:
+    if cls is ev.NeuralMapEvent:
         extra["w_px"] = {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
-                         "description": FIELD_DOC["NeuralMap"]["w_px"]}
+                         "description": FIELD_DOC["NeuralMapEvent"]["w_px"]}
         extra["edges"] = {"type": "array", "items": {"type": "array", "items": {"type": "integer"},
                                                      "minItems": 2, "maxItems": 2},
-                          "description": FIELD_DOC["NeuralMap"]["edges"]}
-        extra["dim"] = {"type": "integer", "description": FIELD_DOC["NeuralMap"]["dim"]}
+                          "description": FIELD_DOC["NeuralMapEvent"]["edges"]}
+        extra["dim"] = {"type": "integer", "description": FIELD_DOC["NeuralMapEvent"]["dim"]}
     schema = _object_schema(cls, skip=skip, extra=extra)
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
             "description": description, **schema}

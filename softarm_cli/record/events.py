@@ -132,7 +132,7 @@ class NetworkSnapshot:
 
 
 @dataclass(frozen=True)
-class NeuralMap:
+class NeuralMapEvent:
     """The neural map's positions and topology after a learning step (for views and reports)."""
 
     step: int
@@ -154,7 +154,7 @@ class Note:
 
 
 Event = (Target | Move | PressureCommandEvent | Observation | GroundTruthEvent | StepSummary
-         | NeuralMap | NetworkSnapshot | Note)
+         | NeuralMapEvent | NetworkSnapshot | Note)
 
 
 class EventSink(Protocol):

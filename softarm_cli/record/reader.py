@@ -64,7 +64,7 @@ EVENT_TOPICS: dict[type, tuple[str, ...]] = {
     ev.Observation: (topics.LIGHTS, *topics.CAMERA_TOPICS),
     ev.GroundTruthEvent: (topics.GROUND_TRUTH,),
     ev.StepSummary: (topics.STEP,),
-    ev.NeuralMap: (topics.NEURAL_MAP,),
+    ev.NeuralMapEvent: (topics.NEURAL_MAP,),
     ev.Note: (topics.NOTE,),
     ev.NetworkSnapshot: (),
 }

@@ -44,7 +44,7 @@ JSON_TOPICS: dict[type, str] = {
     ev.Observation: topics.LIGHTS,
     ev.GroundTruthEvent: topics.GROUND_TRUTH,
     ev.StepSummary: topics.STEP,
-    ev.NeuralMap: topics.NEURAL_MAP,
+    ev.NeuralMapEvent: topics.NEURAL_MAP,
     ev.Note: topics.NOTE,
 }
 

@@ -83,5 +83,3 @@ class Eye:
         self.move += 1
         return sighting
 
-
-StopFlag = Callable[[], bool]

@@ -26,7 +26,7 @@ from softarm_cli.config import Config
 from softarm_cli.control.network import NeuralMap, learning_rate, tolerance_px
 from softarm_cli.control.schedules import extra_move, move_kind
 from softarm_cli.errors import ArmError
-from softarm_cli.record.events import EventSink, Move, NeuralMap as NeuralMapEvent
+from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
 from softarm_cli.sessions.observe import Eye
 

@@ -10,7 +10,7 @@ learning step follows the order in which ``sessions/position.py`` emits its even
     PressureCommandEvent, Observation("target"), GroundTruthEvent, Target,
     PressureCommandEvent, Observation("coarse"), GroundTruthEvent, Move("coarse"),
     (PressureCommandEvent, Observation("fine"|"extra"), GroundTruthEvent, Move)*,
-    StepSummary, NeuralMap
+    StepSummary, NeuralMapEvent
 
 The coarse error shrinks with the step, each fine move removes most of what is left,
 and the loop stops at the tolerance of eq. (13) or at the cap, as the session does.
@@ -31,7 +31,7 @@ from softarm_cli.record.events import (
     GroundTruthEvent,
     LightDetection,
     Move,
-    NeuralMap,
+    NeuralMapEvent,
     Note,
     Observation,
     PressureCommandEvent,
@@ -221,7 +221,7 @@ class SyntheticRun:
             ev.append(Note(t, self.move, self.t_s, "warning",
                            f"step {t}: synthetic settle timeout (for the text log)"))
         edges = np.array(sorted(self.edges), dtype=np.int64).reshape(-1, 2)
-        ev.append(NeuralMap(t, self.move - 1, self.t_s, self.w.astype(np.float32).copy(), edges))
+        ev.append(NeuralMapEvent(t, self.move - 1, self.t_s, self.w.astype(np.float32).copy(), edges))
         return ev
 
     def events(self, steps: int, first_step: int = 0) -> Iterator[Event]:

@@ -11,7 +11,7 @@ Target -> the target u in each camera (and in 3D from the ground truth at that
 observation), and the last target's reach is cleared; Move -> the positions after
 the coarse and fine moves and the path between them, the error per move;
 StepSummary -> fine moves, tolerance, coarse and final error per step, the gripper's
-trail; NeuralMap -> w_k (x1, y1 in camera 1, x2, y2 in camera 2) and the competitive
+trail; NeuralMapEvent -> w_k (x1, y1 in camera 1, x2, y2 in camera 2) and the competitive
 Hebbian edges, every ``view.map_every`` steps; GroundTruthEvent -> lights and gripper
 in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log.
 
@@ -72,7 +72,7 @@ from softarm_cli.record.events import (
     Event,
     GroundTruthEvent,
     Move,
-    NeuralMap,
+    NeuralMapEvent,
     Note,
     Observation,
     PressureCommandEvent,
@@ -580,7 +580,7 @@ class RerunView:
             self._rows.add("scalars", T.RR_PRESSURES, event.pressures_psi)
         elif isinstance(event, StepSummary):
             self._summary(event)
-        elif isinstance(event, NeuralMap):
+        elif isinstance(event, NeuralMapEvent):
             self._neural_map(event)
         elif isinstance(event, Note):
             self._time(event.step, event.move, event.t_s)
@@ -707,7 +707,7 @@ class RerunView:
             self._rows.add("strips3d", T.RR_ARM_TRAJECTORY,
                            [np.asarray(self._trajectory, dtype=np.float32)])
 
-    def _neural_map(self, ev: NeuralMap) -> None:
+    def _neural_map(self, ev: NeuralMapEvent) -> None:
         if ev.step % self.view.map_every != 0:
             return
         self._time(ev.step, ev.move, ev.t_s)

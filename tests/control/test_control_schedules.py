@@ -52,7 +52,7 @@ def test_extra_move_is_along_the_last_fine_move():
 
 
 def test_bench_network_reports_every_call():
-    from softarm_cli.control.bench import bench_network
+    from softarm_cli.benchmarks.network import bench_network
 
     out = bench_network(n_steps=20)
     for key in ("ranking_us", "coarse_us", "fine_us", "learn_position_us", "learn_jacobian_us",

@@ -70,7 +70,7 @@ def _make_run(steps: int = 3, seed: int = 0, *, snapshot_every: int = 2, final: 
         n = 6 + step
         w = rng.normal(200.0, 80.0, (n, 4))
         edges = np.array([[i, (i + 1) % n] for i in range(n)], dtype=np.int64)
-        out.append(ev.NeuralMap(step, move - 1, t, w, edges))
+        out.append(ev.NeuralMapEvent(step, move - 1, t, w, edges))
         if snapshot_every and step % snapshot_every == 0:
             out.append(ev.NetworkSnapshot(step, move - 1, t, _arrays(rng, n)))
         if step == 1:

@@ -7,7 +7,7 @@ import pytest
 
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
-from softarm_cli.record.events import ListSink, Move, NeuralMap, StepSummary
+from softarm_cli.record.events import ListSink, Move, NeuralMapEvent, StepSummary
 from softarm_cli.sessions.position import PositionSession, initial_network, train
 
 
@@ -28,7 +28,7 @@ def test_fine_moves_fall_at_fixed_tolerance():
     assert fine[-30:].mean() <= 2.0
     # every step emitted its summary and its neural map, and the Jacobians were updated
     assert sum(isinstance(e, StepSummary) for e in sink.events) == 120
-    assert sum(isinstance(e, NeuralMap) for e in sink.events) == 120
+    assert sum(isinstance(e, NeuralMapEvent) for e in sink.events) == 120
     assert sum(s.jacobian_updates for s in outcome.summaries) > 100
     # no NaN ever reached the network
     assert np.isfinite(session.net.w).all() and np.isfinite(session.net.A).all()

@@ -18,7 +18,7 @@ from softarm_cli.record import codec, topics as T
 from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
-from softarm_cli.viz.bench import bench_replay
+from softarm_cli.benchmarks.replay import bench_replay
 from softarm_cli.viz.replay import REPLAY_KINDS, replay
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import RerunView
@@ -140,7 +140,7 @@ def test_replay_reads_every_drawn_event_in_emit_order(recording, events):
             for fa, fb in zip(a.frames, b.frames):
                 np.testing.assert_array_equal(codec.decode_png(fb), fa)
             assert dataclasses.replace(a, frames=()) == dataclasses.replace(b, frames=())
-        elif not isinstance(b, ev.NeuralMap):  # arrays: compared in the .rrd tests
+        elif not isinstance(b, ev.NeuralMapEvent):  # arrays: compared in the .rrd tests
             assert a == b
     assert n_obs > 0
 

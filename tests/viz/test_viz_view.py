@@ -90,7 +90,7 @@ def test_detected_lights_per_observation(saved, events):
 
 def test_neural_map_in_both_cameras_every_step(saved, events):
     _, rrd, _ = saved
-    maps = _of(events, ev.NeuralMap)
+    maps = _of(events, ev.NeuralMapEvent)
     for i, cam in enumerate(CAM):
         neurons = rrd.rows(f"{cam}/{T.RR_MAP_NEURONS}", "Points2D:positions")
         edges = rrd.rows(f"{cam}/{T.RR_MAP_EDGES}", "LineStrips2D:strips")
@@ -186,7 +186,7 @@ def test_neural_map_every_k_steps(tmp_path, events):
     rrd = read_rrd(_save(tmp_path / "m.rrd", events, view=ViewConfig(map_every=3)).mode.path)
     steps = [r.times["step"] for r in rrd.rows(f"{CAM[0]}/{T.RR_MAP_NEURONS}",
                                                "Points2D:positions")]
-    assert steps == [m.step for m in _of(events, ev.NeuralMap) if m.step % 3 == 0]
+    assert steps == [m.step for m in _of(events, ev.NeuralMapEvent) if m.step % 3 == 0]
 
 
 def test_two_views_coexist(tmp_path, events):

@@ -1,8 +1,8 @@
-"""Micro benchmark of the neural map's per-step calls (not imported by the package).
+"""Micro benchmark of the neural map's per-step calls (the pure controller has no clock).
 
-The one module under control/ that reads a clock: it times ranking, coarse, fine,
+It times ranking, coarse, fine,
 learn_position, learn_jacobian and update_topology on the default network (200
-neurons) with synthetic inputs. ``python -m softarm_cli.control.bench [n_steps]``
+neurons) with synthetic inputs. ``python -m softarm_cli.benchmarks.network [n_steps]``
 prints the result; the call blocks for roughly n_steps x 0.2 ms.
 """
 

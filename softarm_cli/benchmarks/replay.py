@@ -1,7 +1,7 @@
 """Replay speed: camera frames per second from an MCAP recording into an .rrd file.
 
-    python -m softarm_cli.viz.bench RUN.mcap          # a recording you have
-    python -m softarm_cli.viz.bench --synthetic 1500  # writes a synthetic 1500-step run first
+    python -m softarm_cli.benchmarks.replay RUN.mcap          # a recording you have
+    python -m softarm_cli.benchmarks.replay --synthetic 1500  # writes a synthetic 1500-step run first
 
 The goal is 1000 frames/s or more for a 1500-step run on a 2-core machine. A benchmark,
 not a test: it prints and returns numbers, it asserts nothing. Blocks for the run.

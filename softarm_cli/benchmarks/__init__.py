@@ -1,0 +1,1 @@
+"""Benchmarks behind `softarm bench`: each prints numbers and asserts nothing; none is a test."""
