@@ -43,12 +43,12 @@ class RrdContents:
     static: dict = field(default_factory=dict)
 
     def entities(self) -> set[str]:
-        """Entity paths with any data, without the leading slash (as in topics.py)."""
+        """Entity paths with any data, without the leading slash (as spelled in viz/paths.py)."""
         keys = list(self.temporal) + list(self.static)
         return {e.lstrip("/") for e, _ in keys if not e.startswith("/__")}
 
     def rows(self, entity: str, component: str) -> list[Row]:
-        """Temporal rows of ``entity`` (topics.py spelling) and ``component``."""
+        """Temporal rows of ``entity`` (as spelled in viz/paths.py) and ``component``."""
         return self.temporal.get(("/" + entity.lstrip("/"), component), [])
 
     def values(self, entity: str, component: str) -> list:

@@ -4,7 +4,7 @@
 ``rr.RecordingStream`` (never the global one, so several views can coexist), sends the
 layout (a blueprint) before any data, and turns every event into Rerun rows on three
 timelines: ``step`` (learning step), ``move`` (index of the observation) and
-``arm_time`` (the arm's clock, s). Entity paths are spelled in ``record/topics.py``.
+``arm_time`` (the arm's clock, s). Entity paths are spelled in ``viz/paths.py``.
 
 What goes where: Observation -> both camera frames and the lights vision found;
 Target -> the target u in each camera (and in 3D from the ground truth at that
@@ -67,7 +67,6 @@ from rerun.encodings import Vec2DBatch, Vec3DBatch
 
 from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import UsageError
-from softarm_cli.record import topics as T
 from softarm_cli.record.events import (
     Event,
     GroundTruthEvent,
@@ -79,6 +78,7 @@ from softarm_cli.record.events import (
     StepSummary,
     Target,
 )
+from softarm_cli.viz import paths
 
 BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
 MODES = ("spawn", "serve", "save:PATH.rrd")
@@ -266,29 +266,29 @@ def blueprint(scene: Config | None = None) -> rrb.Blueprint:
     """The layout: both camera views and the 3D arm above, the time series below.
     With the run's config the 3D view starts looking at the cameras' common target."""
     cam_views = [rrb.Spatial2DView(origin=e, name=f"camera {i + 1}")
-                 for i, e in enumerate(T.CAMERA_ENTITIES)]
+                 for i, e in enumerate(paths.CAMERAS)]
     eye = None
     if scene is not None:
         target = (np.asarray(scene.camera1.look_at_mm) + np.asarray(scene.camera2.look_at_mm)) / 2
         eye = rrb.EyeControls3D(position=target + (-1600.0, 1600.0, 600.0),  # cameras behind
                                 look_target=target, eye_up=(0.0, 0.0, 1.0))
-    arm = rrb.Spatial3DView(origin=T.RR_ARM, name="arm (ground truth, mm)", eye_controls=eye)
+    arm = rrb.Spatial3DView(origin=paths.ARM, name="arm (ground truth, mm)", eye_controls=eye)
     plots = [
-        rrb.TimeSeriesView(origin=T.RR_ERROR, name="error per move (px)"),
-        rrb.TimeSeriesView(origin=T.RR_STEP_ERROR, name="error per step (px)"),
-        rrb.TimeSeriesView(origin=T.RR_FINE_MOVES, name="fine moves per step"),
-        rrb.TimeSeriesView(origin=T.RR_TOLERANCE, name="tolerance (px)"),
-        rrb.TimeSeriesView(origin=T.RR_PRESSURES, name="pressures (psi)"),
-        rrb.TimeSeriesView(origin=T.RR_TEMPERATURES, name="tube temperatures (C)"),
+        rrb.TimeSeriesView(origin=paths.ERROR, name="error per move (px)"),
+        rrb.TimeSeriesView(origin=paths.STEP_ERROR, name="error per step (px)"),
+        rrb.TimeSeriesView(origin=paths.FINE_MOVES, name="fine moves per step"),
+        rrb.TimeSeriesView(origin=paths.TOLERANCE, name="tolerance (px)"),
+        rrb.TimeSeriesView(origin=paths.PRESSURES, name="pressures (psi)"),
+        rrb.TimeSeriesView(origin=paths.TEMPERATURES, name="tube temperatures (C)"),
     ]
-    notes = rrb.TextLogView(origin=T.RR_NOTES, name="notes")
+    notes = rrb.TextLogView(origin=paths.NOTES, name="notes")
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(*cam_views, arm, column_shares=[2, 2, 1.5]),
             rrb.Grid(*plots, notes, grid_columns=4),
             row_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=T.RR_TIMELINE_MOVE, state="collapsed"),
+        rrb.TimePanel(timeline=paths.TIMELINE_MOVE, state="collapsed"),
         auto_views=False,
         collapse_panels=True,
     )
@@ -313,14 +313,15 @@ class _Rows:
         self.times = (int(step), int(move), float(t_s))
         if self.batch == 1:  # consecutive events mostly share step and move
             if step != old_step:
-                self.rec.set_time(T.RR_TIMELINE_STEP, sequence=int(step))
+                self.rec.set_time(paths.TIMELINE_STEP, sequence=int(step))
             if move != old_move:
-                self.rec.set_time(T.RR_TIMELINE_MOVE, sequence=int(move))
+                self.rec.set_time(paths.TIMELINE_MOVE, sequence=int(move))
             if t_s != old_t:
-                self.rec.set_time(T.RR_TIMELINE_CLOCK, duration=float(t_s))
+                self.rec.set_time(paths.TIMELINE_CLOCK, duration=float(t_s))
 
     def add(self, kind: str, entity: str, value) -> None:
-        """One row: kind is scalars, points2d, points3d, strips2d, strips3d, clear or png."""
+        """One row: kind is scalars, points2d, points3d, strips2d, strips3d, clear (a flat
+        Clear of the entity; value unused) or png."""
         if self.batch == 1:
             self.rec.log(entity, _archetype(kind, value))
             return
@@ -341,9 +342,9 @@ class _Rows:
         kind, entity = key
         times, values = zip(*rows)
         steps, moves, clocks = zip(*times)
-        indexes = [rr.TimeColumn(T.RR_TIMELINE_STEP, sequence=steps),
-                   rr.TimeColumn(T.RR_TIMELINE_MOVE, sequence=moves),
-                   rr.TimeColumn(T.RR_TIMELINE_CLOCK, duration=clocks)]
+        indexes = [rr.TimeColumn(paths.TIMELINE_STEP, sequence=steps),
+                   rr.TimeColumn(paths.TIMELINE_MOVE, sequence=moves),
+                   rr.TimeColumn(paths.TIMELINE_CLOCK, duration=clocks)]
         self.rec.send_columns(entity, indexes=indexes, columns=_columns(kind, values))
 
 
@@ -358,8 +359,8 @@ def _archetype(kind: str, value):
         return rr.LineStrips2D(value)
     if kind == "strips3d":
         return rr.LineStrips3D(value)
-    if kind == "clear":
-        return rr.Clear(recursive=bool(value))
+    if kind == "clear":  # flat: recursive clears are deprecated (rerun-sdk 0.41+)
+        return rr.Clear.flat()
     if kind == "png":
         return [rr.components.BlobBatch(value).described(rr.EncodedImage.descriptor_blob())]
     raise ValueError(f"unknown row kind {kind!r}")
@@ -370,7 +371,7 @@ def _columns(kind: str, values: Sequence):
         return [rr.components.BlobBatch(list(values)).described(
             rr.EncodedImage.descriptor_blob()).partition(np.ones(len(values), dtype=np.int32))]
     if kind == "clear":
-        return rr.Clear.columns(is_recursive=[bool(v) for v in values])
+        return rr.Clear.columns(is_recursive=[False] * len(values))
     if kind == "scalars":
         lengths = [len(v) for v in values]
         return rr.Scalars.columns(scalars=np.concatenate(
@@ -509,9 +510,9 @@ class RerunView:
         """Set the stream's own clock to the rows' (for the few rows logged directly)."""
         step, move, t_s = self._rows.times
         if step is not None:
-            self.rec.set_time(T.RR_TIMELINE_STEP, sequence=step)
-            self.rec.set_time(T.RR_TIMELINE_MOVE, sequence=move)
-            self.rec.set_time(T.RR_TIMELINE_CLOCK, duration=t_s)
+            self.rec.set_time(paths.TIMELINE_STEP, sequence=step)
+            self.rec.set_time(paths.TIMELINE_MOVE, sequence=move)
+            self.rec.set_time(paths.TIMELINE_CLOCK, duration=t_s)
 
     def _name_series(self, entity: str, names: Sequence[str], points: bool = False) -> None:
         """Give a multi-series entity its legend once (static)."""
@@ -529,32 +530,32 @@ class RerunView:
         # Shorter per-instance batches are clamped to their last value, so
         # colours [coarse, fine] colour the first reach point as coarse, the rest as fine.
         rec = self.rec
-        rec.log(T.RR_ARM, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log(paths.ARM, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         P2, L2 = rr.Points2D.from_fields, rr.LineStrips2D.from_fields
         P3, L3 = rr.Points3D.from_fields, rr.LineStrips3D.from_fields
-        for ent in T.CAMERA_ENTITIES:
-            rec.log(f"{ent}/{T.RR_LIGHTS}", P2(radii=[3.0]), static=True)
-            rec.log(f"{ent}/{T.RR_TARGET}", P2(radii=[6.0], colors=[C_TARGET]), static=True)
-            rec.log(f"{ent}/{T.RR_REACH_POINTS}", P2(radii=[4.0, 2.5],
+        for ent in paths.CAMERAS:
+            rec.log(f"{ent}/{paths.LIGHTS}", P2(radii=[3.0]), static=True)
+            rec.log(f"{ent}/{paths.TARGET}", P2(radii=[6.0], colors=[C_TARGET]), static=True)
+            rec.log(f"{ent}/{paths.REACH_POINTS}", P2(radii=[4.0, 2.5],
                                                      colors=[C_COARSE, C_FINE]), static=True)
-            rec.log(f"{ent}/{T.RR_REACH_PATH}", L2(radii=[0.8], colors=[C_PATH]), static=True)
-            rec.log(f"{ent}/{T.RR_MAP_NEURONS}", P2(radii=[1.5], colors=[C_NEURON]), static=True)
-            rec.log(f"{ent}/{T.RR_MAP_EDGES}", L2(radii=[0.6], colors=[C_EDGE]), static=True)
-        rec.log(T.RR_ARM_GRIPPER, P3(radii=[8.0, 8.0, 12.0],
+            rec.log(f"{ent}/{paths.REACH_PATH}", L2(radii=[0.8], colors=[C_PATH]), static=True)
+            rec.log(f"{ent}/{paths.MAP_NEURONS}", P2(radii=[1.5], colors=[C_NEURON]), static=True)
+            rec.log(f"{ent}/{paths.MAP_EDGES}", L2(radii=[0.6], colors=[C_EDGE]), static=True)
+        rec.log(paths.ARM_GRIPPER, P3(radii=[8.0, 8.0, 12.0],
                                      colors=[C_LIGHT_OK, C_LIGHT_OK, C_GRIPPER]), static=True)
-        rec.log(T.RR_ARM_TRAJECTORY, L3(radii=[2.0], colors=[C_PATH]), static=True)
-        rec.log(T.RR_ARM_CHAIN, L3(radii=[12.0], colors=[C_ARM]), static=True)
-        rec.log(T.RR_ARM_TARGET, P3(radii=[15.0], colors=[C_TARGET]), static=True)
-        self._name_series(T.RR_ERROR, T.RR_ERROR_SERIES)
-        self._name_series(T.RR_STEP_ERROR, T.RR_STEP_ERROR_SERIES, points=True)
-        self._name_series(T.RR_FINE_MOVES, ["fine moves"], points=True)
-        self._name_series(T.RR_TOLERANCE, ["tol(t), eq. 13"])
+        rec.log(paths.ARM_TRAJECTORY, L3(radii=[2.0], colors=[C_PATH]), static=True)
+        rec.log(paths.ARM_CHAIN, L3(radii=[12.0], colors=[C_ARM]), static=True)
+        rec.log(paths.ARM_TARGET, P3(radii=[15.0], colors=[C_TARGET]), static=True)
+        self._name_series(paths.ERROR, paths.ERROR_SERIES)
+        self._name_series(paths.STEP_ERROR, paths.STEP_ERROR_SERIES, points=True)
+        self._name_series(paths.FINE_MOVES, ["fine moves"], points=True)
+        self._name_series(paths.TOLERANCE, ["tol(t), eq. 13"])
         if self.scene is None:
             return
         cfg = self.scene
-        rec.log(T.RR_ARM_MOUNT, rr.Points3D([[0.0, 0.0, cfg.plant.mount_height_mm]],
+        rec.log(paths.ARM_MOUNT, rr.Points3D([[0.0, 0.0, cfg.plant.mount_height_mm]],
                                             radii=[20.0], colors=[C_ARM]), static=True)
-        for ent, cam in zip(T.RR_ARM_CAMERAS, (cfg.camera1, cfg.camera2)):
+        for ent, cam in zip(paths.ARM_CAMERAS, (cfg.camera1, cfg.camera2)):
             rec.log(ent, rr.Transform3D(translation=cam.position_mm,
                                         mat3x3=_camera_rotation(cam)), static=True)
             rec.log(ent, rr.Pinhole(fov_y=math.radians(cam.fovy_deg),
@@ -576,8 +577,8 @@ class RerunView:
         elif isinstance(event, PressureCommandEvent):
             self._time(event.step, event.move, event.t_s)
             n = len(event.pressures_psi)
-            self._name_series(T.RR_PRESSURES, [f"joint {j + 1}" for j in range(n)])
-            self._rows.add("scalars", T.RR_PRESSURES, event.pressures_psi)
+            self._name_series(paths.PRESSURES, [f"joint {j + 1}" for j in range(n)])
+            self._rows.add("scalars", paths.PRESSURES, event.pressures_psi)
         elif isinstance(event, StepSummary):
             self._summary(event)
         elif isinstance(event, NeuralMapEvent):
@@ -586,7 +587,7 @@ class RerunView:
             self._time(event.step, event.move, event.t_s)
             self._now()
             level = rr.TextLogLevel.WARN if event.level == "warning" else rr.TextLogLevel.INFO
-            self.rec.log(T.RR_NOTES, rr.TextLog(event.text, level=level))
+            self.rec.log(paths.NOTES, rr.TextLog(event.text, level=level))
         # NetworkSnapshot and anything unknown: nothing to draw
 
     def flush(self) -> None:
@@ -625,7 +626,7 @@ class RerunView:
     def log_frame(self, camera: int, frame: np.ndarray | bytes) -> None:
         """Log one camera frame (camera 0 or 1) at the current time: raw uint8 (H, W)
         array or PNG bytes (logged as they are, without decoding)."""
-        ent = f"{T.CAMERA_ENTITIES[camera]}/{T.RR_IMAGE}"
+        ent = f"{paths.CAMERAS[camera]}/{paths.IMAGE}"
         if not isinstance(frame, (bytes, bytearray, memoryview)) and self.view.encode_frames:
             import cv2  # only the live path needs it
 
@@ -661,7 +662,7 @@ class RerunView:
             if not 0 <= i < 2:
                 continue
             seen.add(i)
-            ent = f"{T.CAMERA_ENTITIES[i]}/{T.RR_LIGHTS}"
+            ent = f"{paths.CAMERAS[i]}/{paths.LIGHTS}"
             colour = C_LIGHT_OK if det.status == "ok" else C_LIGHT_BAD
             if self._light_colour[i] != colour:  # a colour row only when it changes
                 self._light_colour[i] = colour
@@ -669,42 +670,43 @@ class RerunView:
                 self.rec.log(ent, rr.Points2D.from_fields(colors=[colour]))
             self._rows.add("points2d", ent, np.asarray(det.lights_px, np.float32).reshape(-1, 2))
         for i in {0, 1} - seen:  # no detection reported: show none rather than stale ones
-            self._rows.add("points2d", f"{T.CAMERA_ENTITIES[i]}/{T.RR_LIGHTS}",
+            self._rows.add("points2d", f"{paths.CAMERAS[i]}/{paths.LIGHTS}",
                            np.zeros((0, 2), np.float32))
 
     def _target(self, ev: Target) -> None:
         self._time(ev.step, ev.move, ev.t_s)
         self._reach = [[], []]
         u = ev.u
-        for i, ent in enumerate(T.CAMERA_ENTITIES):
-            self._rows.add("points2d", f"{ent}/{T.RR_TARGET}", [[u[2 * i], u[2 * i + 1]]])
-            # the last target's reach goes (its points and path)
-            self._rows.add("clear", f"{ent}/{T.RR_REACH}", True)
+        for i, ent in enumerate(paths.CAMERAS):
+            self._rows.add("points2d", f"{ent}/{paths.TARGET}", [[u[2 * i], u[2 * i + 1]]])
+            # the last target's reach goes: a flat Clear on its points and on its path
+            for sub in paths.REACH:
+                self._rows.add("clear", f"{ent}/{sub}", None)
         gt = self._last_truth
         if gt is not None and gt.move == ev.move:
-            self._rows.add("points3d", T.RR_ARM_TARGET, [gt.gripper_mm])
+            self._rows.add("points3d", paths.ARM_TARGET, [gt.gripper_mm])
 
     def _move(self, ev: Move) -> None:
         self._time(ev.step, ev.move, ev.t_s)
-        self._rows.add("scalars", T.RR_ERROR, (ev.error_px, ev.error_euclid_px, ev.tolerance_px))
+        self._rows.add("scalars", paths.ERROR, (ev.error_px, ev.error_euclid_px, ev.tolerance_px))
         if ev.kind == "coarse":
             self._reach = [[], []]
-        for i, ent in enumerate(T.CAMERA_ENTITIES):
+        for i, ent in enumerate(paths.CAMERAS):
             reach = self._reach[i]
             reach.append((ev.u[2 * i], ev.u[2 * i + 1]))
             pts = np.asarray(reach, dtype=np.float32)
-            self._rows.add("points2d", f"{ent}/{T.RR_REACH_POINTS}", pts)
+            self._rows.add("points2d", f"{ent}/{paths.REACH_POINTS}", pts)
             if len(reach) >= 2:
-                self._rows.add("strips2d", f"{ent}/{T.RR_REACH_PATH}", [pts])
+                self._rows.add("strips2d", f"{ent}/{paths.REACH_PATH}", [pts])
 
     def _summary(self, ev: StepSummary) -> None:
         self._time(ev.step, ev.move, ev.t_s)
-        self._rows.add("scalars", T.RR_FINE_MOVES, (ev.fine_moves,))
-        self._rows.add("scalars", T.RR_TOLERANCE, (ev.tolerance_px,))
-        self._rows.add("scalars", T.RR_STEP_ERROR, (ev.coarse_error_px, ev.final_error_px))
+        self._rows.add("scalars", paths.FINE_MOVES, (ev.fine_moves,))
+        self._rows.add("scalars", paths.TOLERANCE, (ev.tolerance_px,))
+        self._rows.add("scalars", paths.STEP_ERROR, (ev.coarse_error_px, ev.final_error_px))
         # the gripper's trail, once a step: per move it would cost as much as the frames
         if len(self._trajectory) >= 2:
-            self._rows.add("strips3d", T.RR_ARM_TRAJECTORY,
+            self._rows.add("strips3d", paths.ARM_TRAJECTORY,
                            [np.asarray(self._trajectory, dtype=np.float32)])
 
     def _neural_map(self, ev: NeuralMapEvent) -> None:
@@ -714,25 +716,25 @@ class RerunView:
         w = np.asarray(ev.w_px, dtype=np.float32).reshape(-1, 4)
         edges = np.asarray(ev.edges, dtype=np.int64).reshape(-1, 2)
         edges = edges[(edges >= 0).all(axis=1) & (edges < len(w)).all(axis=1)]
-        for i, ent in enumerate(T.CAMERA_ENTITIES):
+        for i, ent in enumerate(paths.CAMERAS):
             xy = w[:, 2 * i:2 * i + 2]
-            self._rows.add("points2d", f"{ent}/{T.RR_MAP_NEURONS}", xy)
-            self._rows.add("strips2d", f"{ent}/{T.RR_MAP_EDGES}", xy[edges])
+            self._rows.add("points2d", f"{ent}/{paths.MAP_NEURONS}", xy)
+            self._rows.add("strips2d", f"{ent}/{paths.MAP_EDGES}", xy[edges])
 
     def _ground_truth(self, ev: GroundTruthEvent) -> None:
         self._time(ev.step, ev.move, ev.t_s)
         self._last_truth = ev
         pts = list(ev.lights_mm)[:2] + [ev.gripper_mm]
-        self._rows.add("points3d", T.RR_ARM_GRIPPER, pts)
+        self._rows.add("points3d", paths.ARM_GRIPPER, pts)
         self._trajectory.append(tuple(ev.gripper_mm))
         joints = ev.joint_positions_mm
         if len(joints):
             chain = np.asarray([tuple(p) for p in joints] + [tuple(ev.gripper_mm)], np.float32)
-            self._rows.add("strips3d", T.RR_ARM_CHAIN, [chain])
+            self._rows.add("strips3d", paths.ARM_CHAIN, [chain])
         temps = ev.tube_temperature_c
         if temps:
-            self._name_series(T.RR_TEMPERATURES, [f"joint {j + 1}" for j in range(len(temps))])
-            self._rows.add("scalars", T.RR_TEMPERATURES, temps)
+            self._name_series(paths.TEMPERATURES, [f"joint {j + 1}" for j in range(len(temps))])
+            self._rows.add("scalars", paths.TEMPERATURES, temps)
 
     # ------------------------------------------------------------------ context
     def __enter__(self) -> "RerunView":

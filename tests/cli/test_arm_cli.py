@@ -69,7 +69,7 @@ def test_bench_observe_prints_numbers():
 
 
 def test_arm_pose_live_view_saves_rrd(tmp_path):
-    from softarm_cli.record import topics as T
+    from softarm_cli.viz import paths
     from softarm_cli.viz.rrd import read_rrd
 
     rrd = tmp_path / "pose.rrd"
@@ -77,5 +77,5 @@ def test_arm_pose_live_view_saves_rrd(tmp_path):
                               str(tmp_path), "--view", f"save:{rrd}"])
     assert res.exit_code == 0, res.output
     contents = read_rrd(rrd)
-    for cam in T.CAMERA_ENTITIES:
-        assert len(contents.rows(f"{cam}/{T.RR_IMAGE}", "EncodedImage:blob")) == 1
+    for cam in paths.CAMERAS:
+        assert len(contents.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")) == 1

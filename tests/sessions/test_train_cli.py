@@ -203,7 +203,7 @@ def test_killed_process_loses_at_most_the_step_in_progress(softarm_exe, tmp_path
 
 
 def test_replay_cli_saves_rrd_with_every_frame(small_run, tmp_path, monkeypatch):
-    from softarm_cli.record import topics as T
+    from softarm_cli.viz import paths
     from softarm_cli.viz.rrd import read_rrd, verify_rrd
 
     n_obs = sum(1 for _ in open_recording(small_run).events(kinds=(Observation,)))
@@ -212,8 +212,8 @@ def test_replay_cli_saves_rrd_with_every_frame(small_run, tmp_path, monkeypatch)
     assert res.exit_code == 0, res.output
     assert verify_rrd(out).returncode == 0
     rrd = read_rrd(out)
-    for cam in T.CAMERA_ENTITIES:
-        assert len(rrd.rows(f"{cam}/{T.RR_IMAGE}", "EncodedImage:blob")) == n_obs
+    for cam in paths.CAMERAS:
+        assert len(rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")) == n_obs
     # without a display the default is to save RUN.rrd beside the recording and say so
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -224,7 +224,7 @@ def test_replay_cli_saves_rrd_with_every_frame(small_run, tmp_path, monkeypatch)
 
 
 def test_train_live_view_saves_rrd(tmp_path):
-    from softarm_cli.record import topics as T
+    from softarm_cli.viz import paths
     from softarm_cli.viz.rrd import read_rrd
 
     out, rrd_path = tmp_path / "live.mcap", tmp_path / "live.rrd"
@@ -233,4 +233,4 @@ def test_train_live_view_saves_rrd(tmp_path):
     assert res.exit_code == 0, res.output
     n_obs = sum(1 for _ in open_recording(out).events(kinds=(Observation,)))
     rrd = read_rrd(rrd_path)
-    assert len(rrd.rows(f"{T.CAMERA_ENTITIES[0]}/{T.RR_IMAGE}", "EncodedImage:blob")) == n_obs
+    assert len(rrd.rows(f"{paths.CAMERAS[0]}/{paths.IMAGE}", "EncodedImage:blob")) == n_obs

@@ -14,13 +14,14 @@ from mcap.reader import make_reader
 
 from softarm_cli.config import dump_toml
 from softarm_cli.errors import RecordingError
-from softarm_cli.record import codec, topics as T
+from softarm_cli.record import codec, topics
 from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
 from softarm_cli.benchmarks.replay import bench_replay
 from softarm_cli.viz.replay import REPLAY_KINDS, replay
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
+from softarm_cli.viz import paths
 from softarm_cli.viz.view import RerunView
 
 from .conftest import STEPS
@@ -62,7 +63,7 @@ def test_replay_result_and_file(replayed, events):
 def test_replay_logs_what_the_live_view_logs(replayed, live):
     """One code path: every row but the frames' bytes is the same, timelines included."""
     _, rep = replayed
-    images = {f"/{c}/{T.RR_IMAGE}" for c in T.CAMERA_ENTITIES}
+    images = {f"/{c}/{paths.IMAGE}" for c in paths.CAMERAS}
     keys = {k for k in live.temporal if k[0] not in images}
     assert keys == {k for k in rep.temporal if k[0] not in images}
     for key in keys:
@@ -74,8 +75,8 @@ def test_replay_logs_what_the_live_view_logs(replayed, live):
 def test_replay_frames_are_the_recorded_png_bytes(replayed, live, recording):
     """Straight from the MCAP: not decoded, not re-encoded; same pixels as live."""
     _, rep = replayed
-    for cam, topic in zip(T.CAMERA_ENTITIES, T.CAMERA_TOPICS):
-        ent = f"{cam}/{T.RR_IMAGE}"
+    for cam, topic in zip(paths.CAMERAS, topics.CAMERA_TOPICS):
+        ent = f"{cam}/{paths.IMAGE}"
         blobs = rep.values(ent, "EncodedImage:blob")
         assert blobs == _camera_pngs(recording, topic)
         live_rows, rep_rows = live.rows(ent, "EncodedImage:blob"), rep.rows(ent, "EncodedImage:blob")
@@ -105,9 +106,9 @@ def test_truncated_recording_replays_what_is_readable(tmp_path, cfg, events):
     assert "truncated" in result.warnings[-1] and "up to step" in result.warnings[-1]
     assert result.steps == 6  # steps 0-5 were flushed at their StepSummary
     rrd = read_rrd(out)
-    steps = [r.times["step"] for r in rrd.rows(T.RR_FINE_MOVES, "Scalars:scalars")]
+    steps = [r.times["step"] for r in rrd.rows(paths.FINE_MOVES, "Scalars:scalars")]
     assert steps == list(range(6))
-    notes = rrd.values(T.RR_NOTES, "TextLog:text")
+    notes = rrd.values(paths.NOTES, "TextLog:text")
     assert any("truncated" in n[0] for n in notes)
     assert verify_rrd(out).returncode == 0
 

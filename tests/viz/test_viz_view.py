@@ -11,12 +11,12 @@ import pytest
 from softarm_cli.config import CameraConfig, ViewConfig
 from softarm_cli.errors import UsageError
 from softarm_cli.record import events as ev
-from softarm_cli.record import topics as T
+from softarm_cli.viz import paths
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import (RerunView, default_replay_mode, frame_budget_bytes,
                                   parse_mode, resolve_mode)
 
-CAM = T.CAMERA_ENTITIES
+CAM = paths.CAMERAS
 
 
 def _save(path, events, batch=1, view=None, scene=None, recording_id="test-run"):
@@ -48,13 +48,12 @@ def test_the_file_verifies_and_holds_a_recording_and_its_blueprint(saved):
 
 def test_entity_paths(saved):
     _, rrd, _ = saved
-    want = {T.RR_ARM_GRIPPER, T.RR_ARM_TRAJECTORY, T.RR_ARM_TARGET, T.RR_ARM_MOUNT,
-            *T.RR_ARM_CAMERAS, T.RR_ERROR, T.RR_STEP_ERROR, T.RR_FINE_MOVES, T.RR_TOLERANCE,
-            T.RR_PRESSURES, T.RR_TEMPERATURES, T.RR_NOTES}
+    want = {paths.ARM_GRIPPER, paths.ARM_TRAJECTORY, paths.ARM_TARGET, paths.ARM_MOUNT,
+            *paths.ARM_CAMERAS, paths.ERROR, paths.STEP_ERROR, paths.FINE_MOVES, paths.TOLERANCE,
+            paths.PRESSURES, paths.TEMPERATURES, paths.NOTES}
     for cam in CAM:
-        want |= {f"{cam}/{sub}" for sub in (T.RR_IMAGE, T.RR_LIGHTS, T.RR_TARGET, T.RR_REACH,
-                                            T.RR_REACH_POINTS, T.RR_REACH_PATH,
-                                            T.RR_MAP_NEURONS, T.RR_MAP_EDGES)}
+        want |= {f"{cam}/{sub}" for sub in (paths.IMAGE, paths.LIGHTS, paths.TARGET,
+                                            *paths.REACH, paths.MAP_NEURONS, paths.MAP_EDGES)}
     missing = want - rrd.entities()
     assert not missing
 
@@ -64,7 +63,7 @@ def test_one_frame_per_camera_and_observation_lossless(saved, events):
     obs = _of(events, ev.Observation)
     assert v.frames_logged == 2 * len(obs)
     for i, cam in enumerate(CAM):
-        rows = rrd.rows(f"{cam}/{T.RR_IMAGE}", "EncodedImage:blob")
+        rows = rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")
         assert [r.times["move"] for r in rows] == [o.move for o in obs]
         assert [r.times["step"] for r in rows] == [o.step for o in obs]
         np.testing.assert_allclose([r.times["arm_time"] for r in rows], [o.t_s for o in obs],
@@ -72,14 +71,14 @@ def test_one_frame_per_camera_and_observation_lossless(saved, events):
         for r, o in list(zip(rows, obs))[:: max(1, len(obs) // 5)]:
             img = cv2.imdecode(np.frombuffer(r.value, np.uint8), cv2.IMREAD_UNCHANGED)
             np.testing.assert_array_equal(img, o.frames[i])
-        assert rrd.static_value(f"{cam}/{T.RR_IMAGE}", "EncodedImage:media_type") == ["image/png"]
+        assert rrd.static_value(f"{cam}/{paths.IMAGE}", "EncodedImage:media_type") == ["image/png"]
 
 
 def test_detected_lights_per_observation(saved, events):
     _, rrd, _ = saved
     obs = _of(events, ev.Observation)
     for i, cam in enumerate(CAM):
-        rows = rrd.rows(f"{cam}/{T.RR_LIGHTS}", "Points2D:positions")
+        rows = rrd.rows(f"{cam}/{paths.LIGHTS}", "Points2D:positions")
         assert len(rows) == len(obs)
         for r, o in zip(rows, obs):
             det = o.detections[i]
@@ -92,8 +91,8 @@ def test_neural_map_in_both_cameras_every_step(saved, events):
     _, rrd, _ = saved
     maps = _of(events, ev.NeuralMapEvent)
     for i, cam in enumerate(CAM):
-        neurons = rrd.rows(f"{cam}/{T.RR_MAP_NEURONS}", "Points2D:positions")
-        edges = rrd.rows(f"{cam}/{T.RR_MAP_EDGES}", "LineStrips2D:strips")
+        neurons = rrd.rows(f"{cam}/{paths.MAP_NEURONS}", "Points2D:positions")
+        edges = rrd.rows(f"{cam}/{paths.MAP_EDGES}", "LineStrips2D:strips")
         assert [r.times["step"] for r in neurons] == [m.step for m in maps]
         assert [r.times["step"] for r in edges] == [m.step for m in maps]
         for rn, re_, m in zip(neurons, edges, maps):
@@ -109,20 +108,22 @@ def test_target_and_reach_overlays(saved, events):
     targets, moves = _of(events, ev.Target), _of(events, ev.Move)
     truth = {g.move: g for g in _of(events, ev.GroundTruthEvent)}
     for i, cam in enumerate(CAM):
-        rows = rrd.rows(f"{cam}/{T.RR_TARGET}", "Points2D:positions")
+        rows = rrd.rows(f"{cam}/{paths.TARGET}", "Points2D:positions")
         assert [r.times["move"] for r in rows] == [t.move for t in targets]
         for r, t in zip(rows, targets):
             np.testing.assert_allclose(r.value, [t.u[2 * i:2 * i + 2]], rtol=1e-6)
-        clears = rrd.rows(f"{cam}/{T.RR_REACH}", "Clear:is_recursive")
-        assert [(r.times["move"], r.value) for r in clears] == [(t.move, [True]) for t in targets]
-        points = rrd.rows(f"{cam}/{T.RR_REACH_POINTS}", "Points2D:positions")
+        for sub in paths.REACH:  # a flat clear of the last reach at every target
+            clears = rrd.rows(f"{cam}/{sub}", "Clear:is_recursive")
+            assert [(r.times["move"], r.value) for r in clears] == \
+                [(t.move, [False]) for t in targets]
+        points = rrd.rows(f"{cam}/{paths.REACH_POINTS}", "Points2D:positions")
         assert [r.times["move"] for r in points] == [m.move for m in moves]
         assert [len(r.value) for r in points] == [m.index + 1 for m in moves]
         for r, m in zip(points, moves):  # the last point is where this move ended
             np.testing.assert_allclose(r.value[-1], m.u[2 * i:2 * i + 2], rtol=1e-6)
-        paths = rrd.rows(f"{cam}/{T.RR_REACH_PATH}", "LineStrips2D:strips")
-        assert [r.times["move"] for r in paths] == [m.move for m in moves if m.index > 0]
-    arm_targets = rrd.rows(T.RR_ARM_TARGET, "Points3D:positions")
+        strips = rrd.rows(f"{cam}/{paths.REACH_PATH}", "LineStrips2D:strips")
+        assert [r.times["move"] for r in strips] == [m.move for m in moves if m.index > 0]
+    arm_targets = rrd.rows(paths.ARM_TARGET, "Points3D:positions")
     assert len(arm_targets) == len(targets)
     for r, t in zip(arm_targets, targets):
         np.testing.assert_allclose(r.value, [truth[t.move].gripper_mm], rtol=1e-6)
@@ -131,33 +132,33 @@ def test_target_and_reach_overlays(saved, events):
 def test_scalars_per_move_and_per_step(saved, events):
     _, rrd, _ = saved
     moves, steps = _of(events, ev.Move), _of(events, ev.StepSummary)
-    err = rrd.rows(T.RR_ERROR, "Scalars:scalars")
+    err = rrd.rows(paths.ERROR, "Scalars:scalars")
     assert [r.times["move"] for r in err] == [m.move for m in moves]
     assert [r.value for r in err] == [[m.error_px, m.error_euclid_px, m.tolerance_px]
                                       for m in moves]
-    assert rrd.values(T.RR_FINE_MOVES, "Scalars:scalars") == [[s.fine_moves] for s in steps]
-    assert rrd.values(T.RR_TOLERANCE, "Scalars:scalars") == [[s.tolerance_px] for s in steps]
-    assert rrd.values(T.RR_STEP_ERROR, "Scalars:scalars") == [
+    assert rrd.values(paths.FINE_MOVES, "Scalars:scalars") == [[s.fine_moves] for s in steps]
+    assert rrd.values(paths.TOLERANCE, "Scalars:scalars") == [[s.tolerance_px] for s in steps]
+    assert rrd.values(paths.STEP_ERROR, "Scalars:scalars") == [
         [s.coarse_error_px, s.final_error_px] for s in steps]
-    assert [r.times["step"] for r in rrd.rows(T.RR_TOLERANCE, "Scalars:scalars")] == \
+    assert [r.times["step"] for r in rrd.rows(paths.TOLERANCE, "Scalars:scalars")] == \
         [s.step for s in steps]
     cmds = _of(events, ev.PressureCommandEvent)
-    assert rrd.values(T.RR_PRESSURES, "Scalars:scalars") == [list(c.pressures_psi) for c in cmds]
+    assert rrd.values(paths.PRESSURES, "Scalars:scalars") == [list(c.pressures_psi) for c in cmds]
     truth = _of(events, ev.GroundTruthEvent)
-    assert rrd.values(T.RR_TEMPERATURES, "Scalars:scalars") == [
+    assert rrd.values(paths.TEMPERATURES, "Scalars:scalars") == [
         list(g.tube_temperature_c) for g in truth]
-    assert rrd.static_value(T.RR_PRESSURES, "SeriesLines:names") == [
+    assert rrd.static_value(paths.PRESSURES, "SeriesLines:names") == [
         f"joint {j + 1}" for j in range(len(cmds[0].pressures_psi))]
 
 
 def test_arm_from_ground_truth(saved, events):
     _, rrd, _ = saved
     truth = _of(events, ev.GroundTruthEvent)
-    rows = rrd.rows(T.RR_ARM_GRIPPER, "Points3D:positions")
+    rows = rrd.rows(paths.ARM_GRIPPER, "Points3D:positions")
     assert len(rows) == len(truth)
     for r, g in zip(rows, truth):
         np.testing.assert_allclose(r.value, [*g.lights_mm, g.gripper_mm], rtol=1e-6)
-    trail = rrd.rows(T.RR_ARM_TRAJECTORY, "LineStrips3D:strips")
+    trail = rrd.rows(paths.ARM_TRAJECTORY, "LineStrips3D:strips")
     assert trail  # once a step, the gripper's recent positions
     last = trail[-1].value[0]
     np.testing.assert_allclose(last[-1], truth[-1].gripper_mm, rtol=1e-6)
@@ -166,9 +167,9 @@ def test_arm_from_ground_truth(saved, events):
 def test_notes_become_text_log(tmp_path, events):
     note = ev.Note(2, 5, 7.5, "warning", "settle timeout on purpose")
     rrd = read_rrd(_save(tmp_path / "n.rrd", [note]).mode.path)
-    rows = rrd.rows(T.RR_NOTES, "TextLog:text")
+    rows = rrd.rows(paths.NOTES, "TextLog:text")
     assert [(r.value, r.times["move"]) for r in rows] == [(["settle timeout on purpose"], 5)]
-    assert rrd.values(T.RR_NOTES, "TextLog:level") == [["WARN"]]
+    assert rrd.values(paths.NOTES, "TextLog:level") == [["WARN"]]
 
 
 def test_batched_rows_are_the_rows_logged_one_by_one(tmp_path, events):
@@ -184,7 +185,7 @@ def test_batched_rows_are_the_rows_logged_one_by_one(tmp_path, events):
 
 def test_neural_map_every_k_steps(tmp_path, events):
     rrd = read_rrd(_save(tmp_path / "m.rrd", events, view=ViewConfig(map_every=3)).mode.path)
-    steps = [r.times["step"] for r in rrd.rows(f"{CAM[0]}/{T.RR_MAP_NEURONS}",
+    steps = [r.times["step"] for r in rrd.rows(f"{CAM[0]}/{paths.MAP_NEURONS}",
                                                "Points2D:positions")]
     assert steps == [m.step for m in _of(events, ev.NeuralMapEvent) if m.step % 3 == 0]
 
@@ -198,8 +199,8 @@ def test_two_views_coexist(tmp_path, events):
             (one if i < half else two).emit(e)
     r1, r2 = read_rrd(one.mode.path), read_rrd(two.mode.path)
     assert r1.recordings[0].recording_id == "one" and r2.recordings[0].recording_id == "two"
-    moves1 = {r.times["move"] for r in r1.rows(T.RR_PRESSURES, "Scalars:scalars")}
-    moves2 = {r.times["move"] for r in r2.rows(T.RR_PRESSURES, "Scalars:scalars")}
+    moves1 = {r.times["move"] for r in r1.rows(paths.PRESSURES, "Scalars:scalars")}
+    moves2 = {r.times["move"] for r in r2.rows(paths.PRESSURES, "Scalars:scalars")}
     cmds = _of(events, ev.PressureCommandEvent)
     assert moves1 | moves2 == {c.move for c in cmds}
     assert max(moves1) <= min(moves2)
