@@ -119,9 +119,9 @@ def read_rrd(path: str | Path) -> RrdContents:
 
 def verify_rrd(path: str | Path) -> subprocess.CompletedProcess:
     """Run ``rerun rrd verify PATH`` (blocks); returns the finished process."""
-    from softarm_cli.viz.view import _rerun_executable
+    from softarm_cli.viz.view import rerun_executable
 
-    exe = _rerun_executable()
+    exe = rerun_executable()
     if exe is None:
         raise FileNotFoundError("the `rerun` executable (rerun-sdk) is not installed")
     return subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True,

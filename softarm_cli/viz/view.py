@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import sys
 import time
 from collections import deque
@@ -164,9 +163,11 @@ def _mib(n_bytes: int) -> str:
     return f"{math.ceil(n_bytes / 2**20)}MiB"
 
 
-def _rerun_executable() -> str | None:
-    """The `rerun` program: the binary inside rerun-sdk (so that terminating it stops
-    it, not a Python wrapper), else the script beside this Python or on PATH."""
+def rerun_executable() -> str | None:
+    """The `rerun` program of this Python's environment, or None: the binary inside
+    rerun-sdk (so that terminating it stops it, not a Python wrapper), else the
+    script beside this Python. Never one from PATH: a viewer of another version than
+    the SDK may not read what the SDK sends."""
     try:
         import rerun_cli
 
@@ -175,8 +176,8 @@ def _rerun_executable() -> str | None:
             return str(binary)
     except ImportError:
         pass
-    here = Path(sys.executable).with_name("rerun")
-    return str(here) if here.exists() else shutil.which("rerun")
+    here = Path(sys.executable).with_name("rerun" + (".exe" if os.name == "nt" else ""))
+    return str(here) if here.exists() else None
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
@@ -202,7 +203,7 @@ class ServedViewer:
         import tempfile
         import urllib.request
 
-        exe = _rerun_executable()
+        exe = rerun_executable()
         if exe is None:
             raise UsageError("--view serve: the `rerun` program (rerun-sdk) is not installed")
         self.web_port, self.grpc_port = web_port, grpc_port
@@ -468,7 +469,7 @@ class RerunView:
                 self.message = open_hint(m.path)
         elif m.kind == "spawn":
             rr.spawn(memory_limit=_mib(self.budget_bytes) if bounded else "75%",
-                     hide_welcome_screen=True, executable_path=_rerun_executable(),
+                     hide_welcome_screen=True, executable_path=rerun_executable(),
                      default_blueprint=bp, recording=self.rec)
         else:
             wp = web_port if web_port is not None else self.view.web_port

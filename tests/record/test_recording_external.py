@@ -5,6 +5,7 @@ documentation naming every topic and field."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 from pathlib import Path
@@ -19,8 +20,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from softarm_cli.record import codec, topics
 from softarm_cli.record import events as ev
 from softarm_cli.record.writer import JSON_TOPICS
+from softarm_cli.viz.view import rerun_executable
 
-RERUN = Path("/work/venv/bin/rerun")
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "recording.md"
 
 
@@ -110,9 +111,20 @@ def test_snapshot_attachments(run_file, run_events):
     assert atts[0].name == f"{topics.SNAPSHOT_ATTACHMENT_PREFIX}{snaps[0].step:06d}.npz"
 
 
-@pytest.mark.skipif(not RERUN.exists(), reason="rerun CLI (rerun-sdk) not installed")
-def test_rerun_mcap_check_passes(run_file):
-    out = subprocess.run([str(RERUN), "mcap", "check", str(run_file)], capture_output=True,
+@pytest.fixture(scope="module")
+def rerun_exe() -> str:
+    """The `rerun` of this interpreter's environment (rerun-sdk installs it). Missing, the
+    test skips on a developer's machine and fails in CI (CI=true), where it must run."""
+    exe = rerun_executable()
+    if exe is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("CI: the `rerun` program of rerun-sdk is missing from this environment")
+        pytest.skip("the `rerun` program (rerun-sdk) is not in this environment")
+    return exe
+
+
+def test_rerun_mcap_check_passes(run_file, rerun_exe):
+    out = subprocess.run([rerun_exe, "mcap", "check", str(run_file)], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     rows = [ln.split() for ln in out.stdout.splitlines()

@@ -4,9 +4,14 @@ against the events that went in."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
+import rerun as rr
 
 from softarm_cli.config import CameraConfig, ViewConfig
 from softarm_cli.errors import UsageError
@@ -14,7 +19,7 @@ from softarm_cli.record import events as ev
 from softarm_cli.viz import paths
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import (RerunView, default_replay_mode, frame_budget_bytes,
-                                  parse_mode, resolve_mode)
+                                  parse_mode, rerun_executable, resolve_mode)
 
 CAM = paths.CAMERAS
 
@@ -235,3 +240,12 @@ def test_memory_budget_grows_with_the_history():
     small = frame_budget_bytes(ViewConfig(history_frames=100), cams)
     large = frame_budget_bytes(ViewConfig(history_frames=300), cams)
     assert large - small == 200 * (565 * 350 + 320 * 240)  # one byte a pixel, every camera
+
+
+def test_the_rerun_program_is_this_environments():
+    """Serve, spawn and verify run the `rerun` that rerun-sdk installed here, never
+    another version found on PATH."""
+    exe = rerun_executable()
+    assert exe is not None and Path(exe).resolve().is_relative_to(Path(sys.prefix).resolve())
+    out = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=60)
+    assert rr.__version__ in out.stdout
