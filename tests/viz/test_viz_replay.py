@@ -1,5 +1,6 @@
-"""`softarm replay`: an MCAP recording written by the real recorder, back into Rerun
-through the same view as the live one; truncated files; what the reader hands it."""
+"""`softarm replay`: the recording of a short real `softarm train` (conftest.py), back
+into Rerun through the same view as the live one; truncated files; what the reader
+hands it; the replay benchmark's counts."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from softarm_cli.record import codec, topics
 from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
-from softarm_cli.benchmarks.replay import bench_replay
+from softarm_cli.benchmarks.replay import bench_replay, train_recording
 from softarm_cli.viz.replay import REPLAY_KINDS, replay
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz import paths
@@ -79,7 +80,8 @@ def test_replay_frames_are_the_recorded_png_bytes(replayed, live, recording):
         ent = f"{cam}/{paths.IMAGE}"
         blobs = rep.values(ent, "EncodedImage:blob")
         assert blobs == _camera_pngs(recording, topic)
-        live_rows, rep_rows = live.rows(ent, "EncodedImage:blob"), rep.rows(ent, "EncodedImage:blob")
+        live_rows = live.rows(ent, "EncodedImage:blob")
+        rep_rows = rep.rows(ent, "EncodedImage:blob")
         assert [r.times for r in live_rows] == [r.times for r in rep_rows]
         for a, b in list(zip(live_rows, rep_rows))[::7]:
             pa = cv2.imdecode(np.frombuffer(a.value, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -160,7 +162,32 @@ def test_default_mode_without_a_display_saves_beside_the_recording(tmp_path, rec
     assert f"rerun {tmp_path / 'run7.rrd'}" in result.message
 
 
-def test_bench_counts_the_frames(recording, events):
-    res = bench_replay(recording)
-    assert res["frames"] == 2 * sum(isinstance(e, ev.Observation) for e in events)
-    assert res["steps"] == STEPS and res["frames_per_s"] > 0
+def test_bench_counts_what_the_recording_holds(recording, events, tmp_path):
+    """The replay benchmark's numbers are the recording's: every camera frame in the MCAP
+    logged once, every drawn event, every step; the rates are those counts over the
+    time it reports, the sizes those of the two files."""
+    rrd_path = tmp_path / "bench.rrd"
+    res = bench_replay(recording, out=rrd_path)
+    with open(recording, "rb") as f:
+        camera_msgs = sum(1 for _ in make_reader(f).iter_messages(
+            topics=list(topics.CAMERA_TOPICS)))
+    assert camera_msgs > 0 and res["frames"] == camera_msgs
+    assert res["events"] == sum(not isinstance(e, ev.NetworkSnapshot) for e in events)
+    assert res["steps"] == STEPS
+    assert res["frames_per_s"] == pytest.approx(res["frames"] / res["seconds"], rel=0.01)
+    assert res["events_per_s"] == pytest.approx(res["events"] / res["seconds"], rel=0.01)
+    assert res["mcap_mb"] == round(recording.stat().st_size / 2**20, 1)
+    assert res["rrd_mb"] == round(rrd_path.stat().st_size / 2**20, 1)
+    rrd = read_rrd(rrd_path)  # the frames counted are in the file
+    assert sum(len(rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob"))
+               for cam in paths.CAMERAS) == camera_msgs
+
+
+@pytest.mark.slow
+def test_bench_trains_a_real_run_when_given_none(tmp_path):
+    """Without a recording the benchmark makes one with `softarm train` and says so."""
+    said = []
+    path = train_recording(tmp_path / "made.mcap", 2, say=said.append)
+    assert "softarm train --steps 2" in said[0]
+    steps = [e.step for e in open_recording(path).events((ev.StepSummary,))]
+    assert steps == [0, 1]

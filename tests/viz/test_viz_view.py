@@ -51,11 +51,13 @@ def test_the_file_verifies_and_holds_a_recording_and_its_blueprint(saved):
     assert len(rrd.blueprints) == 1
 
 
-def test_entity_paths(saved):
+def test_entity_paths(saved, events):
     _, rrd, _ = saved
     want = {paths.ARM_GRIPPER, paths.ARM_TRAJECTORY, paths.ARM_TARGET, paths.ARM_MOUNT,
             *paths.ARM_CAMERAS, paths.ERROR, paths.STEP_ERROR, paths.FINE_MOVES, paths.TOLERANCE,
-            paths.PRESSURES, paths.TEMPERATURES, paths.NOTES}
+            paths.PRESSURES, paths.TEMPERATURES}
+    if _of(events, ev.Note):
+        want.add(paths.NOTES)
     for cam in CAM:
         want |= {f"{cam}/{sub}" for sub in (paths.IMAGE, paths.LIGHTS, paths.TARGET,
                                             *paths.REACH, paths.MAP_NEURONS, paths.MAP_EDGES)}
