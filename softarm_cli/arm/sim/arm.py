@@ -309,8 +309,9 @@ class SimArm:
             try:
                 r = mujoco.Renderer(self.model, height=cam.height_px, width=cam.width_px)
             except Exception as exc:  # noqa: BLE001 - MuJoCo's FatalError and GL errors
-                raise ArmError(f"cannot render the simulated cameras ({exc}); import softarm_cli "
-                               "before mujoco or set MUJOCO_GL=egl") from None
+                raise ArmError(f"cannot render the simulated cameras ({exc}); import "
+                               "softarm_cli.arm.sim before mujoco or set MUJOCO_GL=egl "
+                               "(or osmesa)") from None
             self._renderers[key] = r
         return r
 
