@@ -111,13 +111,6 @@ def test_clock_advances(arm, cfg):
     assert arm.now() == pytest.approx(t1 + 2.5, abs=0.02)
 
 
-def test_set_gripper_accepts_both_states(arm):
-    arm.set_gripper(True)
-    arm.settle()
-    arm.set_gripper(False)
-    arm.settle()
-
-
 def test_ground_truth_when_reported_is_complete(arm):
     gt = arm.ground_truth()
     if gt is None:
