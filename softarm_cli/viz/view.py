@@ -360,7 +360,7 @@ def _archetype(kind: str, value):
         return rr.LineStrips2D(value)
     if kind == "strips3d":
         return rr.LineStrips3D(value)
-    if kind == "clear":  # flat: recursive clears are deprecated (rerun-sdk 0.41+)
+    if kind == "clear":  # flat: Rerun deprecates recursive clears
         return rr.Clear.flat()
     if kind == "png":
         return [rr.components.BlobBatch(value).described(rr.EncodedImage.descriptor_blob())]
