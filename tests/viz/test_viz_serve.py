@@ -88,16 +88,41 @@ def test_replay_serve_answers_while_it_holds(recording, free_port):
     assert _refused(web)
 
 
+def _camera_views_drawn(png: Path) -> str | None:
+    """Why the screenshot does not show both camera views with the neural map drawn
+    over their frames, or None when it does."""
+    import cv2
+    import numpy as np
+
+    img = cv2.imread(str(png))
+    if img is None:
+        return "no screenshot"
+    rgb = img[:, :, ::-1].astype(int)
+    h, w, _ = rgb.shape
+    # The layout puts camera 1 and camera 2 side by side at the top left: each must
+    # show its frame (the simulator's are dark) with the map's yellow neurons over it.
+    for x0, x1 in ((0.02, 0.34), (0.38, 0.70)):
+        region = rgb[int(0.12 * h):int(0.42 * h), int(x0 * w):int(x1 * w)]
+        if np.median(region.mean(axis=2)) >= 80:
+            return "no camera frame there"
+        yellow = (region[..., 0] > 200) & (region[..., 1] > 180) & (region[..., 2] < 140)
+        if yellow.sum() <= 100:
+            return "no neural map drawn over the frame"
+    return None
+
+
 @pytest.mark.slow
 def test_headless_chromium_shows_both_camera_views(recording, free_port, tmp_path):
-    """The recipe of DESIGN.md: Debian's chromium driven by playwright, WebGL renderer."""
+    """The recipe of DESIGN.md: Debian's chromium driven by playwright, WebGL renderer.
+    The viewer gets 20 s to load, then up to 18 s more on a busy machine (it decodes
+    the frames in WASM on a software rasteriser)."""
     if not Path(CHROMIUM).exists():
         pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
     pw = pytest.importorskip("playwright.sync_api")
     web, grpc = free_port(), free_port()
     ready = threading.Event()
     thread = threading.Thread(target=lambda: replay(
-        recording, "serve", web_port=web, grpc_port=grpc, hold=30.0,
+        recording, "serve", web_port=web, grpc_port=grpc, hold=45.0,
         on_ready=lambda r: ready.set()))
     thread.start()
     try:
@@ -107,31 +132,24 @@ def test_headless_chromium_shows_both_camera_views(recording, free_port, tmp_pat
         flags = ["--no-sandbox", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+        shot = tmp_path / "viewer.png"
         with pw.sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=flags)
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
             page.goto(url)
             time.sleep(20)  # the WASM bundle loads, then the data streams in
-            shot = tmp_path / "viewer.png"
-            page.screenshot(path=str(shot))
+            deadline = time.monotonic() + 18
+            while True:
+                page.screenshot(path=str(shot))
+                why = _camera_views_drawn(shot)
+                if why is None or time.monotonic() > deadline:
+                    break
+                time.sleep(5)
             text = page.evaluate("() => document.body.innerText")
             browser.close()
         keep = os.environ.get("SOFTARM_SCREENSHOT")
         if keep:
             shutil.copyfile(shot, keep)
-        import cv2
-        import numpy as np
-
-        img = cv2.imread(str(shot))
-        assert img is not None, text[:200]
-        rgb = img[:, :, ::-1].astype(int)
-        h, w, _ = rgb.shape
-        # The layout puts camera 1 and camera 2 side by side at the top left: each must
-        # show its dark frame with the yellow neurons of the map drawn over it.
-        for x0, x1 in ((0.02, 0.34), (0.38, 0.70)):
-            region = rgb[int(0.12 * h):int(0.42 * h), int(x0 * w):int(x1 * w)]
-            assert np.median(region.mean(axis=2)) < 80, "no camera frame there"
-            yellow = (region[..., 0] > 200) & (region[..., 1] > 180) & (region[..., 2] < 140)
-            assert yellow.sum() > 100, "no neural map drawn over the frame"
+        assert why is None, f"{why}; the page says: {text[:200]}"
     finally:
         thread.join(120)
