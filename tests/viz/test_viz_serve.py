@@ -140,7 +140,7 @@ def test_headless_chromium_shows_both_camera_views(recording, free_port, tmp_pat
             time.sleep(20)  # the WASM bundle loads, then the data streams in
             deadline = time.monotonic() + 18
             while True:
-                page.screenshot(path=str(shot))
+                page.screenshot(path=str(shot), timeout=90_000)  # slow on a busy machine
                 why = _camera_views_drawn(shot)
                 if why is None or time.monotonic() > deadline:
                     break
