@@ -43,12 +43,12 @@ class RrdContents:
     static: dict = field(default_factory=dict)
 
     def entities(self) -> set[str]:
-        """Entity paths with any data, without the leading slash (as in topics.py)."""
+        """Entity paths with any data, without the leading slash (as spelled in viz/paths.py)."""
         keys = list(self.temporal) + list(self.static)
         return {e.lstrip("/") for e, _ in keys if not e.startswith("/__")}
 
     def rows(self, entity: str, component: str) -> list[Row]:
-        """Temporal rows of ``entity`` (topics.py spelling) and ``component``."""
+        """Temporal rows of ``entity`` (as spelled in viz/paths.py) and ``component``."""
         return self.temporal.get(("/" + entity.lstrip("/"), component), [])
 
     def values(self, entity: str, component: str) -> list:
@@ -119,9 +119,9 @@ def read_rrd(path: str | Path) -> RrdContents:
 
 def verify_rrd(path: str | Path) -> subprocess.CompletedProcess:
     """Run ``rerun rrd verify PATH`` (blocks); returns the finished process."""
-    from softarm_cli.viz.view import _rerun_executable
+    from softarm_cli.viz.view import rerun_executable
 
-    exe = _rerun_executable()
+    exe = rerun_executable()
     if exe is None:
         raise FileNotFoundError("the `rerun` executable (rerun-sdk) is not installed")
     return subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True,
