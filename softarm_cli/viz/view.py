@@ -67,6 +67,7 @@ from rerun.encodings import Vec2DBatch, Vec3DBatch
 
 from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import UsageError
+from softarm_cli.geometry import camera_axes
 from softarm_cli.record import topics as T
 from softarm_cli.record.events import (
     Event,
@@ -248,18 +249,6 @@ class ServedViewer:
                 self.proc.wait(timeout=5)
         if not self._log.closed:
             self._log.close()
-
-
-def _camera_rotation(cam: CameraConfig) -> np.ndarray:
-    """Columns: the camera's right, down and forward axes in the world frame (z up)."""
-    pos = np.asarray(cam.position_mm, dtype=float)
-    fwd = np.asarray(cam.look_at_mm, dtype=float) - pos
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, (0.0, 0.0, 1.0))
-    n = np.linalg.norm(right)
-    right = right / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
-    down = np.cross(fwd, right)
-    return np.stack([right, down, fwd], axis=1)
 
 
 def blueprint(scene: Config | None = None) -> rrb.Blueprint:
@@ -555,8 +544,9 @@ class RerunView:
         rec.log(T.RR_ARM_MOUNT, rr.Points3D([[0.0, 0.0, cfg.plant.mount_height_mm]],
                                             radii=[20.0], colors=[C_ARM]), static=True)
         for ent, cam in zip(T.RR_ARM_CAMERAS, (cfg.camera1, cfg.camera2)):
+            axes = camera_axes(cam.position_mm, cam.look_at_mm)
             rec.log(ent, rr.Transform3D(translation=cam.position_mm,
-                                        mat3x3=_camera_rotation(cam)), static=True)
+                                        mat3x3=axes.rdf_matrix()), static=True)
             rec.log(ent, rr.Pinhole(fov_y=math.radians(cam.fovy_deg),
                                     aspect_ratio=cam.width_px / cam.height_px,
                                     camera_xyz=rr.ViewCoordinates.RDF,

@@ -35,6 +35,7 @@ from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOI
 from softarm_cli.arm.sim.tubes import TubeModel
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError
+from softarm_cli.geometry import CameraAxes, project_pinhole
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -337,30 +338,16 @@ class SimArm:
         """Pinhole projection of world points (mm, shape (N, 3)) into each camera.
 
         Returns one (N, 2) array of (x, y) pixel coordinates per camera, computed from
-        MuJoCo's camera pose and fovy: x to the right, y downwards, origin at the
-        top-left corner of the top-left pixel, so the centre of pixel column i (row j)
-        is at x = i + 0.5 (y = j + 0.5). The focal length in px is
-        (height / 2) / tan(fovy / 2), the principal point the image centre. Points
-        behind a camera get NaN.
+        MuJoCo's camera pose and fovy by :func:`softarm_cli.geometry.project_pinhole`
+        (its docstring gives the pixel convention). Points behind a camera get NaN.
         """
         self._forward()
         pts = np.atleast_2d(np.asarray(points_world_mm, dtype=float)) * 1e-3
-        out = []
-        for i, cam_id in enumerate(self._cams):
-            cam = self._cam_cfg[i]
-            pos = self.data.cam_xpos[cam_id]
-            rot = self.data.cam_xmat[cam_id].reshape(3, 3)  # columns: cam x, y, z in world
-            pc = (pts - pos) @ rot
-            depth = -pc[:, 2]
-            f = 0.5 * cam.height_px / math.tan(math.radians(self.model.cam_fovy[cam_id]) / 2)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x = 0.5 * cam.width_px + f * pc[:, 0] / depth
-                y = 0.5 * cam.height_px - f * pc[:, 1] / depth
-            bad = depth <= 0
-            x[bad] = np.nan
-            y[bad] = np.nan
-            out.append(np.stack([x, y], axis=1))
-        return out
+        # MuJoCo's own camera pose (from the MJCF, i.e. what is rendered), not the config's
+        return [project_pinhole(pts, self.data.cam_xpos[cam_id],
+                                CameraAxes.from_gl_matrix(self.data.cam_xmat[cam_id]),
+                                self.model.cam_fovy[cam_id], cam.width_px, cam.height_px)
+                for cam_id, cam in zip(self._cams, self._cam_cfg)]
 
     def ground_truth(self) -> GroundTruth:
         """Joint angles (deg), tube temperatures (deg C), lights (world mm and px, see

@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from softarm_cli.config import CameraConfig, Config
+from softarm_cli.geometry import camera_axes
 
 JOINTS = ("j1", "j2", "j3", "j4", "j5")
 ACTUATORS = ("a1", "a2", "a3", "a4", "a5")
@@ -38,33 +39,13 @@ LIGHT_GEOMS = ("light1", "light2")
 CAMERAS = ("camera1", "camera2")
 
 
-def camera_axes(position_mm, look_at_mm) -> tuple[np.ndarray, np.ndarray]:
-    """Camera x (right) and y (up) axes in the world for a line of sight pos -> look_at.
-
-    MuJoCo cameras look along their -z axis. "Up" is the world z projected onto the
-    image plane (world y when the camera looks straight up or down).
-    """
-    pos = np.asarray(position_mm, dtype=float)
-    fwd = np.asarray(look_at_mm, dtype=float) - pos
-    n = np.linalg.norm(fwd)
-    if n == 0.0:
-        raise ValueError("camera position and look_at coincide")
-    fwd /= n
-    up = np.array([0.0, 0.0, 1.0])
-    if abs(fwd @ up) > 0.999:
-        up = np.array([0.0, 1.0, 0.0])
-    right = np.cross(fwd, up)
-    right /= np.linalg.norm(right)
-    cam_up = np.cross(right, fwd)
-    return right, cam_up
-
-
 def _v(*xs: float) -> str:
     return " ".join(f"{x:.6g}" for x in xs)
 
 
 def _camera(name: str, cam: CameraConfig) -> str:
-    right, up = camera_axes(cam.position_mm, cam.look_at_mm)
+    axes = camera_axes(cam.position_mm, cam.look_at_mm)
+    right, up = axes.right, axes.up
     pos = np.asarray(cam.position_mm) * 1e-3
     return (f'<camera name="{name}" pos="{_v(*pos)}" xyaxes="{_v(*right, *up)}" '
             f'fovy="{cam.fovy_deg:.6g}"/>')
