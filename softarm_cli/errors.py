@@ -22,3 +22,8 @@ class RecordingError(SoftarmError):
 
 class ArmError(SoftarmError):
     """The arm (simulated or real) refused a command or stopped answering."""
+
+
+class ControllerError(SoftarmError):
+    """The controller was given a network state it cannot use (a snapshot that is
+    incomplete, malformed or made for another configuration)."""

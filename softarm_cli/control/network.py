@@ -36,7 +36,7 @@ from softarm_cli.config import NetworkConfig
 # tolerance_px and learning_rate are re-exported: sessions import them from here too
 from softarm_cli.control.schedules import (ORIENTATION_GAMMA, learning_rate,  # noqa: F401
                                            orientation_learning_rate, tolerance_px)
-from softarm_cli.errors import RecordingError
+from softarm_cli.errors import ControllerError
 
 _COUNTERS = ("position_updates", "jacobian_updates", "jacobian_skips", "topology_updates")
 
@@ -192,29 +192,30 @@ class NeuralMap:
 
     @classmethod
     def from_arrays(cls, cfg: NetworkConfig, arrays: dict[str, np.ndarray]) -> "NeuralMap":
-        """The network saved by :meth:`to_arrays`; raises RecordingError when the arrays
+        """The network saved by :meth:`to_arrays`; raises ControllerError when the arrays
         are missing, malformed or do not fit ``cfg`` (another number of neurons)."""
         missing = [k for k in ("w", "P", "A", "edges", "edge_ages") if k not in arrays]
         if missing:
-            raise RecordingError(f"network snapshot lacks {', '.join(missing)}; "
-                                 "expected w, P, A, edges, edge_ages")
+            raise ControllerError(f"network snapshot lacks {', '.join(missing)}; "
+                                  "expected w, P, A, edges, edge_ages")
         w = np.asarray(arrays["w"])
         if w.ndim != 2 or w.shape[0] != cfg.neurons:
-            raise RecordingError(f"network snapshot has w of shape {w.shape}; "
-                                 f"expected ({cfg.neurons}, D) for network.neurons = "
-                                 f"{cfg.neurons}")
+            raise ControllerError(f"network snapshot has w of shape {w.shape}; "
+                                  f"expected ({cfg.neurons}, D) for network.neurons = "
+                                  f"{cfg.neurons}")
         edges = np.asarray(arrays["edges"]).reshape(-1, 2)
         ages = np.asarray(arrays["edge_ages"]).reshape(-1)
         if len(edges) != len(ages):
-            raise RecordingError(f"network snapshot has {len(edges)} edges but {len(ages)} ages")
+            raise ControllerError(f"network snapshot has {len(edges)} edges but {len(ages)} ages")
         for name in ("w", "P", "A"):
             if not np.all(np.isfinite(np.asarray(arrays[name], dtype=float))):
-                raise RecordingError(f"network snapshot: {name} holds non-finite values")
+                raise ControllerError(f"network snapshot: {name} holds non-finite values")
         counters = {k: int(np.asarray(arrays[k])) for k in _COUNTERS if k in arrays}
         try:
             return cls(cfg, w, arrays["P"], arrays["A"], edges, ages, counters)
         except ValueError as exc:
-            raise RecordingError(f"network snapshot does not fit the configuration: {exc}") from None
+            raise ControllerError(f"network snapshot does not fit the configuration: "
+                                  f"{exc}") from None
 
     # ---------------------------------------------------------------- the moves
 

@@ -163,16 +163,16 @@ def test_snapshot_round_trip_is_exact_and_resumes_identically():
 
 
 def test_snapshot_that_does_not_fit_is_refused():
-    from softarm_cli.errors import RecordingError
+    from softarm_cli.errors import ControllerError
 
     net = NeuralMap.initial(CFG.network, np.random.default_rng(0), IMAGE_LO, IMAGE_HI, P_LO, P_HI)
     arrays = net.to_arrays()
-    with pytest.raises(RecordingError, match="neurons"):
+    with pytest.raises(ControllerError, match="neurons"):
         NeuralMap.from_arrays(dataclasses.replace(CFG.network, neurons=100), arrays)
-    with pytest.raises(RecordingError, match="lacks A"):
+    with pytest.raises(ControllerError, match="lacks A"):
         NeuralMap.from_arrays(CFG.network, {k: v for k, v in arrays.items() if k != "A"})
     bad = dict(arrays, w=np.where(np.arange(200)[:, None] == 3, np.nan, arrays["w"]))
-    with pytest.raises(RecordingError, match="non-finite"):
+    with pytest.raises(ControllerError, match="non-finite"):
         NeuralMap.from_arrays(CFG.network, bad)
 
 
