@@ -15,43 +15,8 @@ import numpy as np
 
 from softarm_cli.arm.factory import make_arm
 from softarm_cli.config import Config, dump_toml
+from softarm_cli.sessions.timing import StageTimes
 from softarm_cli.vision.lights import locate
-
-
-class _Timed:
-    """Wraps an object and adds the wall time of its method calls to ``seconds``."""
-
-    def __init__(self, inner, names: tuple[str, ...]) -> None:
-        self._inner = inner
-        self._names = names
-        self.seconds = 0.0
-
-    def __getattr__(self, name):
-        attr = getattr(self._inner, name)
-        if name not in self._names:
-            return attr
-
-        def timed(*a, **k):
-            t0 = time.perf_counter()
-            try:
-                return attr(*a, **k)
-            finally:
-                self.seconds += time.perf_counter() - t0
-
-        return timed
-
-
-def _timed_locate():
-    box = {"s": 0.0}
-
-    def fn(frames, cfg):
-        t0 = time.perf_counter()
-        try:
-            return locate(frames, cfg)
-        finally:
-            box["s"] += time.perf_counter() - t0
-
-    return fn, box
 
 
 def bench_observe(cfg: Config, n: int = 200) -> dict:
@@ -112,42 +77,58 @@ def bench_observe(cfg: Config, n: int = 200) -> dict:
     return out
 
 
-def bench_train(cfg: Config, steps: int = 100) -> dict:
-    """Learning steps per second of `softarm train` with recording on, and the time split."""
+def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict:
+    """Learning steps per second of `softarm train` with recording on, and the time split.
+
+    Runs the real training session (``sessions.position.train``) with a real recorder
+    and hands it a :class:`~softarm_cli.sessions.timing.StageTimes`: the session's own
+    stages (arm, vision, learning, events) are what is reported (``stage_s``, and
+    their ``calls``); physics and rendering, the simulator's part of the arm stage,
+    come from ``SimArm.timings`` when the arm has them (``share``: physics, render,
+    arm_other, detect, learning, recording = events + closing the file, other). Shares
+    are of the wall time from the first step to the closed recording (building the
+    arm and the network is not timed); ``other`` is what no stage accounts for.
+    ``keep``: write the recording there instead of a temporary file. Blocks for the
+    run; wall times depend on the machine's load."""
     from softarm_cli.record.writer import McapRecorder
     from softarm_cli.sessions.position import PositionSession, initial_network, train
 
-    rng = np.random.default_rng(cfg.run.seed)
-    arm = make_arm(cfg, seed=cfg.run.seed)
-    net = _Timed(initial_network(cfg, rng), ("ranking", "coarse", "fine", "learn_position",
-                                             "learn_jacobian", "update_topology", "to_arrays"))
+    timer = StageTimes()
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.mcap"
-        recorder = _Timed(McapRecorder(path, dump_toml(cfg), {"kind": "bench"}), ("emit", "close"))
-        find, box = _timed_locate()
-        session = PositionSession(arm, net, cfg, recorder, rng, learn=True,
-                                  start=cfg.targets.start)
-        session.eye.find_lights = find
-        t0 = time.perf_counter()
+        path = Path(keep) if keep is not None else Path(tmp) / "bench.mcap"
+        rng = np.random.default_rng(cfg.run.seed)
+        arm = make_arm(cfg, seed=cfg.run.seed)
+        # outside the Arm protocol: the simulator's own split of its time, if it has one
+        sim_before = dict(getattr(arm, "timings", {}))
+        recorder = McapRecorder(path, dump_toml(cfg), {"kind": "bench"})
         try:
+            session = PositionSession(arm, initial_network(cfg, rng), cfg, recorder, rng,
+                                      learn=True, start=cfg.targets.start, timer=timer)
+            t0 = time.perf_counter()
             outcome = train(session, 0, steps)
+            sim = {k: v - sim_before.get(k, 0.0) for k, v in getattr(arm, "timings", {}).items()
+                   if k in ("physics", "render")}
         finally:
+            t_close = time.perf_counter()
             recorder.close()
+            t_close = time.perf_counter() - t_close
             arm.close()
         wall = time.perf_counter() - t0
         size = path.stat().st_size
-    physics = arm.timings.get("physics", 0.0)
-    render = arm.timings.get("render", 0.0)
-    parts = {"physics": physics, "render": render, "detect": box["s"], "learning": net.seconds,
-             "recording": recorder.seconds}
+    stage = timer.seconds
+    parts = {**sim, "arm_other": stage["arm"] - sum(sim.values()), "detect": stage["vision"],
+             "learning": stage["learning"], "recording": stage["events"] + t_close}
     parts["other"] = wall - sum(parts.values())
-    observations = sum(2 + s.fine_moves for s in outcome.summaries)  # target, coarse, fine
+    n = len(outcome.summaries)
     return {
-        "steps": len(outcome.summaries),
-        "steps_per_s": len(outcome.summaries) / wall,
-        "observations_per_step": observations / max(len(outcome.summaries), 1),
+        "steps": n,
+        "steps_per_s": n / wall,
+        "observations": timer.calls["vision"],
+        "calls": dict(timer.calls),
+        "observations_per_step": timer.calls["vision"] / max(n, 1),
         "mean_fine_moves": float(np.mean([s.fine_moves for s in outcome.summaries])),
         "wall_s": wall,
+        "stage_s": dict(stage),
         "share": {k: v / wall for k, v in parts.items()},
         "recording_mb": size / 1e6,
     }

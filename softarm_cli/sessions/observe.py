@@ -1,15 +1,17 @@
-"""Shared session plumbing: send pressures, wait for the arm to settle, look, emit.
+"""The session's side of the arm: command, settle, look, and say so in events.
 
-An ``Eye`` wraps an Arm and an event sink. ``Eye.send`` commands pressures and emits
-the command; ``Eye.look`` settles, captures both cameras, finds the lights and emits
-the Observation (and the simulator's ground truth, when the arm reports one). It
-counts observations: the ``move`` index of every event. Nothing here knows which
-backend it drives.
+An :class:`Observer` is what every session (train, evaluate, pose, grasp) drives the
+arm through. It commands pressures (``send``, ``send_joints``), waits for the arm to
+settle, captures both cameras and has vision find the lights (``look``), and emits
+each of these as events stamped with the step and move counters it keeps (``move``
+is the index of the next observation). Vision's result is recorded as the event
+vocabulary's ``LightDetection``; vision itself knows nothing of events. Nothing here
+knows which backend it drives. Every call blocks on the arm.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -17,61 +19,100 @@ from softarm_cli.arm.limits import clamp_pressures
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.record.events import (
+    Event,
     EventSink,
     GroundTruthEvent,
+    LightDetection,
     Note,
     Observation,
     PressureCommandEvent,
 )
-from softarm_cli.vision.lights import locate
+from softarm_cli.sessions.timing import NO_TIMING, StageTimer
+from softarm_cli.vision.lights import FrameDetection, Sighting, locate
 
 
-class Eye:
-    """Commands and observations of one session; owns the step and move counters."""
+def _recorded(d: FrameDetection) -> LightDetection:
+    return LightDetection(camera=d.camera, status=d.status, lights_px=d.lights_px,
+                          areas_px=d.areas_px)
+
+
+class Observer:
+    """Commands and observations of one session; owns the step and move counters.
+
+    ``commanded`` is the last command sent (5 joints, psi); ``last_truth`` the ground
+    truth at the last observation (None on an arm without one). ``timer`` is told
+    the stages (arm, vision, events) of every call."""
 
     def __init__(self, arm: Arm, cfg: Config, sink: EventSink,
-                 find_lights: Callable = locate) -> None:
+                 timer: StageTimer = NO_TIMING) -> None:
         self.arm = arm
-        self.find_lights = find_lights  # vision.locate; injectable so a benchmark can time it
         self.cfg = cfg
         self.sink = sink
+        self.timer = timer
         self.step = 0
-        self.move = 0  # index of the next observation
+        self.move = 0
         self.commanded = tuple(float(p) for p in cfg.arm.home_pressure_psi)
         self.last_truth: GroundTruth | None = None
 
+    def emit(self, event: Event) -> None:
+        """Hand one event to the sink (blocks while the sink writes)."""
+        with self.timer("events"):
+            self.sink.emit(event)
+
     def note(self, text: str, level: str = "warning") -> None:
-        self.sink.emit(Note(self.step, self.move, self.arm.now(), level, text))
+        self.emit(Note(self.step, self.move, self.arm.now(), level, text))
 
     def send(self, pressures_psi: Sequence[float]) -> tuple[float, ...]:
         """Command all five joints (psi, clipped to each tube's allowed range); returns
         what was sent."""
-        cmd = self.arm.command(clamp_pressures(self.cfg.arm, pressures_psi))
+        with self.timer("arm"):
+            cmd = self.arm.command(clamp_pressures(self.cfg.arm, pressures_psi))
         self.commanded = tuple(cmd.pressures_psi)
-        self.sink.emit(PressureCommandEvent(self.step, self.move, cmd.t_s,
-                                            tuple(cmd.pressures_psi), tuple(cmd.counts)))
+        self.emit(PressureCommandEvent(self.step, self.move, cmd.t_s,
+                                       tuple(cmd.pressures_psi), tuple(cmd.counts)))
         return self.commanded
 
-    def send_position(self, p3: Sequence[float]) -> tuple[float, ...]:
-        """Command joints 1-3 (psi); joints 4 and 5 keep what they had. Returns joints 1-3 sent."""
-        full = list(self.commanded)
-        full[:3] = [float(x) for x in p3]
-        return self.send(full)[:3]
+    def commanded_joints(self, joints: Sequence[int]) -> np.ndarray:
+        """The last commanded pressures of ``joints`` (0-based indices), psi."""
+        return np.asarray([self.commanded[j] for j in joints])
 
-    def look(self, purpose: str):
-        """Block until settled, capture both cameras, find the lights; emit and return the Sighting."""
-        settle = self.arm.settle()
-        frames = self.arm.capture()
-        sighting = self.find_lights(frames, self.cfg.vision)
-        self.sink.emit(Observation(
+    def send_joints(self, joints: Sequence[int], pressures_psi: Sequence[float]) -> np.ndarray:
+        """Command ``joints`` (0-based) to ``pressures_psi``; the other joints keep what
+        they had. Returns what was sent to ``joints``, psi."""
+        full = list(self.commanded)
+        for j, p in zip(joints, pressures_psi, strict=True):
+            full[j] = float(p)
+        sent = self.send(full)
+        return np.asarray([sent[j] for j in joints])
+
+    def settle(self) -> None:
+        """Block until the arm has settled (no observation)."""
+        with self.timer("arm"):
+            self.arm.settle()
+
+    def rest(self, seconds: float) -> None:
+        """Hold the present pressures for ``seconds`` of the arm's clock (blocks)."""
+        with self.timer("arm"):
+            self.arm.rest(seconds)
+
+    def look(self, purpose: str) -> Sighting:
+        """Block until settled, capture both cameras, find the lights; emit the Observation
+        (and the ground truth, when the arm has one) and return vision's Sighting."""
+        with self.timer("arm"):
+            settle = self.arm.settle()
+            frames = self.arm.capture()
+        with self.timer("vision"):
+            sighting = locate(frames, self.cfg.vision)
+        self.emit(Observation(
             step=self.step, move=self.move, t_s=frames.t_s, purpose=purpose,
-            frames=tuple(frames.images), detections=tuple(sighting.detections),
+            frames=tuple(frames.images), detections=tuple(map(_recorded, sighting.detections)),
             u=sighting.u, orientation=sighting.orientation,
             settled=settle.settled, settle_s=settle.duration_s))
-        truth = self.arm.ground_truth()
+        with self.timer("arm"):
+            truth = self.arm.ground_truth()
         self.last_truth = truth
         if truth is not None:
-            self.sink.emit(GroundTruthEvent(
+            self.emit(GroundTruthEvent(
                 self.step, self.move, truth.t_s, tuple(truth.joint_angles_deg),
                 tuple(truth.tube_temperature_c), tuple(tuple(p) for p in truth.lights_mm),
                 tuple(truth.gripper_mm), tuple(tuple(p) for p in truth.joint_positions_mm)))
@@ -82,4 +123,3 @@ class Eye:
             self.note(f"{purpose}: lights not found ({sighting.reason})")
         self.move += 1
         return sighting
-

@@ -10,7 +10,7 @@ from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
 from softarm_cli.record.events import EventSink, FanOut, ListSink, Observation
-from softarm_cli.sessions.observe import Eye
+from softarm_cli.sessions.observe import Observer
 
 
 @dataclass(frozen=True)
@@ -34,8 +34,8 @@ def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
             raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside "
                              f"{lo:g}..{hi:g}")
     kept = ListSink()
-    eye = Eye(arm, cfg, FanOut(kept, sink))
-    sent = eye.send(full)
-    eye.look("pose")
+    observer = Observer(arm, cfg, FanOut(kept, sink))
+    sent = observer.send(full)
+    observer.look("pose")
     obs = next(e for e in kept.events if isinstance(e, Observation))
-    return PoseResult(sent, obs, eye.last_truth)
+    return PoseResult(sent, obs, observer.last_truth)

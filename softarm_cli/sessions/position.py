@@ -21,41 +21,29 @@ from typing import Callable
 
 import numpy as np
 
-from softarm_cli.arm.protocol import Arm
+from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
-from softarm_cli.control.network import NeuralMap, learning_rate, tolerance_px
-from softarm_cli.control.schedules import extra_move, move_kind
+from softarm_cli.control.network import NeuralMap, Ranking, learning_rate, tolerance_px
+from softarm_cli.control.schedules import error_euclid_px, error_max_px
 from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
-from softarm_cli.sessions.observe import Eye
+from softarm_cli.sessions.fine import FineOutcome, fine_loop
+from softarm_cli.sessions.observe import Observer
+from softarm_cli.sessions.timing import NO_TIMING, StageTimer
+from softarm_cli.vision.lights import Sighting
 
 MAX_TARGET_ATTEMPTS = 20  # targets whose lights cannot be seen are drawn again
+POSITION_JOINTS = (0, 1, 2)  # position control moves joints 1-3 (paper III)
+MATURE_STEP = 10_000  # evaluation's tolerance: tol(t) this far beyond the schedule
 
 
 class Stopped(Exception):
     """Raised inside a step when the stop flag was set; the step in progress is dropped."""
 
 
-@dataclass
-class Reach:
-    """The outcome of one reach towards a target (coarse move + fine moves)."""
-
-    coarse_error_px: float
-    final_error_px: float
-    final_error_euclid_px: float
-    final_error_mm: float | None
-    fine_moves: int
-    extra_moves: int
-    capped: bool
-    jacobian_updates: int
-    mean_dw_px: float = 0.0
-    failed: bool = False  # the lights were lost during the reach
-
-
-def _err(u: np.ndarray, v: np.ndarray) -> tuple[float, float]:
-    d = u - v
-    return float(np.max(np.abs(d))), float(np.linalg.norm(d))
+def _errors(u: np.ndarray, seen: Sighting) -> tuple[float, float]:
+    return error_max_px(u, seen.u), error_euclid_px(u, seen.u)
 
 
 def draw_pressures(cfg: Config, rng: np.random.Generator) -> np.ndarray:
@@ -90,9 +78,57 @@ def initial_network(cfg: Config, rng: np.random.Generator,
     return net
 
 
+@dataclass(frozen=True)
+class DrawnTarget:
+    """A target of one step: the lights' position u (px) at random pressures."""
+
+    u: np.ndarray  # (4,) px
+    truth: GroundTruth | None  # the simulator's ground truth there (None on a real arm)
+
+
+@dataclass(frozen=True)
+class CoarseOutcome:
+    """The coarse move of eq. (6): what was sent, where the arm went, how far off."""
+
+    ranking: Ranking  # the target's ranking, used by the fine moves and learning too
+    sent_psi: np.ndarray  # (3,) the pressures actually sent (clipped, quantised)
+    seen: Sighting
+    error_px: float
+    error_euclid_px: float
+
+
+@dataclass
+class PositionTarget:
+    """The position session's :class:`~softarm_cli.sessions.fine.FineTarget`: the
+    target u (px), reached when the max-norm error is under tol(t) (eq. 13); fine
+    moves by eq. (8) over the target's ranking, Jacobians learnt by eq. (11) unless
+    ``learn`` is False."""
+
+    net: NeuralMap
+    u: np.ndarray
+    ranking: Ranking
+    tolerance_px: float
+    learn_jacobians: bool
+    joints: tuple[int, ...] = POSITION_JOINTS
+
+    def errors(self, seen: Sighting) -> tuple[float, float]:
+        return _errors(self.u, seen)
+
+    def correction(self, seen: Sighting) -> np.ndarray:
+        return self.net.fine(self.u, np.asarray(seen.u, dtype=float), self.ranking)
+
+    def learn(self, dp_psi: np.ndarray, before: Sighting, after: Sighting) -> bool:
+        dv = np.asarray(after.u, dtype=float) - np.asarray(before.u, dtype=float)
+        return self.learn_jacobians and self.net.learn_jacobian(self.ranking, dp_psi, dv)
+
+
 @dataclass
 class PositionSession:
-    """Drives the arm towards targets with a NeuralMap; learns unless ``learn`` is False."""
+    """Drives the arm towards targets with a NeuralMap; learns unless ``learn`` is False.
+
+    One step has the phases of the paper: :meth:`draw_target`, :meth:`coarse_move`,
+    the fine loop (:func:`~softarm_cli.sessions.fine.fine_loop`) and
+    :meth:`learn_position`. ``timer`` is told the stage of everything it does."""
 
     arm: Arm
     net: NeuralMap
@@ -103,25 +139,26 @@ class PositionSession:
     start: str = "target"  # "target" (paper) or "random"
     stop: Callable[[], bool] = lambda: False
     wall: Callable[[], float] = time.perf_counter
-    eye: Eye = field(init=False)
+    timer: StageTimer = NO_TIMING
+    observer: Observer = field(init=False)
 
     def __post_init__(self) -> None:
-        self.eye = Eye(self.arm, self.cfg, self.sink)
+        self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
 
     # ------------------------------------------------------------------ one step
     def _check_stop(self) -> None:
         if self.stop():
             raise Stopped()
 
-    def acquire_target(self) -> tuple[np.ndarray, np.ndarray, object]:
-        """Send the arm to random pressures and take its lights as the target (blocks)."""
+    def acquire_target(self) -> tuple[np.ndarray, Sighting]:
+        """Send the arm to random pressures and take its lights as the target (blocks).
+        Returns the pressures sent (joints 1-3, psi, quantised) and the sighting there."""
         for _ in range(MAX_TARGET_ATTEMPTS):
-            p_target = draw_pressures(self.cfg, self.rng)
-            sent = np.asarray(self.eye.send_position(p_target))
-            sighting = self.eye.look("target")
+            sent = self.observer.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self.rng))
+            sighting = self.observer.look("target")
             self._check_stop()
             if sighting.ok:
-                return sent, np.asarray(sighting.u, dtype=float), sighting
+                return sent, sighting
         raise ArmError(f"no target with both lights visible in {MAX_TARGET_ATTEMPTS} tries; "
                        "check the cameras, lights and targets.pressure_* ranges")
 
@@ -131,99 +168,94 @@ class PositionSession:
         Recorded as ordinary target observations (purpose "babble") of step 0."""
         seen = []
         while len(seen) < k:
-            self.eye.send_position(draw_pressures(self.cfg, self.rng))
-            s = self.eye.look("babble")  # short: not interrupted by the stop flag
+            self.observer.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self.rng))
+            s = self.observer.look("babble")  # short: not interrupted by the stop flag
             if s.ok:
                 seen.append(s.u)
         return np.asarray(seen, dtype=float)
+
+    def draw_target(self) -> DrawnTarget:
+        """Phase 1: a random target, emitted as a Target; then, with ``start`` "random",
+        a random posture to start the reach from (blocks)."""
+        obs = self.observer
+        p_target, sighting = self.acquire_target()
+        truth = obs.last_truth
+        obs.emit(Target(obs.step, obs.move - 1, self.arm.now(), tuple(map(float, p_target)),
+                        tuple(map(float, sighting.u)), tuple(sighting.orientation)))
+        if self.start == "random":
+            obs.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self.rng))
+            obs.settle()
+        return DrawnTarget(np.asarray(sighting.u, dtype=float), truth)
+
+    def coarse_move(self, u: np.ndarray, tol: float) -> CoarseOutcome | None:
+        """Phase 2: the coarse move P_bar(u) of eq. (6), observed and emitted as a Move;
+        None when the lights were lost (blocks)."""
+        obs = self.observer
+        with self.timer("learning"):
+            ranking = self.net.ranking(u)
+            p_bar = self.net.coarse(u, ranking)
+        before = obs.commanded_joints(POSITION_JOINTS)  # the target's or the random posture's
+        sent = obs.send_joints(POSITION_JOINTS, p_bar)
+        seen = obs.look("coarse")
+        self._check_stop()
+        if not seen.ok:
+            return None
+        err, euc = _errors(u, seen)
+        obs.emit(Move(obs.step, obs.move - 1, self.arm.now(), "coarse", 0,
+                      tuple(map(float, sent)), tuple(map(float, sent - before)),
+                      tuple(map(float, seen.u)), err, euc, tol, err <= tol))
+        return CoarseOutcome(ranking, sent, seen, err, euc)
+
+    def learn_position(self, t: int, u: np.ndarray, coarse: CoarseOutcome) -> float:
+        """Phase 4: eq. (10) and (3) from the coarse move, and the topology; returns the
+        mean |dw| (px), 0 when not learning."""
+        if not self.learn:
+            return 0.0
+        with self.timer("learning"):
+            # the pressures actually sent (clipped, quantised) produced v_coarse
+            stats = self.net.learn_position(u, np.asarray(coarse.seen.u, dtype=float),
+                                            coarse.sent_psi, coarse.ranking, t)
+            self.net.update_topology(coarse.ranking)
+        return stats.mean_dw_px
 
     def step(self, t: int, tolerance_step: int | None = None) -> StepSummary | None:
         """One learning (or evaluation) step at time t; None when the lights were lost.
 
         ``tolerance_step`` picks tol() at another step (evaluation uses a mature one)."""
-        eye, net, cfg = self.eye, self.net, self.cfg
-        eye.step = t
+        obs, cfg = self.observer, self.cfg
+        obs.step = t
         wall0 = self.wall()
         tol = tolerance_px(t if tolerance_step is None else tolerance_step, cfg.tolerance)
-        p_target, u, sighting = self.acquire_target()
-        truth_target = eye.last_truth
-        self.sink.emit(Target(t, eye.move - 1, self.arm.now(), tuple(map(float, p_target)),
-                              tuple(map(float, u)), tuple(sighting.orientation)))
-        if self.start == "random":
-            eye.send_position(draw_pressures(cfg, self.rng))
-            self.arm.settle()
-
-        ranking = net.ranking(u)
-        p_bar = net.coarse(u, ranking)
-        before = np.asarray(eye.commanded[:3])  # the target's or the random posture's
-        sent = np.asarray(eye.send_position(p_bar))
-        p_coarse = sent.copy()
-        s = eye.look("coarse")
-        self._check_stop()
-        if not s.ok:
+        target = self.draw_target()
+        coarse = self.coarse_move(target.u, tol)
+        if coarse is None:
             return None
-        v = np.asarray(s.u, dtype=float)
-        v_coarse = v.copy()
-        coarse_err, coarse_euc = _err(u, v)
-        self.sink.emit(Move(t, eye.move - 1, self.arm.now(), "coarse", 0, tuple(map(float, sent)),
-                            tuple(map(float, sent - before)), tuple(map(float, v)),
-                            coarse_err, coarse_euc, tol, coarse_err <= tol))
-        err, euc = coarse_err, coarse_euc
-        n_fine = n_extra = n_updates = 0
-        last_dp = np.zeros(3)
-        capped = False
-        while err > tol:
-            if n_fine >= cfg.fine.max_moves:
-                capped = True
-                break
-            kind = move_kind(n_fine + 1, cfg.fine)
-            if kind == "extra":
-                dp = extra_move(last_dp, cfg.fine.extra_scale)
-                n_extra += 1
-            else:
-                dp = net.fine(u, v, ranking)
-            prev_sent = np.asarray(eye.commanded[:3])
-            sent = np.asarray(eye.send_position(prev_sent + dp))
-            dp_actual = sent - prev_sent
-            s = eye.look(kind)
-            n_fine += 1
-            if not s.ok:
-                self._check_stop()
-                return None
-            v_new = np.asarray(s.u, dtype=float)
-            if self.learn and net.learn_jacobian(ranking, dp_actual, v_new - v):
-                n_updates += 1
-            if np.any(dp_actual != 0):
-                last_dp = dp_actual
-            v = v_new
-            err, euc = _err(u, v)
-            self.sink.emit(Move(t, eye.move - 1, self.arm.now(), kind, n_fine,
-                                tuple(map(float, sent)), tuple(map(float, dp_actual)),
-                                tuple(map(float, v)), err, euc, tol, err <= tol))
-            self._check_stop()
-
-        mean_dw = 0.0
+        reach = PositionTarget(self.net, target.u, coarse.ranking, tol, self.learn)
+        fine = fine_loop(obs, cfg.fine, reach, coarse.seen, self._check_stop)
+        if fine.lost:
+            return None
+        mean_dw = self.learn_position(t, target.u, coarse)
+        summary = self._summary(t, tol, target, coarse, fine, mean_dw, self.wall() - wall0)
+        obs.emit(summary)
         if self.learn:
-            # the pressures actually sent (clipped, quantised) produced v_coarse
-            stats = net.learn_position(u, v_coarse, p_coarse, ranking, t)
-            mean_dw = stats.mean_dw_px
-            net.update_topology(ranking)
-        err_mm = None
-        truth_final = self.eye.last_truth
-        if truth_target is not None and truth_final is not None:
-            err_mm = float(np.linalg.norm(np.subtract(truth_final.gripper_mm,
-                                                      truth_target.gripper_mm)))
-        summary = StepSummary(
-            step=t, move=eye.move - 1, t_s=self.arm.now(), tolerance_px=tol,
-            coarse_error_px=coarse_err, final_error_px=err, final_error_euclid_px=euc,
-            final_error_mm=err_mm, fine_moves=n_fine, extra_moves=n_extra, capped=capped,
-            learning_rate=learning_rate(t, cfg.network.gamma) if self.learn else 0.0,
-            jacobian_updates=n_updates, mean_dw_px=mean_dw, wall_s=self.wall() - wall0)
-        self.sink.emit(summary)
-        if self.learn:
-            self.sink.emit(NeuralMapEvent(t, eye.move - 1, self.arm.now(),
-                                          net.w.astype(np.float32).copy(), net.edges()))
+            obs.emit(NeuralMapEvent(t, obs.move - 1, self.arm.now(),
+                                    self.net.w.astype(np.float32).copy(), self.net.edges()))
         return summary
+
+    def _summary(self, t: int, tol: float, target: DrawnTarget, coarse: CoarseOutcome,
+                 fine: FineOutcome, mean_dw: float, wall_s: float) -> StepSummary:
+        err_mm = None
+        truth_final = self.observer.last_truth
+        if target.truth is not None and truth_final is not None:
+            err_mm = float(np.linalg.norm(np.subtract(truth_final.gripper_mm,
+                                                      target.truth.gripper_mm)))
+        return StepSummary(
+            step=t, move=self.observer.move - 1, t_s=self.arm.now(), tolerance_px=tol,
+            coarse_error_px=coarse.error_px, final_error_px=fine.error_px,
+            final_error_euclid_px=fine.error_euclid_px, final_error_mm=err_mm,
+            fine_moves=fine.moves, extra_moves=fine.extra_moves, capped=fine.capped,
+            learning_rate=learning_rate(t, self.cfg.network.gamma) if self.learn else 0.0,
+            jacobian_updates=fine.updates, mean_dw_px=mean_dw, wall_s=wall_s)
 
     # ------------------------------------------------------------------ snapshots
     def snapshot(self, t_next: int, final: bool) -> None:
@@ -231,7 +263,8 @@ class PositionSession:
         arrays = dict(self.net.to_arrays())
         arrays["session_next_step"] = np.array(t_next)
         arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
-        self.sink.emit(NetworkSnapshot(t_next - 1, self.eye.move, self.arm.now(), arrays, final))
+        self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
+                                           arrays, final))
 
 
 def _rng_state_json(rng: np.random.Generator) -> str:
@@ -244,6 +277,51 @@ def rng_from_snapshot(arrays: dict) -> np.random.Generator:
     bitgen = getattr(np.random, state["bit_generator"])()
     bitgen.state = state
     return np.random.Generator(bitgen)
+
+
+class _Steps:
+    """The step bookkeeping train and evaluate share: steps run in order, a step whose
+    lights were lost is drawn again with a note (and the run fails when that happens
+    on most reaches), ``on_step`` sees every summary, and the stop flag ends the run
+    after the current move."""
+
+    def __init__(self, session: PositionSession, first_step: int,
+                 tolerance_step: int | None = None) -> None:
+        self.session = session
+        self.first_step = first_step
+        self.tolerance_step = tolerance_step
+        self.t = first_step  # the next step to run
+        self.summaries: list[StepSummary] = []
+        self.lost = 0
+        self.interrupted = False
+
+    def run(self, last_step: int, on_step: Callable[[StepSummary], None] | None = None,
+            after_step: Callable[[int], None] | None = None) -> None:
+        """Run steps up to ``last_step`` - 1 (blocks); ``after_step(t_next)`` after each."""
+        session = self.session
+        while self.t < last_step and not self.interrupted:
+            t = self.t
+            try:
+                s = session.step(t, self.tolerance_step)
+            except Stopped:
+                self.interrupted = True
+                break
+            if s is None:
+                self.lost += 1
+                session.observer.note(f"step {t}: the lights were lost during the reach; "
+                                      "drawing a new target for the same step")
+                if self.lost > 10 * (t - self.first_step + 1) + 50:
+                    raise ArmError("the lights are lost on most reaches; check the cameras "
+                                   "and the target range")
+                continue
+            self.summaries.append(s)
+            if on_step is not None:
+                on_step(s)
+            self.t = t + 1
+            if after_step is not None:
+                after_step(self.t)
+            if session.stop():
+                self.interrupted = True
 
 
 @dataclass
@@ -259,38 +337,18 @@ def train(session: PositionSession, first_step: int, last_step: int,
           on_step: Callable[[StepSummary], None] | None = None) -> TrainOutcome:
     """Run learning steps first_step .. last_step - 1 (blocks). Snapshots every
     run.snapshot_every steps and a final one, also when stopped."""
-    cfg = session.cfg
-    summaries: list[StepSummary] = []
-    t = first_step
-    lost = 0
-    interrupted = False
+    every = session.cfg.run.snapshot_every
+
+    def snapshot(t_next: int) -> None:
+        if (t_next - first_step) % every == 0 and t_next < last_step:
+            session.snapshot(t_next, final=False)
+
+    steps = _Steps(session, first_step)
     try:
-        while t < last_step:
-            try:
-                s = session.step(t)
-            except Stopped:
-                interrupted = True
-                break
-            if s is None:
-                lost += 1
-                session.eye.note(f"step {t}: the lights were lost during the reach; "
-                                 "drawing a new target for the same step")
-                if lost > 10 * (t - first_step + 1) + 50:
-                    raise ArmError("the lights are lost on most reaches; check the cameras "
-                                   "and the target range")
-                continue
-            summaries.append(s)
-            if on_step is not None:
-                on_step(s)
-            t += 1
-            if (t - first_step) % cfg.run.snapshot_every == 0 and t < last_step:
-                session.snapshot(t, final=False)
-            if session.stop():
-                interrupted = True
-                break
+        steps.run(last_step, on_step, snapshot)
     finally:
-        session.snapshot(t, final=True)
-    return TrainOutcome(first_step, t, summaries, interrupted, lost)
+        session.snapshot(steps.t, final=True)
+    return TrainOutcome(first_step, steps.t, steps.summaries, steps.interrupted, steps.lost)
 
 
 def evaluate(session: PositionSession, targets: int,
@@ -304,28 +362,11 @@ def evaluate(session: PositionSession, targets: int,
     (the paper's one-hour pause: the tubes cool and creep). Steps are numbered on from
     the warm-up, so the recorded events stay in order."""
     assert not session.learn
-    mature = 10_000
-    lost = 0
-    done: list[StepSummary] = []
-    total = warm_up + targets
-    while len(done) < total:
-        if len(done) == warm_up and rest_s > 0:
-            session.eye.step = len(done)  # the pause belongs to the first measured step
-            session.eye.note(f"resting {rest_s:g} s before the measured targets", "info")
-            session.arm.rest(rest_s)
-            rest_s = 0.0
-        try:
-            s = session.step(len(done), tolerance_step=mature)
-        except Stopped:
-            break
-        if s is None:
-            lost += 1
-            if lost > 10 * total + 50:
-                raise ArmError("the lights are lost on most reaches; check the cameras")
-            continue
-        done.append(s)
-        if on_step is not None:
-            on_step(s)
-        if session.stop():
-            break
-    return done[warm_up:]
+    steps = _Steps(session, 0, tolerance_step=MATURE_STEP)
+    steps.run(warm_up, on_step)
+    if rest_s > 0 and not steps.interrupted:
+        session.observer.step = steps.t  # the pause belongs to the first measured step
+        session.observer.note(f"resting {rest_s:g} s before the measured targets", "info")
+        session.observer.rest(rest_s)
+    steps.run(warm_up + targets, on_step)
+    return steps.summaries[warm_up:]

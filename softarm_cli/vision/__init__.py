@@ -3,6 +3,7 @@
 See :mod:`softarm_cli.vision.lights` for the method and the pixel convention.
 """
 
-from softarm_cli.vision.lights import Sighting, detect_lights, draw_detections, locate
+from softarm_cli.vision.lights import (FrameDetection, Sighting, detect_lights, draw_detections,
+                                       locate)
 
-__all__ = ["Sighting", "detect_lights", "draw_detections", "locate"]
+__all__ = ["FrameDetection", "Sighting", "detect_lights", "draw_detections", "locate"]

@@ -1,7 +1,7 @@
 """Finding the two gripper lights in the camera frames (paper section II-A.6).
 
 The lights are the brightest regions of a monochrome ``uint8`` frame. One frame gives
-a :class:`~softarm_cli.record.events.LightDetection`; both frames of an observation
+a :class:`FrameDetection`; both frames of an observation
 give a :class:`Sighting` with the visual input u = (x1, y1, x2, y2), the midpoint of
 the two lights in camera 1 and camera 2, and the orientation, the normalised 4-vector
 between the lights. A failed detection (a light occluded, out of frame, merged with
@@ -74,12 +74,22 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from softarm_cli.arm.protocol import Frames
 from softarm_cli.config import VisionConfig
 from softarm_cli.errors import SoftarmError
-from softarm_cli.arm.protocol import Frames
-from softarm_cli.record.events import LightDetection
 
 STATUSES = ("ok", "missing", "merged", "extra")
+
+
+@dataclass(frozen=True)
+class FrameDetection:
+    """The lights found in one camera frame (vision's own result; a session records it
+    as the event vocabulary's ``LightDetection``)."""
+
+    camera: int  # 1 or 2
+    status: str  # one of STATUSES
+    lights_px: tuple[tuple[float, float], ...]  # centroids reported (0, 1 or 2), sub-pixel, px
+    areas_px: tuple[float, ...]  # bright-pixel count of each reported region
 
 
 @dataclass(frozen=True)
@@ -92,7 +102,7 @@ class Sighting:
     ``ok``; ``reason`` then names the camera(s) that failed and why ("" when ok).
     """
 
-    detections: tuple[LightDetection, ...]  # (camera 1, camera 2)
+    detections: tuple[FrameDetection, ...]  # (camera 1, camera 2)
     u: tuple[float, float, float, float] | None
     orientation: tuple[float, float, float, float] | None
     ok: bool
@@ -231,7 +241,7 @@ def _ordered(cands: list[_Candidate]) -> list[_Candidate]:
     return sorted(cands, key=lambda c: (c.x, c.y))
 
 
-def detect_lights(image: np.ndarray, cfg: VisionConfig, camera: int) -> LightDetection:
+def detect_lights(image: np.ndarray, cfg: VisionConfig, camera: int) -> FrameDetection:
     """The gripper lights in one monochrome uint8 frame of camera ``camera`` (1 or 2).
 
     Centroids are sub-pixel, in px, in the convention of this module's docstring;
@@ -260,7 +270,7 @@ def detect_lights(image: np.ndarray, cfg: VisionConfig, camera: int) -> LightDet
         status, keep = ("merged" if merged else "missing"), cands
     else:
         status, keep = "missing", []
-    return LightDetection(
+    return FrameDetection(
         camera=camera,
         status=status,
         lights_px=tuple((float(c.x), float(c.y)) for c in keep),
@@ -268,7 +278,7 @@ def detect_lights(image: np.ndarray, cfg: VisionConfig, camera: int) -> LightDet
     )
 
 
-def _why(d: LightDetection) -> str:
+def _why(d: FrameDetection) -> str:
     n = len(d.lights_px)
     if d.status == "missing" and n == 2:
         return f"camera {d.camera}: missing (one light partly hidden: much fainter than the other)"
@@ -320,7 +330,7 @@ def _pt(x: float, y: float) -> tuple[int, int]:
     return int(round((x - 0.5) * _ONE)), int(round((y - 0.5) * _ONE))
 
 
-def draw_detections(image: np.ndarray, detection: LightDetection,
+def draw_detections(image: np.ndarray, detection: FrameDetection,
                     target_px: tuple[float, float] | None = None) -> np.ndarray:
     """A BGR (H, W, 3) uint8 copy of ``image`` with the detected lights marked.
 

@@ -21,10 +21,9 @@ import math
 import numpy as np
 import pytest
 
+from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
 from softarm_cli.vision.lights import locate
-
-sim = pytest.importorskip("softarm_cli.arm.sim")
 
 POSTURES = 30
 
@@ -46,7 +45,7 @@ def _observe(wrist_psi: float, seed: int) -> list:
     hi = np.asarray(cfg.targets.pressure_max_psi)
     home = np.asarray(cfg.arm.home_pressure_psi)
     out = []
-    arm = sim.SimArm(cfg, seed=5)
+    arm = SimArm(cfg, seed=5)
     try:
         for _ in range(POSTURES):
             wrist = home[3:5] + rng.uniform(-wrist_psi, wrist_psi, 2)

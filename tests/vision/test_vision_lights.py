@@ -11,8 +11,8 @@ import pytest
 from softarm_cli.arm.protocol import Frames
 from softarm_cli.config import load_config
 from softarm_cli.errors import SoftarmError
-from softarm_cli.record.events import LightDetection
-from softarm_cli.vision.lights import STATUSES, Sighting, detect_lights, draw_detections, locate
+from softarm_cli.vision.lights import (STATUSES, FrameDetection, Sighting, detect_lights,
+                                       draw_detections, locate)
 
 CFG = load_config(None).vision
 
@@ -24,7 +24,7 @@ def _pair(rng, r, sep=(10.0, 25.0)):
     return [(x, y, r), (x + d * math.cos(ang), y + d * math.sin(ang), r)]
 
 
-def _errors(det: LightDetection, lights) -> list[float]:
+def _errors(det: FrameDetection, lights) -> list[float]:
     truth = sorted((x, y) for x, y, _ in lights)
     return [math.hypot(px - tx, py - ty) for (px, py), (tx, ty) in zip(det.lights_px, truth)]
 
