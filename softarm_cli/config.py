@@ -379,11 +379,6 @@ def _as_dict(obj: Any) -> dict:
     return out
 
 
-def as_dict(cfg: Config) -> dict:
-    """The configuration as nested plain dicts and lists (TOML-shaped)."""
-    return _as_dict(cfg)
-
-
 def _parse_override(item: str) -> tuple[list[str], Any]:
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")

@@ -27,9 +27,6 @@ class Target:
     orientation: tuple[float, ...]  # unit 4-vector between the lights
 
 
-MOVE_KINDS = ("coarse", "fine", "extra")
-
-
 @dataclass(frozen=True)
 class Move:
     """One move towards the target and what was observed after it."""

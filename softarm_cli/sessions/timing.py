@@ -62,7 +62,3 @@ class StageTimes:
         finally:
             self.seconds[stage] += self._clock() - t0
             self.calls[stage] += 1
-
-    def total_s(self) -> float:
-        """The seconds of all stages together."""
-        return sum(self.seconds.values())

@@ -18,7 +18,7 @@ in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log.
 Modes (``--view MODE``):
 
 - ``"spawn"``: start a native viewer and stream to it. Needs a display; see
-  :func:`display_available` and :func:`resolve_mode`.
+  :func:`display_available`.
 - ``"serve"``: ``rerun --serve-web`` on 127.0.0.1 only (ports from the ViewConfig or
   the arguments): a gRPC proxy the view logs to and the web viewer; open
   :attr:`RerunView.url` in a browser. (The SDK's own servers listen on every
@@ -82,7 +82,6 @@ from softarm_cli.record.events import (
 )
 
 BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
-MODES = ("spawn", "serve", "save:PATH.rrd")
 
 # colours (RGB)
 C_TARGET = (255, 60, 60)
@@ -135,17 +134,6 @@ def default_replay_mode(path: str | Path) -> str:
     if display_available():
         return "spawn"
     return f"save:{Path(path).with_suffix('.rrd')}"
-
-
-def resolve_mode(mode: str, fallback_rrd: str | Path) -> tuple[str, str | None]:
-    """Replace "spawn" by "save:fallback_rrd" when there is no display.
-
-    Returns (mode, message); message is None unless the mode was changed, and then says
-    where the file goes and how to open it (for the CLI to print)."""
-    if parse_mode(mode).kind == "spawn" and not display_available():
-        rrd = Path(fallback_rrd)
-        return f"save:{rrd}", open_hint(rrd, reason="no display (DISPLAY/WAYLAND_DISPLAY unset)")
-    return mode, None
 
 
 def open_hint(rrd: str | Path, reason: str | None = None) -> str:

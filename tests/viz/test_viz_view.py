@@ -14,7 +14,7 @@ from softarm_cli.record import events as ev
 from softarm_cli.record import topics as T
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import (RerunView, default_replay_mode, frame_budget_bytes,
-                                  parse_mode, resolve_mode)
+                                  parse_mode)
 
 CAM = T.CAMERA_ENTITIES
 
@@ -216,9 +216,6 @@ def test_modes_and_the_display_fallback(tmp_path, monkeypatch):
     if not __import__("sys").platform.startswith("linux"):
         pytest.skip("display detection is by environment on Linux only")
     assert default_replay_mode(tmp_path / "run.mcap") == f"save:{tmp_path / 'run.rrd'}"
-    mode, msg = resolve_mode("spawn", tmp_path / "live.rrd")
-    assert mode == f"save:{tmp_path / 'live.rrd'}" and "no display" in msg
-    assert resolve_mode("serve", tmp_path / "x.rrd") == ("serve", None)
     with pytest.raises(UsageError, match="no display"):
         RerunView("spawn")
     v = RerunView("spawn", spawn_fallback=tmp_path / "fallback.rrd")
