@@ -22,7 +22,9 @@ def bench_network(n_steps: int = 2000, seed: int = 0) -> dict:
 
     Keys: ranking_us, coarse_us, fine_us, learn_position_us, learn_jacobian_us,
     update_topology_us, step_us (the sum: one coarse move, one fine move and all the
-    learning of a step), plus neurons and n_steps.
+    learning of a step), plus neurons, n_steps and the network's update counters
+    (``counters``: every step is one position, one topology and one Jacobian update
+    or skip).
     """
     cfg = load_config(None)
     rng = np.random.default_rng(seed)
@@ -56,6 +58,7 @@ def bench_network(n_steps: int = 2000, seed: int = 0) -> dict:
     out["step_us"] = sum(out.values())
     out["neurons"] = cfg.network.neurons
     out["n_steps"] = n_steps
+    out["counters"] = dict(net.counters)
     return out
 
 

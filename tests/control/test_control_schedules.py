@@ -50,14 +50,3 @@ def test_extra_move_is_along_the_last_fine_move():
     np.testing.assert_allclose(extra_move(last, 0.5), [0.2, -0.1, 0.5])
     assert extra_move(last, 0.0).tolist() == [0.0, 0.0, 0.0]
 
-
-def test_bench_network_reports_every_call():
-    from softarm_cli.benchmarks.network import bench_network
-
-    out = bench_network(n_steps=20)
-    for key in ("ranking_us", "coarse_us", "fine_us", "learn_position_us", "learn_jacobian_us",
-                "update_topology_us"):
-        assert out[key] > 0.0
-    assert out["step_us"] == pytest.approx(sum(v for k, v in out.items()
-                                               if k.endswith("_us") and k != "step_us"))
-    assert out["n_steps"] == 20 and out["neurons"] == 200

@@ -32,9 +32,11 @@ def test_fine_moves_fall_at_fixed_tolerance():
     assert sum(s.jacobian_updates for s in outcome.summaries) > 100
     # no NaN ever reached the network
     assert np.isfinite(session.net.w).all() and np.isfinite(session.net.A).all()
-    # extra moves come only after five fine moves that missed
-    for m in (e for e in sink.events if isinstance(e, Move) and e.kind == "extra"):
-        assert m.index % 6 == 0
+    # extra moves come only after five fine moves that missed, and the summaries count
+    # them (test_fine_loop.py forces them, so the rule is checked on moves that exist)
+    extra = [e for e in sink.events if isinstance(e, Move) and e.kind == "extra"]
+    assert all(m.index % 6 == 0 for m in extra)
+    assert len(extra) == sum(s.extra_moves for s in outcome.summaries)
 
 
 def _trained(seed: int, steps: int):

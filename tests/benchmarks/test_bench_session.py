@@ -1,0 +1,61 @@
+"""`softarm bench observe|train` on the real simulator: the numbers add up to what they claim.
+
+No speed is asserted (the machine is shared); what is asserted is that the benchmark
+measures what it says: the steps and observations it counts are the ones recorded,
+and its time split accounts for the wall time.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from softarm_cli.benchmarks.session import bench_observe, bench_train
+from softarm_cli.config import load_config
+from softarm_cli.record.events import Move, Observation, StepSummary
+from softarm_cli.record.reader import open_recording
+
+# the tolerance of a mature step from the start, so the short run makes fine moves
+SHORT = ["tolerance.amplitude_px=0", "fine.max_moves=4"]
+
+
+def test_bench_train_counts_what_it_recorded_and_its_stages_add_up(tmp_path):
+    cfg = load_config(None, SHORT)
+    kept = tmp_path / "bench.mcap"
+    res = bench_train(cfg, steps=5, keep=kept)
+
+    rec = open_recording(kept)
+    summaries = list(rec.events(kinds=(StepSummary,)))
+    observations = list(rec.events(kinds=(Observation,)))
+    assert res["steps"] == 5 == len(summaries)
+    # the session it timed is the recorded one: one vision call per recorded observation
+    assert res["observations"] == res["calls"]["vision"] == len(observations)
+    assert res["observations"] == sum(2 + s.fine_moves for s in summaries)  # target, coarse
+    assert len(list(rec.events(kinds=(Move,)))) == sum(1 + s.fine_moves for s in summaries)
+    assert res["mean_fine_moves"] == pytest.approx(sum(s.fine_moves for s in summaries) / 5)
+    assert any(s.fine_moves > 0 for s in summaries)
+    assert res["recording_mb"] == pytest.approx(kept.stat().st_size / 1e6)
+
+    share = res["share"]
+    # physics and rendering happen inside the session's arm stage
+    assert share["physics"] > 0 and share["render"] > 0 and share["arm_other"] >= 0
+    assert share["physics"] + share["render"] + share["arm_other"] == pytest.approx(
+        res["stage_s"]["arm"] / res["wall_s"])
+    # the session's stages account for the wall time. What none of them covers is the
+    # Python between them: 2-3 % on a quiet machine, up to ~10 % on this shared 2-core
+    # one under load; an arm call outside the stages would leave out most of the wall.
+    assert 0 <= share["other"] < 0.25, share
+    assert sum(share.values()) == pytest.approx(1.0)
+
+
+def test_bench_observe_physics_is_the_simulated_settling():
+    cfg = load_config(None)
+    res = bench_observe(cfg, n=4)
+    for label in ("fine_moves", "target_moves"):
+        d = res[label]
+        assert d["observations"] == 4
+        assert d["physics_ms"] > 0 and d["render_ms"] > 0 and d["detect_ms"] > 0
+        assert d["other_ms"] >= 0  # the parts are within the measured time
+        # every physics step it counts is simulated settling time it reports
+        assert d["physics_steps"] * cfg.plant.timestep_s == pytest.approx(
+            d["simulated_settle_s"], rel=1e-9)
+        assert d["unsettled"] + d["detections_failed"] <= 4
