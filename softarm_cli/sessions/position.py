@@ -7,9 +7,12 @@ the last fine move after every ``fine.extra_after`` misses and a cap; then learn
 (eq. 3, 10 after the coarse move, eq. 11 after every fine move). The network never
 sees the target's pressures. Evaluation runs the same reach with learning frozen.
 
-Sessions get the arm (the protocol only), the network, the random generator, a wall
-clock and an event sink injected; they block until done or until ``stop()`` is true,
-which they check after every move.
+A step is its phases, one method each: draw the target, the coarse move, the fine
+loop (``sessions/fine.py``, which the grasp session shares) and learning; ``train``
+and ``evaluate`` share the bookkeeping around the steps (lost lights, the stop flag).
+Sessions get the arm (the protocol only, through an ``Observer``), the network, the
+random generator, a wall clock, a stage timer and an event sink injected; they block
+until done or until ``stop()`` is true, which they check after every move.
 """
 
 from __future__ import annotations
@@ -97,7 +100,7 @@ class CoarseOutcome:
     error_euclid_px: float
 
 
-@dataclass
+@dataclass(frozen=True)
 class PositionTarget:
     """The position session's :class:`~softarm_cli.sessions.fine.FineTarget`: the
     target u (px), reached when the max-norm error is under tol(t) (eq. 13); fine

@@ -7,7 +7,7 @@ import pytest
 
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
-from softarm_cli.record.events import ListSink, Move, NeuralMapEvent, StepSummary
+from softarm_cli.record.events import ListSink, Move, NeuralMapEvent, StepSummary, Target
 from softarm_cli.sessions.position import PositionSession, initial_network, train
 
 
@@ -32,11 +32,20 @@ def test_fine_moves_fall_at_fixed_tolerance():
     assert sum(s.jacobian_updates for s in outcome.summaries) > 100
     # no NaN ever reached the network
     assert np.isfinite(session.net.w).all() and np.isfinite(session.net.A).all()
-    # extra moves come only after five fine moves that missed, and the summaries count
-    # them (test_fine_loop.py forces them, so the rule is checked on moves that exist)
-    extra = [e for e in sink.events if isinstance(e, Move) and e.kind == "extra"]
-    assert all(m.index % 6 == 0 for m in extra)
-    assert len(extra) == sum(s.extra_moves for s in outcome.summaries)
+    # extra moves come only after five fine moves that missed, and each summary counts
+    # the moves of its reach (the moves since the last target; a reach that lost the
+    # lights has no summary). test_fine_loop.py forces extra moves, so the rule is also
+    # checked where they certainly exist.
+    reach: list[Move] = []
+    for e in sink.events:
+        if isinstance(e, Target):
+            reach = []
+        elif isinstance(e, Move) and e.kind != "coarse":
+            reach.append(e)
+        elif isinstance(e, StepSummary):
+            assert [m.index for m in reach] == list(range(1, e.fine_moves + 1))
+            extra = [m.index for m in reach if m.kind == "extra"]
+            assert len(extra) == e.extra_moves and all(i % 6 == 0 for i in extra)
 
 
 def _trained(seed: int, steps: int):
