@@ -104,8 +104,8 @@ class CoarseOutcome:
 class PositionTarget:
     """The position session's :class:`~softarm_cli.sessions.fine.FineTarget`: the
     target u (px), reached when the max-norm error is under tol(t) (eq. 13); fine
-    moves by eq. (8) over the target's ranking, Jacobians learnt by eq. (11) unless
-    ``learn`` is False."""
+    moves by eq. (8) over the target's ranking, Jacobians learnt by eq. (11) when
+    ``learn_jacobians``."""
 
     net: NeuralMap
     u: np.ndarray
