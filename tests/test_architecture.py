@@ -1,10 +1,6 @@
 """The layering of docs/architecture.md, checked on the source with the standard
 library's ``ast``: what each folder may import, where a backend is picked, and that no
 module reaches for another's private names. Imports inside functions count too.
-
-A rule that today's code still breaks while another branch fixes it is marked
-``xfail(strict=True)`` with that reason: it starts to fail (XPASS) the day the fix
-lands, and the marker goes.
 """
 
 from __future__ import annotations
@@ -14,7 +10,6 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "softarm_cli"
@@ -106,16 +101,12 @@ def test_the_controller_is_pure():
     assert not _broken(pure, allowed=_pure)
 
 
-@pytest.mark.xfail(strict=True, reason="the controller still raises RecordingError; its own "
-                   "error type is being added on another branch (issue 7)")
 def test_the_controller_raises_its_own_errors_not_the_recorders():
     assert not [i for i in ALL if _under(i.source, "softarm_cli.control")
                 and i.name == "RecordingError"]
     assert not _broken("softarm_cli.control", forbidden=("softarm_cli.record",))
 
 
-@pytest.mark.xfail(strict=True, reason="softarm_cli/geometry.py (the one camera-axes "
-                   "function) is being written on another branch (issue 7)")
 def test_camera_geometry_lives_in_one_pure_module():
     assert (PACKAGE / "geometry.py").exists()
     assert not _broken("softarm_cli.geometry", allowed=_pure)
@@ -133,9 +124,6 @@ def test_sessions_see_the_arm_only_through_its_protocol():
     assert not bad
 
 
-@pytest.mark.xfail(strict=True, reason="vision/lights.py still returns record.events."
-                   "LightDetection; vision's own result type is coming on another branch "
-                   "(issue 7)")
 def test_vision_does_not_know_the_recorder():
     assert not _broken("softarm_cli.vision", forbidden=("softarm_cli.record",))
 

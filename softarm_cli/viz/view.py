@@ -18,7 +18,7 @@ in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log.
 Modes (``--view MODE``):
 
 - ``"spawn"``: start a native viewer and stream to it. Needs a display; see
-  :func:`display_available` and :func:`resolve_mode`.
+  :func:`display_available`.
 - ``"serve"``: ``rerun --serve-web`` on 127.0.0.1 only (ports from the ViewConfig or
   the arguments): a gRPC proxy the view logs to and the web viewer; open
   :attr:`RerunView.url` in a browser. (The SDK's own servers listen on every
@@ -66,6 +66,7 @@ from rerun.encodings import Vec2DBatch, Vec3DBatch
 
 from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import UsageError
+from softarm_cli.geometry import camera_axes
 from softarm_cli.record.events import (
     Event,
     GroundTruthEvent,
@@ -80,7 +81,6 @@ from softarm_cli.record.events import (
 from softarm_cli.viz import paths
 
 BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
-MODES = ("spawn", "serve", "save:PATH.rrd")
 
 # colours (RGB)
 C_TARGET = (255, 60, 60)
@@ -133,17 +133,6 @@ def default_replay_mode(path: str | Path) -> str:
     if display_available():
         return "spawn"
     return f"save:{Path(path).with_suffix('.rrd')}"
-
-
-def resolve_mode(mode: str, fallback_rrd: str | Path) -> tuple[str, str | None]:
-    """Replace "spawn" by "save:fallback_rrd" when there is no display.
-
-    Returns (mode, message); message is None unless the mode was changed, and then says
-    where the file goes and how to open it (for the CLI to print)."""
-    if parse_mode(mode).kind == "spawn" and not display_available():
-        rrd = Path(fallback_rrd)
-        return f"save:{rrd}", open_hint(rrd, reason="no display (DISPLAY/WAYLAND_DISPLAY unset)")
-    return mode, None
 
 
 def open_hint(rrd: str | Path, reason: str | None = None) -> str:
@@ -249,18 +238,6 @@ class ServedViewer:
                 self.proc.wait(timeout=5)
         if not self._log.closed:
             self._log.close()
-
-
-def _camera_rotation(cam: CameraConfig) -> np.ndarray:
-    """Columns: the camera's right, down and forward axes in the world frame (z up)."""
-    pos = np.asarray(cam.position_mm, dtype=float)
-    fwd = np.asarray(cam.look_at_mm, dtype=float) - pos
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, (0.0, 0.0, 1.0))
-    n = np.linalg.norm(right)
-    right = right / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
-    down = np.cross(fwd, right)
-    return np.stack([right, down, fwd], axis=1)
 
 
 def blueprint(scene: Config | None = None) -> rrb.Blueprint:
@@ -557,8 +534,9 @@ class RerunView:
         rec.log(paths.ARM_MOUNT, rr.Points3D([[0.0, 0.0, cfg.plant.mount_height_mm]],
                                             radii=[20.0], colors=[C_ARM]), static=True)
         for ent, cam in zip(paths.ARM_CAMERAS, (cfg.camera1, cfg.camera2)):
+            axes = camera_axes(cam.position_mm, cam.look_at_mm)
             rec.log(ent, rr.Transform3D(translation=cam.position_mm,
-                                        mat3x3=_camera_rotation(cam)), static=True)
+                                        mat3x3=axes.rdf_matrix()), static=True)
             rec.log(ent, rr.Pinhole(fov_y=math.radians(cam.fovy_deg),
                                     aspect_ratio=cam.width_px / cam.height_px,
                                     camera_xyz=rr.ViewCoordinates.RDF,
