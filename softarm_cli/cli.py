@@ -32,6 +32,13 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the
                          "position experiment, configs/paper-position.toml)")
 SetOpt = typer.Option(None, "--set", help="override one key: section.key=value (repeatable)")
 ViewOpt = typer.Option(None, "--view", help="live Rerun view: spawn, serve or save:PATH.rrd")
+ForceOpt = typer.Option(False, "--force", help="overwrite an existing .rrd (a recording is "
+                        "never overwritten)")
+
+
+def _warn(text: str) -> None:
+    """A warning: one line on stderr (plain, so paths with brackets print as they are)."""
+    typer.echo(f"warning: {text}", err=True)
 
 
 def friendly(fn):
@@ -78,7 +85,7 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
           resume: Optional[Path] = typer.Option(None, "--resume",
                                                 help="continue this recording's run in a new file"),
-          view: Optional[str] = ViewOpt) -> None:
+          view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
     from softarm_cli import report, runner, ui
 
@@ -91,7 +98,11 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
                              "--set and --seed")
     result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
-                              say=ui.console.print)
+                              say=ui.console.print, warn=_warn, force=force)
+    if result.removed:
+        typer.echo(f"stopped before the first learning step: nothing recorded ({result.out} "
+                   "removed)", err=True)
+        raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
     ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
                                                      else 50), f"{result.out}"))
@@ -114,8 +125,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
                                               "the tubes as training did)"),
              rest_s: float = typer.Option(0.0, "--rest-s", min=0.0,
                                           help="then hold still this long, s (3600: the "
-                                               "paper's one-hour pause)"),
-             view: Optional[str] = ViewOpt) -> None:
+                                               "paper's one-hour pause; at most 7 days)"),
+             view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
     """Reach fresh targets with a recording's final network, learning frozen."""
     from softarm_cli import report, runner, ui
 
@@ -124,7 +135,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
-                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s)
+                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s,
+                                    warn=_warn, force=force)
     stats = report.evaluation_stats(summaries)
     stats.update(start=start, warm_up=warm_up, rest_s=rest_s)
     if as_json:
@@ -149,7 +161,7 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     result = report.build_report(rec, out_dir)
     paths = result["figures"]
     for w in rec.warnings:
-        typer.echo(f"warning: {w}", err=True)
+        _warn(w)
     if as_json:
         typer.echo(json.dumps(result))
     else:
@@ -167,7 +179,8 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
            save: Optional[Path] = typer.Option(None, "--save", help="write an .rrd file"),
            serve: bool = typer.Option(False, "--serve", help="serve the web viewer on localhost"),
            web_port: int = typer.Option(9090, "--web-port", min=1, max=65535),
-           grpc_port: int = typer.Option(9876, "--grpc-port", min=1, max=65535)) -> None:
+           grpc_port: int = typer.Option(9876, "--grpc-port", min=1, max=65535),
+           force: bool = typer.Option(False, "--force", help="overwrite an existing .rrd")) -> None:
     """Show a recording again in Rerun (default: spawn where there is a display, else save)."""
     from softarm_cli.viz import replay as rp
 
@@ -184,10 +197,10 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
         mode = rp.default_replay_mode(run)
     def ready(result) -> None:  # before a served viewer blocks, say where it is
         for w in result.warnings:
-            typer.echo(f"warning: {w}", err=True)
+            _warn(w)
         typer.echo(result.message)
 
-    rp.replay(run, mode, web_port=web_port, grpc_port=grpc_port, on_ready=ready)
+    rp.replay(run, mode, web_port=web_port, grpc_port=grpc_port, on_ready=ready, force=force)
 
 
 # ----------------------------------------------------------------------------- characterize
@@ -199,28 +212,10 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
-    from softarm_cli.arm.factory import make_arm
-    from softarm_cli.sessions import characterize as ch
+    from softarm_cli import runner
 
-    kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
-             "drift": ch.characterize_drift}
-    if kind not in kinds:
-        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
-    if not 1 <= joint <= 5:
-        raise UsageError(f"--joint {joint}: allowed 1..5")
     cfg = _cfg(config, set_)
-    arm = make_arm(cfg, seed=cfg.run.seed)
-    try:
-        result = kinds[kind](arm, cfg, joint)
-    finally:
-        arm.close()
-    out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
-    plot = plot or out.with_suffix(".png")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    plot.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
-    ch.plot_characterization(kind, result, plot)
-    summary = {k: v for k, v in result.items() if not isinstance(v, list)}
+    summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot)
     typer.echo(json.dumps(summary))
     typer.echo(f"wrote {out} and {plot}", err=True)
 
@@ -233,46 +228,16 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
              out_dir: Path = typer.Option(Path("recordings/pose"), "--out-dir",
                                           help="folder for camera1.png and camera2.png"),
              config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
-             view: Optional[str] = ViewOpt) -> None:
+             view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
     """Move the arm to given pressures; print u, orientation and joint angles; save both frames."""
-    import cv2
-
     from softarm_cli import runner, ui
-    from softarm_cli.arm.factory import make_arm
-    from softarm_cli.sessions.pose import pose
-    from softarm_cli.vision.lights import draw_detections
 
     try:
         values = [float(x) for x in pressures.replace(" ", "").split(",") if x]
     except ValueError:
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
-    cfg = _cfg(config, set_)
-    arm = make_arm(cfg, seed=cfg.run.seed)
-    live = None
-    try:
-        live = runner.make_view(view, cfg, "pose", out_dir / "pose.rrd", say=ui.console.print)
-        result = pose(arm, cfg, values, live)
-    finally:
-        try:
-            if live is not None:
-                live.close()
-        finally:
-            arm.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    obs = result.observation
-    files = []
-    for i, (img, det) in enumerate(zip(obs.frames, obs.detections), start=1):
-        path = out_dir / f"camera{i}.png"
-        cv2.imwrite(str(path), draw_detections(img, det))
-        files.append(str(path))
-    info = {"pressures_psi": list(result.pressures_psi),
-            "u_px": list(obs.u) if obs.u is not None else None,
-            "orientation": list(obs.orientation) if obs.orientation is not None else None,
-            "lights": [{"camera": d.camera, "status": d.status,
-                        "lights_px": [list(p) for p in d.lights_px]} for d in obs.detections],
-            "settled": obs.settled, "settle_s": obs.settle_s,
-            "joint_angles_deg": list(result.truth.joint_angles_deg) if result.truth else None,
-            "frames": files}
+    info = runner.run_pose(_cfg(config, set_), values, out_dir, view, say=ui.console.print,
+                           force=force)
     typer.echo(json.dumps(info, indent=1))
 
 
@@ -304,6 +269,19 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
     from softarm_cli.benchmarks.replay import bench_replay as br
 
     typer.echo(json.dumps(br(_existing(run)), indent=1))
+
+
+@bench_app.command("view-memory")
+@friendly
+def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1),
+                      every: float = typer.Option(5.0, "--every", min=0.1,
+                                                  help="seconds between RSS samples"),
+                      config: Optional[Path] = ConfigOpt,
+                      set_: Optional[List[str]] = SetOpt) -> None:
+    """RSS of the served Rerun viewer over a `softarm train --view serve`, MiB."""
+    from softarm_cli.benchmarks.view_memory import bench_view_memory as bvm
+
+    typer.echo(json.dumps(bvm(_cfg(config, set_), steps, list(set_ or []), every), indent=1))
 
 
 def main() -> None:  # pragma: no cover - `python -m softarm_cli`

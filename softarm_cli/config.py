@@ -167,10 +167,18 @@ class SettleConfig:
                                "(before it the slow states advance in closed form)", 0.01, 60.0)
 
 
+CAMERA_REACH_MM = 100_000.0
+CAMERA_MIN_SIGHT_MM = 1.0  # position and look-at closer than this give no line of sight
+
+
 @dataclass(frozen=True)
 class CameraConfig:
-    position_mm: list = _f([0.0, 0.0, 0.0], "camera position in the world frame", length=3)
-    look_at_mm: list = _f([0.0, 0.0, 0.0], "point the line of sight passes through", length=3)
+    # within 100 m of the origin: beyond it the arm is far below a pixel, and larger
+    # numbers would overflow the camera's axes and MuJoCo's extent
+    position_mm: list = _f([0.0, 0.0, 0.0], "camera position in the world frame",
+                           -CAMERA_REACH_MM, CAMERA_REACH_MM, length=3)
+    look_at_mm: list = _f([0.0, 0.0, 0.0], "point the line of sight passes through",
+                          -CAMERA_REACH_MM, CAMERA_REACH_MM, length=3)
     fovy_deg: float = _f(30.0, "vertical field of view (25 mm lens; ~3 mm per px at 2 m)",
                          1.0, 170.0)
     width_px: int = _f(565, "image width", 16, 4096)
@@ -435,6 +443,13 @@ def _validate_whole(cfg: Config, source: str) -> None:
         if tlo < lo[j] or thi > hi[j]:
             raise ConfigError(f"{source}: targets.pressure_min_psi/max_psi[{j}] = {tlo}..{thi} "
                               f"leaves joint {j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi")
+    for name in ("camera1", "camera2"):
+        cam = getattr(cfg, name)
+        sight = math.dist(cam.position_mm, cam.look_at_mm)
+        if sight < CAMERA_MIN_SIGHT_MM:
+            raise ConfigError(f"{source}: {name}.look_at_mm {list(cam.look_at_mm)} is "
+                              f"{sight:g} mm from {name}.position_mm: the camera has no line "
+                              f"of sight; put them at least {CAMERA_MIN_SIGHT_MM:g} mm apart")
     if cfg.plant.control_period_s < cfg.plant.timestep_s:
         raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
 

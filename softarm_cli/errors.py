@@ -22,3 +22,8 @@ class RecordingError(SoftarmError):
 
 class ArmError(SoftarmError):
     """The arm (simulated or real) refused a command or stopped answering."""
+
+
+class OutputError(SoftarmError):
+    """A file softarm writes cannot be created or written (it exists, the disk is full,
+    the folder is read-only or is not a folder)."""

@@ -2,26 +2,35 @@
 
 Everything here is assembly: which file to write, which snapshot to resume from,
 signal handling so that Ctrl-C or SIGTERM stops after the current move with the
-recording closed and the arm in its safe state. The experiment itself lives in
-``sessions/``.
+recording closed and the arm in its safe state, and the files a command leaves
+(recording, frames, JSON). The experiment itself lives in ``sessions/``.
+
+The order of a run is what keeps a failed start from leaving anything behind: every
+check that can fail without touching anything (config, view mode, served ports, output
+folders) runs first; then the recording is created exclusively (``output``), then the
+live view and the arm are built (:func:`arm_and_view`). A run that fails or is stopped
+before its first learning step removes the recording it created, so a name is never
+blocked by a file without a step. Every call blocks until the run is over.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
+import json
 import signal
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
+from softarm_cli import output
 from softarm_cli.arm.factory import make_arm
+from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config, config_from_toml, dump_toml
 from softarm_cli.control.network import NeuralMap
-from softarm_cli.errors import RecordingError, UsageError
+from softarm_cli.errors import OutputError, RecordingError, UsageError
 from softarm_cli.record.events import EventSink, FanOut
 from softarm_cli.sessions.position import (
     PositionSession,
@@ -32,20 +41,12 @@ from softarm_cli.sessions.position import (
     train,
 )
 
+Say = Callable[[str], None]
 
-def default_out(cfg: Config, kind: str) -> Path:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path(cfg.run.out_dir) / f"{stamp}-{kind}.mcap"
-
-
-def _fresh_path(path: Path) -> Path:
-    if path.exists():
-        raise UsageError(f"{path} already exists; choose another --out (recordings are never "
-                         "overwritten)")
-    if path.suffix != ".mcap":
-        raise UsageError(f"--out {path}: the recording must end in .mcap")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return path
+# The longest --rest-s evaluate accepts: a week is far beyond the slowest cooling and
+# creep of the default plant (1200 s and 120 s time constants) and keeps the arm clock
+# (float s, integer control periods) exact; longer rests change nothing but the clock.
+MAX_REST_S = 7 * 24 * 3600.0
 
 
 class StopFlag:
@@ -53,6 +54,8 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.set = False
+        self.signum: int | None = None
+        self.release: Callable[[], None] = lambda: None  # give the signals back early
 
     def __call__(self) -> bool:
         return self.set
@@ -60,140 +63,238 @@ class StopFlag:
 
 @contextmanager
 def stop_on_signals() -> Iterator[StopFlag]:
+    """SIGINT and SIGTERM set the flag (and say so once) instead of killing the process."""
     flag = StopFlag()
 
     def handler(signum, frame):  # noqa: ARG001
         if flag.set and signum == signal.SIGINT:
             raise KeyboardInterrupt
-        flag.set = True
-        print("\nstopping after the current move (Ctrl-C again to abort at once) ...",
-              file=sys.stderr)
+        if not flag.set:
+            print("\nstopping after the current move (Ctrl-C again to abort at once) ...",
+                  file=sys.stderr)
+        flag.set, flag.signum = True, signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def release() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+        old.clear()
+
+    flag.release = release
     try:
         yield flag
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        release()
 
 
 def run_info(kind: str, argv: list[str], seed: int) -> dict:
     return {"kind": kind, "command_line": " ".join(argv), "seed": str(seed)}
 
 
-def make_view(mode: str | None, cfg: Config, name: str, fallback: Path,
-              say=print) -> EventSink | None:
+# ----------------------------------------------------------------------------- view + arm
+def check_view(mode: str | None, cfg: Config, fallback: Path | None,
+               force: bool = False) -> None:
+    """Every check of ``--view MODE`` that can fail, opening nothing (see
+    ``viz.view.preflight``). Raises UsageError or OutputError with one line."""
+    if not mode:
+        return
+    from softarm_cli.viz.view import preflight
+
+    preflight(mode, cfg.view, spawn_fallback=fallback, force=force)
+
+
+def make_view(mode: str | None, cfg: Config, name: str, fallback: Path, say: Say = print,
+              force: bool = False) -> EventSink | None:
     """The live Rerun view of ``--view MODE`` (None without one); says where it is."""
     if not mode:
         return None
     from softarm_cli.viz.view import RerunView
 
     view = RerunView.from_option(mode, cfg.view, recording_name=name, scene=cfg,
-                                 spawn_fallback=fallback)
+                                 spawn_fallback=fallback, force=force)
     if view.message:
         say(view.message)
     return view
 
 
-def _hold(view: EventSink | None, say=print) -> None:
-    """A served viewer stays up after the session until Ctrl-C (only on a terminal)."""
+@dataclass
+class Rig:
+    """What a session runs on: the arm and the live view (None without ``--view``)."""
+
+    arm: Arm
+    live: EventSink | None
+
+
+@contextmanager
+def arm_and_view(cfg: Config, view: str | None, name: str, fallback: Path, *, seed: int,
+                 say: Say = print, force: bool = False) -> Iterator[Rig]:
+    """Build the live view (if any), then the arm; on leaving, however it is left, close
+    the view and then the arm (which puts it in its safe state). Blocks while building."""
+    live = make_view(view, cfg, name, fallback, say=say, force=force)
+    try:
+        arm = make_arm(cfg, seed=seed)
+    except BaseException:
+        if live is not None:
+            live.close()
+        raise
+    try:
+        yield Rig(arm, live)
+    finally:
+        try:
+            if live is not None:
+                live.close()
+        finally:
+            arm.close()
+
+
+def _hold(view: EventSink | None, stop: StopFlag, say: Say = print) -> None:
+    """A served viewer stays up after the session until Ctrl-C (only on a terminal);
+    Ctrl-C then ends the wait at once, so the signals are given back first."""
+    stop.release()
     if view is not None and getattr(view, "mode", None) is not None \
             and view.mode.kind == "serve" and sys.stdin.isatty():
         say("session finished; the viewer is still served - Ctrl-C to stop it")
         view.hold()
 
 
+# ----------------------------------------------------------------------------- recordings
+def _recorded_config(rec, path: Path) -> Config:
+    """The config a recording ran with; refuses one without (never the defaults)."""
+    return config_from_toml(rec.config_toml, f"{path} (recorded config)")
+
+
+def load_trained(run: Path, which: str = "final", warn: Say | None = None):
+    """(config, network, snapshot, recording) of a recording's final network (or, with a
+    warning naming its step, the last intact one). ``warn`` gets the reader's warnings."""
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(run)
+    cfg = _recorded_config(rec, run)
+    snap = rec.load_snapshot(which)
+    if warn is not None:
+        for w in rec.warnings:
+            warn(w)
+    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+
+
+def _create_recording(cfg: Config, out: Path | None, info: dict):
+    """Create the recording exclusively: ``out``, or a new dated name in run.out_dir."""
+    from softarm_cli.record.writer import McapRecorder
+
+    toml = dump_toml(cfg)
+    if out is not None:
+        return McapRecorder(out, toml, info)
+    folder = Path(cfg.run.out_dir)
+    output.prepare_folder(folder / "x.mcap", "the recording")
+    path, f = output.create_unique(folder, "train", ".mcap", "recording")
+    return McapRecorder(path, toml, info, file=f)
+
+
+def _check_out(out: Path | None, cfg: Config) -> None:
+    """What can be known about the recording's name before it is created."""
+    if out is None:
+        output.prepare_folder(Path(cfg.run.out_dir) / "x.mcap", "the recording")
+        return
+    if out.suffix != ".mcap":
+        raise UsageError(f"--out {out}: the recording must end in .mcap")
+    output.refuse_existing(out, "the recording", hint="recordings are never overwritten; "
+                           "choose another --out")
+    output.prepare_folder(out, "the recording")
+
+
 @dataclass
 class TrainRun:
     out: Path
     outcome: TrainOutcome
+    removed: bool = False  # stopped before the first step: the empty recording was removed
 
 
 def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | None,
               view: str | None, argv: list[str], on_step=None, progress_factory=None,
-              say=print) -> TrainRun:
-    """Train (or resume) and record to ``out``. Blocks until done or stopped."""
-    from softarm_cli.record.reader import open_recording
-    from softarm_cli.record.writer import McapRecorder
-
-    first_step = 0
-    net: NeuralMap | None = None
-    rng = np.random.default_rng(cfg.run.seed)
-    if resume is not None:
-        rec = open_recording(resume)
-        cfg = config_from_toml(rec.config_toml, f"{resume} (recorded config)")
-        snap = rec.load_snapshot("last")
-        net = NeuralMap.from_arrays(cfg.network, snap.arrays)
-        if "session_rng_state" not in snap.arrays:
-            raise RecordingError(f"{resume}: its network snapshot has no session state to resume")
-        rng = rng_from_snapshot(snap.arrays)
-        first_step = int(snap.arrays["session_next_step"])
-    last_step = steps if steps is not None else cfg.run.steps
-    if resume is not None and steps is None and last_step <= first_step:
-        last_step = first_step + cfg.run.steps
-    if last_step <= first_step:
-        raise UsageError(f"--steps {last_step}: the run is already at step {first_step}; "
-                         f"give a larger total")
-    out = _fresh_path(out if out is not None else default_out(cfg, "train"))
-    info = run_info("train", argv, cfg.run.seed)
-    if resume is not None:
-        info["resumed_from"] = str(resume)
-        info["resumed_at_step"] = str(first_step)
-    fresh = net is None
-    if fresh:
-        net = initial_network(cfg, rng)
-    arm = make_arm(cfg, seed=cfg.run.seed)
-    sink = None
-    try:
-        recorder = McapRecorder(out, dump_toml(cfg), info)
-        live = make_view(view, cfg, out.stem, out.with_suffix(".rrd"), say=say)
-        sink = FanOut(recorder, live)
-        with stop_on_signals() as stop:
-            session = PositionSession(arm, net, cfg, sink, rng, learn=True,
-                                      start=cfg.targets.start, stop=stop)
-            if fresh and cfg.network.init_targets > 0:
-                session.net = initial_network(cfg, rng,
-                                              session.observe_targets(cfg.network.init_targets))
-            if progress_factory is not None:
-                with progress_factory(last_step, first_step) as bar:
-                    outcome = train(session, first_step, last_step, on_step=bar.update)
-            else:
-                outcome = train(session, first_step, last_step, on_step=on_step)
-        recorder.close()  # the recording is complete before anyone waits on the viewer
-        _hold(live, say)
-    finally:
+              say: Say = print, warn: Say = print, force: bool = False) -> TrainRun:
+    """Train (or resume) and record to ``out``. Blocks until done or stopped.
+    ``force`` lets ``--view save:`` overwrite an existing .rrd (never a recording)."""
+    with stop_on_signals() as stop:
+        first_step = 0
+        net: NeuralMap | None = None
+        rng = np.random.default_rng(cfg.run.seed)
+        if resume is not None:
+            cfg, net, snap, _ = load_trained(resume, "last", warn=warn)
+            if "session_rng_state" not in snap.arrays:
+                raise RecordingError(f"{resume}: its network snapshot has no session state "
+                                     "to resume")
+            rng = rng_from_snapshot(snap.arrays)
+            first_step = int(snap.arrays["session_next_step"])
+        last_step = steps if steps is not None else cfg.run.steps
+        if resume is not None and steps is None and last_step <= first_step:
+            last_step = first_step + cfg.run.steps
+        if last_step <= first_step:
+            raise UsageError(f"--steps {last_step}: the run is already at step {first_step}; "
+                             f"give a larger total")
+        _check_out(out, cfg)
+        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
+        info = run_info("train", argv, cfg.run.seed)
+        if resume is not None:
+            info["resumed_from"] = str(resume)
+            info["resumed_at_step"] = str(first_step)
+        fresh = net is None
+        if fresh:
+            net = initial_network(cfg, rng)
+        recorder = _create_recording(cfg, out, info)
+        out = recorder.path
         try:
-            if sink is not None:
-                sink.close()
-        finally:
-            arm.close()
-    return TrainRun(out, outcome)
+            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
+                              say=say, force=force) as rig:
+                sink = FanOut(recorder, rig.live)
+                session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
+                                          start=cfg.targets.start, stop=stop)
+                if fresh and cfg.network.init_targets > 0:
+                    session.net = initial_network(cfg, rng,
+                                                  session.observe_targets(cfg.network.init_targets))
+                if progress_factory is not None:
+                    with progress_factory(last_step, first_step) as bar:
+                        outcome = train(session, first_step, last_step, on_step=bar.update)
+                else:
+                    outcome = train(session, first_step, last_step, on_step=on_step)
+                recorder.close()  # the recording is complete before anyone waits on the viewer
+                if recorder.steps_written:
+                    _hold(rig.live, stop, say)
+        except BaseException:
+            _abandon(recorder)
+            raise
+        removed = recorder.steps_written == 0 and output.remove_quietly(out)
+        return TrainRun(out, outcome, removed)
 
 
-def load_trained(run: Path) -> tuple[Config, NeuralMap, object]:
-    """The recorded config and the final (or last) network of a recording."""
-    from softarm_cli.record.reader import open_recording
-
-    rec = open_recording(run)
-    cfg = config_from_toml(rec.config_toml, f"{run} (recorded config)")
-    snap = rec.load_snapshot("final")
-    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), rec
+def _abandon(recorder) -> None:
+    """After a failure: close the recording with what reached the disk (another error of
+    it would only hide the first); remove it when it holds no learning step."""
+    try:
+        recorder.close()
+    except RecordingError:
+        pass
+    if recorder.steps_written == 0:
+        output.remove_quietly(recorder.path)
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
-                 progress_factory=None, say=print, warm_up: int = 0,
-                 rest_s: float = 0.0) -> list:
+                 progress_factory=None, say: Say = print, warm_up: int = 0,
+                 rest_s: float = 0.0, warn: Say = print, force: bool = False) -> list:
     """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
     from softarm_cli.record.events import ListSink
 
-    cfg, net, _ = load_trained(run)
-    arm = make_arm(cfg, seed=seed)
-    name = f"{run.stem}-evaluate"
-    live = make_view(view, cfg, name, run.with_name(name + ".rrd"), say=say)
-    sink = FanOut(ListSink(), live)
-    try:
-        with stop_on_signals() as stop:
-            session = PositionSession(arm, net, cfg, sink, np.random.default_rng(seed),
+    if not 0 <= rest_s <= MAX_REST_S:
+        raise UsageError(f"--rest-s {rest_s:g}: allowed 0 .. {MAX_REST_S:g} s (7 days; "
+                         "longer rests change nothing more in the plant)")
+    with stop_on_signals() as stop:
+        cfg, net, _, _ = load_trained(run, warn=warn)
+        name = f"{run.stem}-evaluate"
+        fallback = run.with_name(name + ".rrd")
+        check_view(view, cfg, fallback, force)
+        with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
+            sink = FanOut(ListSink(), rig.live)
+            session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
                                       learn=False, start=start, stop=stop)
             if progress_factory is None:
                 result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
@@ -201,10 +302,74 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
                 with progress_factory(warm_up + targets, 0) as bar:
                     result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
                                       rest_s=rest_s)
-        _hold(live, say)
-        return result
+            _hold(rig.live, stop, say)
+            return result
+
+
+# ----------------------------------------------------------------------------- arm pose
+def run_pose(cfg: Config, pressures_psi: list[float], out_dir: Path, view: str | None,
+             say: Say = print, force: bool = False) -> dict:
+    """Send the arm to the pressures, look, write camera1.png and camera2.png (lights
+    marked) into ``out_dir``; returns the JSON-ready result (psi, px, deg, s). Blocks."""
+    import cv2
+
+    from softarm_cli.sessions.pose import pose
+    from softarm_cli.vision.lights import draw_detections
+
+    paths = [out_dir / f"camera{i}.png" for i in (1, 2)]
+    output.prepare_folder(paths[0], "camera frames")
+    fallback = out_dir / "pose.rrd"
+    check_view(view, cfg, fallback, force)
+    with arm_and_view(cfg, view, "pose", fallback, seed=cfg.run.seed, say=say,
+                      force=force) as rig:
+        result = pose(rig.arm, cfg, pressures_psi, rig.live)
+    obs = result.observation
+    for path, img, det in zip(paths, obs.frames, obs.detections):
+        ok, buf = cv2.imencode(".png", draw_detections(img, det))
+        _write_bytes(path, buf.tobytes(), "a camera frame")
+    return {"pressures_psi": list(result.pressures_psi),
+            "u_px": list(obs.u) if obs.u is not None else None,
+            "orientation": list(obs.orientation) if obs.orientation is not None else None,
+            "lights": [{"camera": d.camera, "status": d.status,
+                        "lights_px": [list(p) for p in d.lights_px]} for d in obs.detections],
+            "settled": obs.settled, "settle_s": obs.settle_s,
+            "joint_angles_deg": list(result.truth.joint_angles_deg) if result.truth else None,
+            "frames": [str(p) for p in paths[:len(obs.frames)]]}
+
+
+def _write_bytes(path: Path, data: bytes, what: str) -> None:
+    try:
+        path.write_bytes(data)
+    except OSError as exc:
+        raise OutputError(output.os_error_line(exc, path, what)) from None
+
+
+# ----------------------------------------------------------------------------- characterize
+def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
+                     plot: Path | None) -> tuple[dict, Path, Path]:
+    """Measure hysteresis, relaxation or drift of one joint (Figs. 4-6; blocks on the
+    arm's clock), write the JSON result and the PNG. Returns (summary without the
+    lists, JSON path, PNG path)."""
+    from softarm_cli.sessions import characterize as ch
+
+    kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
+             "drift": ch.characterize_drift}
+    if kind not in kinds:
+        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
+    if not 1 <= joint <= 5:
+        raise UsageError(f"--joint {joint}: allowed 1..5")
+    out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
+    plot = plot or out.with_suffix(".png")
+    output.prepare_folder(out, "the characterisation result")
+    output.prepare_folder(plot, "the characterisation plot")
+    arm = make_arm(cfg, seed=cfg.run.seed)
+    try:
+        result = kinds[kind](arm, cfg, joint)
     finally:
-        try:
-            sink.close()
-        finally:
-            arm.close()
+        arm.close()
+    _write_bytes(out, json.dumps(result, indent=1).encode(), "the characterisation result")
+    try:
+        ch.plot_characterization(kind, result, plot)
+    except OSError as exc:
+        raise OutputError(output.os_error_line(exc, plot, "the characterisation plot")) from None
+    return {k: v for k, v in result.items() if not isinstance(v, list)}, out, plot

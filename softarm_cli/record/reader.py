@@ -33,17 +33,20 @@ import itertools
 import json
 import math
 import struct
+import time
+import zipfile
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import zstandard
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from mcap.exceptions import McapError
+from mcap.exceptions import McapError, RecordLengthLimitExceeded
 from mcap.reader import SeekingReader
 from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata,
                           Schema)
-from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from mcap.stream_reader import MAGIC_SIZE, CRCValidationError, StreamReader, breakup_chunk
 
 from softarm_cli.errors import RecordingError, UsageError
 from softarm_cli.record import codec, topics
@@ -55,6 +58,32 @@ _FOOTER_RECORD_SIZE = 1 + 8 + 20  # opcode, length, summary_start, summary_offse
 # What a cut-off record raises inside the mcap parser.
 _CUT_ERRORS = (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError,
                zstandard.ZstdError)
+# What a damaged record raises: the above (a CRC mismatch is a ValueError), a length
+# field that points elsewhere, an npz whose zip is broken.
+_DAMAGE_ERRORS = (*_CUT_ERRORS, RecordingError, KeyError, zipfile.BadZipFile, zlib.error,
+                  OSError)
+# A file changed this recently may still be growing (its writer flushes every step).
+_STILL_WRITING_S = 60.0
+
+
+def _damage_reason(exc: BaseException) -> str:
+    if isinstance(exc, CRCValidationError):
+        return "CRC mismatch"
+    if isinstance(exc, zstandard.ZstdError):
+        return "does not decompress"
+    if isinstance(exc, (RecordLengthLimitExceeded, _LengthMismatch)):
+        return "bad length field"
+    if isinstance(exc, zipfile.BadZipFile):
+        return "not a readable npz"
+    return type(exc).__name__
+
+
+class _LengthMismatch(McapError):
+    """A record's length field disagrees with the file's index."""
+
+
+def _step_span(steps: list[int]) -> str:
+    return f"step {steps[0]}" if len(steps) == 1 else f"steps {steps[0]}-{steps[-1]}"
 
 # Event type -> the topics it is rebuilt from (NetworkSnapshot: attachments, no topic).
 EVENT_TOPICS: dict[type, tuple[str, ...]] = {
@@ -79,6 +108,7 @@ class _ChunkRef:
     start_ns: int
     end_ns: int
     channels: frozenset[int] | None = None  # channel ids of its messages; None: unknown
+    length: int | None = None  # bytes of the whole record (from the index); None: unknown
 
 
 @dataclass(frozen=True)
@@ -87,6 +117,18 @@ class _AttachmentRef:
     name: str
     media_type: str
     log_time: int
+
+
+def _step_of(data: bytes) -> int | None:
+    """The step of a StepSummary message (None when it does not parse)."""
+    try:
+        return int(json.loads(data)["step"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _is_final_name(name: str) -> bool:
+    return name == topics.FINAL_SNAPSHOT
 
 
 def _is_snapshot_name(name: str) -> bool:
@@ -119,6 +161,7 @@ class Recording:
         self._chunks: list[_ChunkRef] = []
         self._attachments: list[_AttachmentRef] = []
         self._snapshot_cache: list[tuple[int, int, int, bool, _AttachmentRef]] | None = None
+        self._damaged_snapshots: list[str] = []  # attachment names that did not read back
         self.message_counts: dict[str, int] = {}
 
         if not self.path.exists():
@@ -155,6 +198,11 @@ class Recording:
         if rec is None or "toml" not in rec:
             raise RecordingError(f"{self.path} has no config record ({topics.META_CONFIG!r} "
                                  "metadata); it was not written by softarm")
+        if not rec["toml"].strip():
+            # the defaults would silently stand in for a config nobody can know
+            raise RecordingError(f"{self.path}: its config record ({topics.META_CONFIG!r} "
+                                 "metadata) is empty; the run's config is unknown, so it "
+                                 "cannot be evaluated or resumed")
         return rec["toml"]
 
     @property
@@ -243,20 +291,67 @@ class Recording:
         # Chunks in file order; a message may leave the heap once no later chunk can
         # start before it. With a monotonic clock that is one chunk of messages at a time.
         # Ties in log time go by file order (the counter), as in mcap's own reader.
+        # A chunk that does not read back (CRC mismatch, undecodable, bad length field)
+        # is skipped and the rest read; what it held is named in one warning at the end.
         chunks = [c for c in self._chunks if c.channels is None or not c.channels.isdisjoint(ids)]
         later_start = [math.inf] * (len(chunks) + 1)
         for i in range(len(chunks) - 1, -1, -1):
             later_start[i] = min(chunks[i].start_ns, later_start[i + 1])
+        step_ids = {cid for cid, ch in self._channels.items() if ch.topic == topics.STEP}
+        steps_in: list[list[int] | None] = []  # per chunk: its StepSummary steps; None: damaged
+        damage: dict[int, str] = {}
         heap: list = []
         order = itertools.count()
+        size = self.path.stat().st_size
         with open(self.path, "rb") as f:
             for i, ref in enumerate(chunks):
-                for rec in breakup_chunk(self._read_record(f, ref.offset, Chunk)):
-                    if isinstance(rec, Message) and rec.channel_id in ids:
-                        heapq.heappush(heap, (rec.log_time, next(order), rec))
+                try:
+                    records = breakup_chunk(self._read_record(f, ref.offset, Chunk, ref.length,
+                                                              size), validate_crc=True)
+                except _DAMAGE_ERRORS as exc:
+                    damage[i] = _damage_reason(exc)
+                    records = ()
+                steps: list[int] = []
+                for rec in records:
+                    if isinstance(rec, Message):
+                        if rec.channel_id in step_ids:
+                            steps.append(_step_of(rec.data))
+                        if rec.channel_id in ids:
+                            heapq.heappush(heap, (rec.log_time, next(order), rec))
+                steps_in.append(None if i in damage else [s for s in steps if s is not None])
                 while heap and heap[0][0] <= later_start[i + 1]:
                     _t, _o, rec = heapq.heappop(heap)
                     yield self._channels[rec.channel_id].topic, rec
+        if damage:
+            self._warn(self._damage_warning(chunks, steps_in, damage))
+
+    def _damage_warning(self, chunks: list[_ChunkRef], steps_in: list, damage: dict) -> str:
+        """One line naming every skipped chunk: where, why, which steps and topics."""
+        parts, lost_topics = [], set()
+        for i, why in damage.items():
+            before = [s for got in steps_in[:i] if got for s in got]
+            after = [s for got in steps_in[i + 1:] if got for s in got]
+            prev = max(before) if before else None
+            nxt = min(after) if after else None
+            if prev is not None and nxt is not None:
+                whole = list(range(prev + 1, nxt))
+                lost = (_step_span(whole) + f" and part of step {nxt}" if whole
+                        else f"part of step {nxt}")
+            elif prev is not None:
+                lost = f"the steps after {prev}"
+            elif nxt is not None:
+                lost = f"the steps before {nxt}"
+            else:
+                lost = "steps unknown"
+            parts.append(f"byte {chunks[i].offset} ({why}): {lost}")
+            ids = chunks[i].channels
+            if ids is None:
+                lost_topics.add("unknown topics")
+            else:
+                lost_topics.update(self._channels[c].topic for c in ids if c in self._channels)
+        n = len(damage)
+        return (f"{self.path}: skipped {n} damaged chunk{'s' if n > 1 else ''} and read the "
+                f"rest; lost {'; '.join(parts)}; topics {', '.join(sorted(lost_topics))}")
 
     # ---------------------------------------------------------------- snapshots
 
@@ -265,57 +360,110 @@ class Recording:
         return [(step, ref.name) for _t, _s, step, _final, ref in self._snapshot_index()]
 
     def load_snapshot(self, which: str | int = "final") -> ev.NetworkSnapshot:
-        """A network snapshot: ``"final"`` (falls back to the last periodic one, with a
-        warning, when the run did not finish), ``"last"`` (the last one written) or a
-        step number (the periodic snapshot of that step)."""
+        """A network snapshot: ``"final"`` (falls back, with a warning naming its step, to
+        the last intact periodic one when the run did not finish or the final one is
+        damaged), ``"last"`` (the last intact one written) or a step number (the periodic
+        snapshot of that step). RecordingError when no intact one is left."""
         index = self._snapshot_index()
-        if not index:
+        if not index and not self._damaged_snapshots:
             raise RecordingError(f"{self.path} has no network snapshot")
         if which == "final":
             finals = [e for e in index if e[3]]
-            if finals:
-                return self._read_snapshot(finals[-1][4])
-            chosen = index[-1]
-            self._warn(f"{self.path} has no final network snapshot; using the last "
-                       f"periodic one (step {chosen[2]})")
-            return self._read_snapshot(chosen[4])
-        if which == "last":
-            return self._read_snapshot(index[-1][4])
-        if isinstance(which, int) and not isinstance(which, bool):
+            order = finals[-1:] + [e for e in reversed(index) if not e[3]]
+        elif which == "last":
+            order = list(reversed(index))
+        elif isinstance(which, int) and not isinstance(which, bool):
             at = [e for e in index if e[2] == which]
             if not at:
-                steps = ", ".join(str(e[2]) for e in index)
+                steps = ", ".join(str(e[2]) for e in index) or "none"
                 raise RecordingError(f"{self.path} has no network snapshot at step {which}; "
-                                     f"it has steps {steps}")
-            periodic = [e for e in at if not e[3]]
-            return self._read_snapshot((periodic or at)[-1][4])
-        raise UsageError(f"snapshot {which!r} is not valid; use 'final', 'last' or a step number")
+                                     f"it has intact ones at steps {steps}")
+            order = [e for e in reversed(at) if not e[3]] + [e for e in reversed(at) if e[3]]
+        else:
+            raise UsageError(f"snapshot {which!r} is not valid; use 'final', 'last' or a "
+                             "step number")
+        for n, entry in enumerate(order):
+            try:
+                snap = self._read_snapshot(entry[4])
+            except _DAMAGE_ERRORS as exc:
+                self._snapshot_damaged(entry[4].name, exc)
+                continue
+            if which == "final" and not entry[3]:
+                final_lost = any(_is_final_name(x) for x in self._damaged_snapshots)
+                why = ("its final network snapshot is damaged" if final_lost
+                       else "has no final network snapshot (the run did not finish)")
+                self._warn(f"{self.path} {why}; using the last intact periodic one "
+                           f"(step {entry[2]})")
+            elif n and which == "last":
+                self._warn(f"{self.path}: the last network snapshot is damaged; using the "
+                           f"last intact one (step {entry[2]})")
+            return snap
+        damaged = (f" ({len(self._damaged_snapshots)} damaged: "
+                   f"{', '.join(self._damaged_snapshots)})" if self._damaged_snapshots else "")
+        raise RecordingError(f"{self.path} has no intact network snapshot{damaged}")
+
+    def _snapshot_damaged(self, name: str, exc: BaseException) -> None:
+        if name not in self._damaged_snapshots:
+            self._damaged_snapshots.append(name)
+        self._warn(f"{self.path}: the network snapshot {name} is damaged "
+                   f"({_damage_reason(exc)}); skipped it")
 
     def _snapshot_index(self):
-        """[(log_time, sequence, step, final, ref)] of the snapshot attachments, sorted."""
+        """[(log_time, sequence, step, final, ref)] of the intact-looking snapshot
+        attachments, sorted; damaged ones are skipped with a warning."""
         if self._snapshot_cache is None:
             entries = []
             with open(self.path, "rb") as f:
                 for ref in self._attachments:
                     if not _is_snapshot_name(ref.name):
                         continue
-                    meta = codec.snapshot_meta(self._read_record(f, ref.offset, Attachment).data)
-                    entries.append((ref.log_time, int(meta["sequence"]), int(meta["step"]),
-                                    bool(meta["final"]), ref))
+                    try:
+                        meta = codec.snapshot_meta(self._read_attachment(f, ref).data)
+                        entry = (ref.log_time, int(meta["sequence"]), int(meta["step"]),
+                                 bool(meta["final"]), ref)
+                    except _DAMAGE_ERRORS as exc:
+                        self._snapshot_damaged(ref.name, exc)
+                        continue
+                    entries.append(entry)
             entries.sort(key=lambda e: e[:2])
             self._snapshot_cache = entries
         return self._snapshot_cache
 
     def _read_snapshot(self, ref: _AttachmentRef) -> ev.NetworkSnapshot:
         with open(self.path, "rb") as f:
-            return codec.decode_snapshot(self._read_record(f, ref.offset, Attachment).data)
+            return codec.decode_snapshot(self._read_attachment(f, ref).data)
+
+    def _read_attachment(self, f, ref: _AttachmentRef) -> Attachment:
+        """The attachment at ``ref``, its CRC checked (when the writer stored one)."""
+        f.seek(ref.offset)
+        head = f.read(9)
+        if len(head) < 9 or head[0] != 0x09:
+            raise _LengthMismatch(f"no attachment record at byte {ref.offset}")
+        length = struct.unpack("<Q", head[1:])[0]
+        body = f.read(length) if length <= self.path.stat().st_size else b""
+        if len(body) != length or length < 4:
+            raise _LengthMismatch(f"the attachment at byte {ref.offset} runs past the file")
+        stored = struct.unpack("<I", body[-4:])[0]
+        if stored and zlib.crc32(body[:-4]) != stored:
+            raise CRCValidationError(stored, zlib.crc32(body[:-4]), None)
+        return self._read_record(f, ref.offset, Attachment)
 
     # ---------------------------------------------------------------- opening
 
     @staticmethod
-    def _read_record(f, offset: int, kind: type):
+    def _read_record(f, offset: int, kind: type, length: int | None = None,
+                     size: int | None = None):
+        """The record at ``offset``; ``length`` (from the index) is checked against the
+        record's own length field, and no record may claim more than ``size`` bytes."""
         f.seek(offset)
-        record = next(StreamReader(f, skip_magic=True, emit_chunks=True).records)
+        if length is not None:
+            head = f.read(9)
+            if len(head) < 9 or struct.unpack("<Q", head[1:])[0] != length - 9:
+                raise _LengthMismatch(f"the record at byte {offset} does not have the "
+                                      f"length the index gives ({length} bytes)")
+            f.seek(offset)
+        record = next(StreamReader(f, skip_magic=True, emit_chunks=True,
+                                   record_size_limit=size).records)
         if not isinstance(record, kind):
             raise RecordingError(f"expected a {kind.__name__} record at byte {offset}, "
                                  f"found {type(record).__name__}; the file is damaged")
@@ -348,7 +496,7 @@ class Recording:
             self.metadata[md.name] = dict(md.metadata)
         self._chunks = sorted(
             (_ChunkRef(c.chunk_start_offset, c.message_start_time, c.message_end_time,
-                       frozenset(c.message_index_offsets) or None)
+                       frozenset(c.message_index_offsets) or None, c.chunk_length)
              for c in summary.chunk_indexes), key=lambda c: c.offset)
         self._attachments = [_AttachmentRef(a.offset, a.name, a.media_type, a.log_time)
                              for a in summary.attachment_indexes]
@@ -374,15 +522,17 @@ class Recording:
                 break
             except _CUT_ERRORS:
                 break  # an incomplete record: the file was cut here
+            inner = None
             if isinstance(rec, Chunk):
                 try:
-                    inner = breakup_chunk(rec)
+                    inner = breakup_chunk(rec, validate_crc=True)
                 except _CUT_ERRORS:
-                    self.warnings.append(f"{self.path}: a damaged chunk at byte {pos}; "
-                                         "reading stopped there")
-                    break
+                    inner = None  # damaged inside, framed intact: events() skips and names it
             start, pos = pos, f.tell()
-            if isinstance(rec, Chunk):
+            if isinstance(rec, Chunk) and inner is None:
+                self._chunks.append(_ChunkRef(start, rec.message_start_time,
+                                              rec.message_end_time, None))
+            elif isinstance(rec, Chunk):
                 in_chunk: set[int] = set()
                 for r in inner:
                     if isinstance(r, Channel):
@@ -417,9 +567,13 @@ class Recording:
             kept = sum(counts.values())
             tail = (f"dropped the last {size - pos} bytes (an incomplete record)"
                     if size > pos else "the file ends after its last complete record")
+            age = time.time() - self.path.stat().st_mtime
+            why = (f"it changed {age:.0f} s ago, so the run may still be running"
+                   if age < _STILL_WRITING_S else
+                   "the run was killed, or its disk filled")
             self.warnings.append(
-                f"{self.path} was cut off (no summary; the run was probably killed): read "
-                f"{kept} messages in {len(self._chunks)} complete chunks; {tail}")
+                f"{self.path} was cut off (no summary; {why}): read {kept} messages in "
+                f"{len(self._chunks)} complete chunks; {tail}")
 
 
 __all__ = ["ALL_EVENT_TYPES", "EVENT_TOPICS", "Recording", "open_recording"]

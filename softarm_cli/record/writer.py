@@ -10,7 +10,13 @@ Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in pro
 and flushes the file object) after every StepSummary, so a process that is killed
 loses at most the learning step in progress; ``open_recording`` reads such a file
 back through its non-seeking fallback. It does not fsync: a killed process keeps what
-reached the OS, only a power cut can lose more.
+reached the OS, only a power cut can lose more. A write that fails (the disk is full)
+raises one RecordingError saying up to which step the file is readable, and the
+recorder writes nothing more: the file ends with the last complete chunk (plus perhaps
+a partial record the reader drops), which is what a killed process leaves too.
+
+The file is created with O_EXCL (``softarm_cli.output``): a recording is never
+overwritten, and of two processes given the same name only one can write it.
 
 Every call blocks until its data is in the chunk buffer (or on disk, for flushes,
 metadata and attachments). Not thread-safe: one session emits from one thread.
@@ -24,13 +30,16 @@ import platform
 import shlex
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import BinaryIO
 
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from softarm_cli import output
 from softarm_cli.errors import RecordingError
 from softarm_cli.record import codec, topics
 from softarm_cli.record import events as ev
@@ -109,7 +118,9 @@ def _log_time(t_s: float) -> int:
 class McapRecorder:
     """EventSink writing one run into one MCAP file (see module doc).
 
-    ``path``: the .mcap file to create (overwritten; parent folders are created).
+    ``path``: the .mcap file to create; it must not exist (created atomically with
+    O_EXCL, parent folders as needed): OutputError otherwise. ``file``: the file
+    already created for ``path`` (``output.create_unique``), written instead.
     ``config_toml``: the complete config of the run, stored verbatim.
     Blocks while it creates the file and writes the header and metadata.
     ``run_info``: command line, seed, ... (any values; stored as strings).
@@ -117,15 +128,23 @@ class McapRecorder:
     """
 
     def __init__(self, path, config_toml: str, run_info: dict | None = None, *,
-                 chunk_size: int = 1024 * 1024) -> None:
+                 file: BinaryIO | None = None, chunk_size: int = 1024 * 1024) -> None:
         self.path = Path(path)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise RecordingError(f"cannot create recording {self.path}: {exc.strerror}") from exc
+        if file is None:
+            output.prepare_folder(self.path, "the recording")
+            file = output.create_exclusive(
+                self.path, "the recording",
+                hint="recordings are never overwritten; choose another name (--out)")
+        self._file = file
         self._closed = False
+        self._failed: RecordingError | None = None
         self._sequence = 0
+        self.steps_written = 0  # StepSummaries whose chunk reached the OS
+        self.last_step: int | None = None  # the step of the last of them
+        with self._guard():
+            self._start(config_toml, run_info, chunk_size)
+
+    def _start(self, config_toml: str, run_info: dict | None, chunk_size: int) -> None:
         self._writer = Writer(self._file, chunk_size=chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"softarm {software_versions()['softarm']}")
@@ -152,36 +171,75 @@ class McapRecorder:
     def emit(self, event: ev.Event) -> None:
         """Record one event. Blocks for PNG encoding (~0.3 ms a frame) and, after a
         StepSummary, for the chunk's zstd compression and the write."""
+        if self._failed is not None:
+            raise self._failed
         if self._closed:
             raise RecordingError(f"recording {self.path} is closed; no more events can be written")
         cls = type(event)
-        if cls is ev.Observation:
-            self._observation(event)
-        elif cls is ev.NetworkSnapshot:
-            self._snapshot(event)
-        elif cls in self._json_channels:
-            self._json(event)
-        else:
+        if cls not in self._json_channels and cls not in (ev.Observation, ev.NetworkSnapshot):
             raise RecordingError(f"cannot record a {cls.__name__}; recordable events are "
                                  "those of softarm_cli.record.events")
-        if cls is ev.StepSummary:
-            self.flush()
+        with self._guard():
+            if cls is ev.Observation:
+                self._observation(event)
+            elif cls is ev.NetworkSnapshot:
+                self._snapshot(event)
+            else:
+                self._json(event)
+                if cls is ev.StepSummary:
+                    self._writer.flush()
+                    self.steps_written += 1
+                    self.last_step = int(event.step)
 
     def flush(self) -> None:
         """Close the chunk in progress and flush the file (blocks). Everything emitted so
         far survives a killed process."""
-        if not self._closed:
-            self._writer.flush()
+        if not self._closed and self._failed is None:
+            with self._guard():
+                self._writer.flush()
+
+    @property
+    def failed(self) -> bool:
+        """True once a write failed (disk full, ...): the file then ends where it failed."""
+        return self._failed is not None
 
     def close(self) -> None:
-        """Write the summary and index and close the file. Idempotent."""
+        """Write the summary and index and close the file (blocks). Idempotent. After a
+        failed write only the file is closed: what reached the disk stays readable."""
         if self._closed:
             return
         self._closed = True
+        if self._failed is not None:
+            self._close_file_quietly()
+            return
         try:
-            self._writer.finish()
+            with self._guard():
+                self._writer.finish()
+                self._file.close()
         finally:
+            self._close_file_quietly()
+
+    def _close_file_quietly(self) -> None:
+        try:
             self._file.close()
+        except OSError:
+            pass  # the buffered tail could not be written either; the file ends before it
+
+    @contextmanager
+    def _guard(self):
+        """Turn an OSError of the file (disk full, ...) into one RecordingError that says
+        up to which step the file is readable; every later write raises the same."""
+        try:
+            yield
+        except OSError as exc:
+            if self.last_step is None:
+                kept = "it holds no complete learning step"
+            else:
+                kept = f"it is readable up to step {self.last_step}"
+            self._failed = RecordingError(
+                f"{output.os_error_line(exc, self.path, 'the recording')}; the recording "
+                f"{self.path} stops there: {kept}")
+            raise self._failed from None
 
     def __enter__(self) -> McapRecorder:
         return self

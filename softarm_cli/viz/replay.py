@@ -61,14 +61,15 @@ def _scene(rec: Recording) -> Config | None:
 def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = None,
            grpc_port: int | None = None, view: ViewConfig | None = None,
            hold: bool | float = True, application_id: str = "softarm",
-           on_ready=None) -> ReplayResult:
+           on_ready=None, force: bool = False) -> ReplayResult:
     """Replay ``path`` into Rerun (blocks until done; in serve mode then until Ctrl-C
     unless ``hold`` is False, or for ``hold`` seconds when it is a number).
 
     ``mode``: "spawn", "serve" or "save:OUT.rrd"; None picks :func:`default_replay_mode`
     (spawn with a display, else save RUN.rrd beside the recording). "spawn" without a
     display saves RUN.rrd instead. A truncated recording replays what is readable and
-    the result carries a warning. Raises RecordingError, UsageError."""
+    the result carries a warning. An existing .rrd is refused unless ``force``.
+    Raises RecordingError, UsageError, OutputError."""
     p = Path(path)
     rec = open_recording(p)  # RecordingError (one line) when missing or not MCAP
     mode = mode or default_replay_mode(p)
@@ -81,7 +82,7 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
     rv = RerunView(mode, v, application_id=application_id, recording_id=str(rid),
                    scene=scene, web_port=web_port, grpc_port=grpc_port,
                    spawn_fallback=p.with_suffix(".rrd"), bounded=False,
-                   recording_name=p.name, batch=REPLAY_BATCH)
+                   recording_name=p.name, batch=REPLAY_BATCH, force=force)
     events = 0
     steps = set()
     last = None

@@ -39,7 +39,9 @@ Memory, with ``view.history_frames = K`` and 1 byte per pixel:
   oldest data first (frames and curves alike), so it keeps at least the last K raw
   frames, and many more when frames are PNG-encoded (a 1500-step run fits whole).
 - serve: the gRPC proxy's buffer (what a browser that connects late receives) is
-  capped at ``budget``, oldest first; the browser's viewer then applies its own limit.
+  capped at ``SERVED_BUFFER_SHARE x budget``, oldest first, so that the server
+  process itself (buffer plus its overhead) stays within ``budget``; the browser's
+  viewer then applies its own limit.
 - save: the file is the record and keeps every frame (like the MCAP); what is bounded
   is the memory of the logging process (the file sink streams to disk as it goes).
 
@@ -65,6 +67,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.encodings import Vec2DBatch, Vec3DBatch
 
+from softarm_cli import output
 from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import UsageError
 from softarm_cli.record import topics as T
@@ -81,6 +84,12 @@ from softarm_cli.record.events import (
 )
 
 BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
+# The served viewer's buffer limit, as a share of the budget. Rerun 0.41's gRPC server
+# drops the oldest data at its --server-memory-limit, but its RSS runs at about 1.5x
+# that limit plus ~40 MiB (measured: 64 MiB -> 120-145 MiB, 166 MiB -> 240-277 MiB,
+# 332 MiB -> 548 MiB and rising at step 3000); half the budget keeps the process
+# within the budget (`softarm bench view-memory` measures it).
+SERVED_BUFFER_SHARE = 0.5
 MODES = ("spawn", "serve", "save:PATH.rrd")
 
 # colours (RGB)
@@ -145,6 +154,49 @@ def resolve_mode(mode: str, fallback_rrd: str | Path) -> tuple[str, str | None]:
         rrd = Path(fallback_rrd)
         return f"save:{rrd}", open_hint(rrd, reason="no display (DISPLAY/WAYLAND_DISPLAY unset)")
     return mode, None
+
+
+def _port_free(port: int) -> bool:
+    """True when 127.0.0.1:port can be listened on now (as the served viewer will)."""
+    import socket
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the viewer binds
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def preflight(mode: str, view: ViewConfig | None = None, *,
+              spawn_fallback: str | Path | None = None, force: bool = False,
+              web_port: int | None = None, grpc_port: int | None = None) -> ViewMode:
+    """Every check of a view that can fail, opening nothing: the mode parses; a save
+    path (or, without a display, the spawn fallback) is a new .rrd in a writable folder
+    unless ``force``; the served ports are free. Returns the mode the view will use.
+    Raises UsageError or OutputError with one line. Blocks briefly (folders, ports)."""
+    view = view or ViewConfig()
+    m = parse_mode(mode)
+    if m.kind == "spawn" and not display_available():
+        if spawn_fallback is None:
+            return m  # the caller names the file later and checks it then
+        m = ViewMode("save", Path(spawn_fallback))
+    if m.kind == "save":
+        output.refuse_existing(m.path, "the Rerun view", force)
+        output.prepare_folder(m.path, "the Rerun view")
+    elif m.kind == "serve":
+        wp = web_port if web_port is not None else view.web_port
+        gp = grpc_port if grpc_port is not None else view.grpc_port
+        if wp == gp:
+            raise UsageError(f"--view serve: the web and gRPC ports are both {wp}; "
+                             "give them different ports")
+        busy = [str(p) for p in (wp, gp) if not _port_free(p)]
+        if busy:
+            raise UsageError(f"--view serve: port {' and '.join(busy)} on 127.0.0.1 is in use; "
+                             "choose free ports (view.web_port, view.grpc_port, or "
+                             "--web-port/--grpc-port for replay)")
+    return m
 
 
 def open_hint(rrd: str | Path, reason: str | None = None) -> str:
@@ -425,7 +477,7 @@ class RerunView:
                  scene: Config | None = None, web_port: int | None = None,
                  grpc_port: int | None = None, spawn_fallback: str | Path | None = None,
                  recording_name: str | None = None, bounded: bool = True,
-                 batch: int = 1) -> None:
+                 batch: int = 1, force: bool = False) -> None:
         """Open the stream and send the blueprint (blocks briefly for spawn and serve).
 
         ``scene`` (the run's config) adds the cameras and the mount to the 3D view and
@@ -435,8 +487,8 @@ class RerunView:
         the spawned viewer keeps Rerun's default limit (75% of RAM) and the gRPC server
         buffers up to 25% of RAM, so a whole recording can be scrubbed. ``batch``: rows
         per entity sent together (1 = at once, for a live view; replay uses 64, which
-        is faster; the viewer then gets data in bursts). Raises UsageError for a bad
-        mode."""
+        is faster; the viewer then gets data in bursts). An existing .rrd is refused
+        unless ``force`` (OutputError). Raises UsageError for a bad mode."""
         self.view = view or ViewConfig()
         self.scene = scene
         cams = (scene.camera1, scene.camera2) if scene is not None else (CameraConfig(),) * 2
@@ -461,7 +513,8 @@ class RerunView:
             self.rec.send_recording_name(recording_name)
         bp = blueprint(scene)
         if m.kind == "save":
-            m.path.parent.mkdir(parents=True, exist_ok=True)
+            output.refuse_existing(m.path, "the Rerun view", force)
+            output.prepare_folder(m.path, "the Rerun view")
             self.rec.save(m.path, default_blueprint=bp)
             if self.message is None:
                 self.message = open_hint(m.path)
@@ -472,7 +525,7 @@ class RerunView:
         else:
             wp = web_port if web_port is not None else self.view.web_port
             gp = grpc_port if grpc_port is not None else self.view.grpc_port
-            limit = _mib(self.budget_bytes) if bounded else "25%"
+            limit = _mib(self.budget_bytes * SERVED_BUFFER_SHARE) if bounded else "25%"
             self._server = ServedViewer(wp, gp, limit)
             self.rec.connect_grpc(self._server.grpc_url, default_blueprint=bp)
             self.web_port, self.grpc_port = wp, gp
@@ -493,13 +546,14 @@ class RerunView:
     @classmethod
     def from_option(cls, mode: str, view: ViewConfig | None = None, *,
                     recording_name: str | None = None, scene: Config | None = None,
-                    spawn_fallback: str | Path | None = None) -> "RerunView":
+                    spawn_fallback: str | Path | None = None,
+                    force: bool = False) -> "RerunView":
         """The live view of a session's ``--view MODE`` (blocks briefly for spawn and
         serve). Without a display "spawn" saves to ``spawn_fallback`` (default:
         RECORDING_NAME.rrd in the working folder) and says so in :attr:`message`."""
         fallback = spawn_fallback or Path(f"{recording_name or 'softarm'}.rrd")
         return cls(mode, view, scene=scene, recording_name=recording_name,
-                   spawn_fallback=fallback, bounded=True, batch=1)
+                   spawn_fallback=fallback, bounded=True, batch=1, force=force)
 
     # ------------------------------------------------------------------ plumbing
     def _time(self, step: int, move: int, t_s: float) -> None:

@@ -1,0 +1,128 @@
+"""Files softarm writes: exclusive creation, unique default names, writable folders, and
+one line for an operating-system error.
+
+A recording is created with ``O_CREAT | O_EXCL`` (:func:`create_exclusive`): the
+check that the name is free and the creation are one atomic step, so of two processes
+that want the same file exactly one gets it and the other is refused before it
+touches anything. Default names carry the second and, when that name is taken, a
+counter (:func:`create_unique`). Every ``OSError`` on an output becomes an
+:class:`~softarm_cli.errors.OutputError` with one line (:func:`os_error_line`): which
+file, what went wrong (disk full, read-only, not a folder, no permission) and where.
+All calls block on the file system only.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import errno
+import os
+from pathlib import Path
+from typing import BinaryIO
+
+from softarm_cli.errors import OutputError
+
+
+def mount_point(path: str | Path) -> Path:
+    """The mount point (the disk) that holds ``path`` or its nearest existing parent."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    while not os.path.ismount(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def os_error_line(exc: OSError, path: str | Path, what: str) -> str:
+    """One line for an OSError met while writing ``what`` at ``path``."""
+    p = Path(path)
+    code = exc.errno
+    if code in (errno.ENOSPC, errno.EDQUOT):
+        return f"the disk holding {p} is full (mount point {mount_point(p)}): cannot write {what}"
+    if code == errno.EROFS:
+        return f"cannot write {what} {p}: {mount_point(p)} is mounted read-only"
+    if code in (errno.EACCES, errno.EPERM):
+        return f"cannot write {what} {p}: permission denied in {p.parent}"
+    if code == errno.ENOTDIR or isinstance(exc, FileExistsError) and not p.exists():
+        blocker = next((q for q in p.parents if q.exists() and not q.is_dir()), p.parent)
+        return f"cannot write {what} {p}: {blocker} is a file, not a folder"
+    if code == errno.EISDIR:
+        return f"cannot write {what} {p}: it is a folder"
+    return f"cannot write {what} {p}: {exc.strerror or exc}"
+
+
+def prepare_folder(path: str | Path, what: str) -> Path:
+    """Create the folder ``path`` will be written into and check that it is writable
+    (blocks briefly). Returns ``path``. Raises OutputError with one line."""
+    p = Path(path)
+    folder = p.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(os_error_line(exc, p, what)) from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        code = errno.EROFS if _read_only(folder) else errno.EACCES
+        raise OutputError(os_error_line(OSError(code, os.strerror(code)), p, what))
+    return p
+
+
+def _read_only(folder: Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
+
+
+def refuse_existing(path: str | Path, what: str, force: bool = False,
+                    hint: str = "pass --force to overwrite it, or choose another name") -> Path:
+    """Refuse an output that already exists unless ``force``; a folder is always refused."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"{p} is a folder; {what} must be a file")
+    if p.exists() and not force:
+        raise OutputError(f"{p} already exists; {hint}")
+    return p
+
+
+def create_exclusive(path: str | Path, what: str,
+                     hint: str = "choose another name") -> BinaryIO:
+    """Open a new file for writing, atomically refusing one that exists
+    (``O_CREAT | O_EXCL``). The folder must exist. Raises OutputError with one line."""
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        raise OutputError(f"{p} already exists; {hint}") from None
+    except OSError as exc:
+        raise OutputError(os_error_line(exc, p, what)) from None
+    return os.fdopen(fd, "wb")
+
+
+def create_unique(folder: str | Path, kind: str, suffix: str, what: str,
+                  attempts: int = 1000) -> tuple[Path, BinaryIO]:
+    """Create ``FOLDER/DATE-TIME-KIND.SUFFIX`` (``...-KIND-2.SUFFIX``, ``-3``, ... when
+    that name is taken, also by a process that started in the same second). Returns
+    the path and the open file. Raises OutputError with one line."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(folder)
+    for n in range(1, attempts + 1):
+        p = base / (f"{stamp}-{kind}{suffix}" if n == 1 else f"{stamp}-{kind}-{n}{suffix}")
+        try:
+            fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(os_error_line(exc, p, what)) from None
+        return p, os.fdopen(fd, "wb")
+    raise OutputError(f"{base}: {attempts} {what}s named {stamp}-{kind}* already exist; "
+                      "give a name with --out")
+
+
+def remove_quietly(path: str | Path) -> bool:
+    """Delete a file this process created (True when it is gone)."""
+    try:
+        Path(path).unlink()
+        return True
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
