@@ -84,11 +84,20 @@ def headline(table: dict[str, np.ndarray]) -> dict:
 
 
 def _save(fig, path: Path) -> Path:
+    """Write the figure as PNG (blocks). A file that cannot be written (disk full,
+    read-only, ...) raises OutputError with one line."""
     import matplotlib.pyplot as plt
 
+    from softarm_cli import output
+    from softarm_cli.errors import OutputError
+
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise OutputError(output.os_error_line(exc, path, "a report figure")) from None
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -98,7 +107,9 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from softarm_cli import output
+
+    output.prepare_folder(out_dir / "fig7-final-error.png", "the report figures")
     steps = table["step"]
     paths = []
 

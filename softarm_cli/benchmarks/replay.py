@@ -37,7 +37,8 @@ def make_synthetic_recording(path: str | Path, steps: int = 1500, seed: int = 0,
 def bench_replay(path: str | Path, out: str | Path | None = None) -> dict:
     """Replay ``path`` into an .rrd (``out``, or a temporary file that is deleted) and
     time it. Returns frames, events, steps, seconds (wall, open to closed file),
-    frames_per_s, events_per_s, mcap_mb, rrd_mb."""
+    frames_per_s, events_per_s, mcap_mb, rrd_mb and the reader's warnings (a damaged
+    or cut-off recording replays what is readable)."""
     p = Path(path)
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(out) if out is not None else Path(tmp) / (p.stem + ".rrd")
@@ -49,7 +50,8 @@ def bench_replay(path: str | Path, out: str | Path | None = None) -> dict:
             "steps": res.steps, "seconds": round(wall, 3),
             "frames_per_s": round(res.frames / wall, 1),
             "events_per_s": round(res.events / wall, 1),
-            "mcap_mb": round(p.stat().st_size / 2**20, 1), "rrd_mb": round(size / 2**20, 1)}
+            "mcap_mb": round(p.stat().st_size / 2**20, 1), "rrd_mb": round(size / 2**20, 1),
+            "warnings": res.warnings}
 
 
 def main(argv: list[str] | None = None) -> dict:

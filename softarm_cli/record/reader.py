@@ -343,15 +343,15 @@ class Recording:
                 lost = f"the steps before {nxt}"
             else:
                 lost = "steps unknown"
-            parts.append(f"byte {chunks[i].offset} ({why}): {lost}")
+            parts.append(f"{lost} lost (chunk at byte {chunks[i].offset}: {why})")
             ids = chunks[i].channels
             if ids is None:
                 lost_topics.add("unknown topics")
             else:
                 lost_topics.update(self._channels[c].topic for c in ids if c in self._channels)
         n = len(damage)
-        return (f"{self.path}: skipped {n} damaged chunk{'s' if n > 1 else ''} and read the "
-                f"rest; lost {'; '.join(parts)}; topics {', '.join(sorted(lost_topics))}")
+        return (f"{self.path}: skipped {n} damaged chunk{'s' if n > 1 else ''}, read the "
+                f"rest: {'; '.join(parts)}; topics {', '.join(sorted(lost_topics))}")
 
     # ---------------------------------------------------------------- snapshots
 
@@ -391,9 +391,9 @@ class Recording:
             if which == "final" and not entry[3]:
                 final_lost = any(_is_final_name(x) for x in self._damaged_snapshots)
                 why = ("its final network snapshot is damaged" if final_lost
-                       else "has no final network snapshot (the run did not finish)")
-                self._warn(f"{self.path} {why}; using the last intact periodic one "
-                           f"(step {entry[2]})")
+                       else "it has no final network snapshot (the run did not finish)")
+                self._warn(f"{self.path}: {why}; using the last intact periodic one, "
+                           f"saved at step {entry[2]}")
             elif n and which == "last":
                 self._warn(f"{self.path}: the last network snapshot is damaged; using the "
                            f"last intact one (step {entry[2]})")

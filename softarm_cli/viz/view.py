@@ -50,6 +50,7 @@ Replay is not bounded this way (``bounded=False``): the point is to scrub the wh
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import shutil
@@ -69,7 +70,7 @@ from rerun.encodings import Vec2DBatch, Vec3DBatch
 
 from softarm_cli import output
 from softarm_cli.config import CameraConfig, Config, ViewConfig
-from softarm_cli.errors import UsageError
+from softarm_cli.errors import OutputError, UsageError
 from softarm_cli.record import topics as T
 from softarm_cli.record.events import (
     Event,
@@ -85,11 +86,12 @@ from softarm_cli.record.events import (
 
 BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own caches
 # The served viewer's buffer limit, as a share of the budget. Rerun 0.41's gRPC server
-# drops the oldest data at its --server-memory-limit, but its RSS runs at about 1.5x
-# that limit plus ~40 MiB (measured: 64 MiB -> 120-145 MiB, 166 MiB -> 240-277 MiB,
-# 332 MiB -> 548 MiB and rising at step 3000); half the budget keeps the process
-# within the budget (`softarm bench view-memory` measures it).
-SERVED_BUFFER_SHARE = 0.5
+# drops the oldest data at its --server-memory-limit, but its RSS runs well above that
+# limit (synthetic frames: 64 MiB -> 120-145 MiB, 166 MiB -> 240-277 MiB; a 3000-step
+# `softarm train --view serve`: 332 MiB -> 548 MiB and rising 2.6 MB/s, 166 MiB -> 351
+# MiB and rising 0.2 MB/s). 0.4 of the budget keeps the process within it, with room
+# for that slow rise (`softarm bench view-memory` measures it).
+SERVED_BUFFER_SHARE = 0.4
 MODES = ("spawn", "serve", "save:PATH.rrd")
 
 # colours (RGB)
@@ -644,9 +646,30 @@ class RerunView:
         # NetworkSnapshot and anything unknown: nothing to draw
 
     def flush(self) -> None:
-        """Send buffered rows and wait until everything logged so far is out (blocks)."""
+        """Send buffered rows and wait until everything logged so far is out (blocks).
+        In save mode a file that cannot be written (disk full, ...) raises OutputError
+        with one line; the .rrd then ends where the writing stopped."""
         self._rows.flush()
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as exc:  # Rerun's file-writer thread died (it logs why)
+            if self.mode.kind != "save":
+                raise
+            self.rec.disconnect()  # nothing more to a dead file writer
+            raise OutputError(self._save_failure(exc)) from None
+
+    def _save_failure(self, exc: RuntimeError) -> str:
+        path = self.mode.path
+        try:
+            st = os.statvfs(path.parent)
+            full = st.f_bavail * st.f_frsize < 1 << 20
+        except OSError:
+            full = False
+        if full:
+            return (output.os_error_line(OSError(errno.ENOSPC, "No space left on device"),
+                                         path, "the Rerun view") +
+                    f"; {path} holds what was written before")
+        return f"cannot write the Rerun view {path}: {exc}"
 
     def close(self) -> None:
         """Flush everything and end the stream (blocks until written or sent). In serve
