@@ -92,6 +92,7 @@ BASE_BUDGET_BYTES = 256 * 2**20  # neural maps, curves and the viewer's own cach
 # MiB and rising 0.2 MB/s). 0.4 of the budget keeps the process within it, with room
 # for that slow rise (`softarm bench view-memory` measures it).
 SERVED_BUFFER_SHARE = 0.4
+SAVE_FLUSH_SLICE_S = 2.0  # an .rrd that has not grown for this long while flushing is stuck
 MODES = ("spawn", "serve", "save:PATH.rrd")
 
 # colours (RGB)
@@ -650,22 +651,45 @@ class RerunView:
         In save mode a file that cannot be written (disk full, ...) raises OutputError
         with one line; the .rrd then ends where the writing stopped."""
         self._rows.flush()
-        try:
+        if self.mode.kind != "save":
             self.rec.flush()
-        except RuntimeError as exc:  # Rerun's file-writer thread died (it logs why)
-            if self.mode.kind != "save":
-                raise
-            self.rec.disconnect()  # nothing more to a dead file writer
-            raise OutputError(self._save_failure(exc)) from None
+            return
+        # Rerun's file writer logs a failed write and stops; a flush then raises, or (when
+        # it died mid-flush) waits for ever, its timeout included. So the flush runs in a
+        # thread, watched while the file still grows.
+        import threading
+
+        failed: list[RuntimeError] = []
+
+        def flush() -> None:
+            try:
+                self.rec.flush()
+            except RuntimeError as exc:
+                failed.append(exc)
+
+        worker = threading.Thread(target=flush, name="rrd-flush", daemon=True)
+        worker.start()
+        size = -1
+        while worker.is_alive():
+            worker.join(SAVE_FLUSH_SLICE_S)
+            now = self.mode.path.stat().st_size if self.mode.path.exists() else 0
+            if worker.is_alive() and (now == size or self._disk_full(margin=1 << 20)):
+                failed.append(RuntimeError("the file writer stopped"))
+                break
+            size = now
+        if failed:
+            raise OutputError(self._save_failure(failed[0]))
+
+    def _disk_full(self, margin: int = 0) -> bool:
+        try:
+            st = os.statvfs(self.mode.path.parent)
+        except OSError:
+            return False
+        return st.f_bavail * st.f_frsize <= margin
 
     def _save_failure(self, exc: RuntimeError) -> str:
         path = self.mode.path
-        try:
-            st = os.statvfs(path.parent)
-            full = st.f_bavail * st.f_frsize < 1 << 20
-        except OSError:
-            full = False
-        if full:
+        if self._disk_full(margin=1 << 20):
             return (output.os_error_line(OSError(errno.ENOSPC, "No space left on device"),
                                          path, "the Rerun view") +
                     f"; {path} holds what was written before")
@@ -680,6 +704,10 @@ class RerunView:
         try:
             self.flush()
             self.rec.disconnect()
+            # Rerun writes the file's end on disconnect and only logs a failure: a disk
+            # left without a free block is taken as one (the end is missing then)
+            if self.mode.kind == "save" and self._disk_full():
+                raise OutputError(self._save_failure(RuntimeError("disk full")))
         finally:
             if self._server is not None:
                 self._server.stop()

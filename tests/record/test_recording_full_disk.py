@@ -1,0 +1,77 @@
+"""A full disk, for real: a 400 KB tmpfs as the output folder (mounted when the tests run
+as root, as CI does here; skipped with the reason otherwise). `train`, `replay --save` and
+`report --out` each give one line naming the disk; the recording stays readable up to the
+step the line names."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli.cli import app
+from softarm_cli.record.events import StepSummary
+from softarm_cli.record.reader import open_recording
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 400 KB tmpfs mounted at a fresh folder, unmounted afterwards."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root; run as root to test a full disk")
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(mnt)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def _errors(stderr: str) -> list[str]:
+    return [ln for ln in stderr.splitlines() if ln.startswith("error: ")]
+
+
+def test_train_on_a_full_disk_says_where_and_up_to_which_step(small_disk):
+    out = small_disk / "run.mcap"
+    res = runner.invoke(app, ["train", "--steps", "200", "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.stderr
+    (line,) = _errors(res.stderr)
+    assert f"mount point {small_disk}" in line and "is full" in line, line
+    last = int(line.rsplit("readable up to step ", 1)[1])
+    rec = open_recording(out)
+    assert rec.truncated
+    assert [s.step for s in rec.events(kinds=(StepSummary,))] == list(range(last + 1))
+
+
+def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path):
+    run = tmp_path / "run.mcap"
+    res = runner.invoke(app, ["train", "--steps", "12", "--out", str(run)])
+    assert res.exit_code == 0, res.output
+    # an .rrd that does not fit, and one whose end alone does not fit
+    rrd_size = None
+    for filler in (300_000, 0):
+        (small_disk / "filler").write_bytes(b"\0" * filler)
+        res = runner.invoke(app, ["replay", str(run), "--save", str(small_disk / "run.rrd")])
+        assert res.exit_code == 2, res.output
+        (line,) = _errors(res.stderr)
+        assert "is full" in line and str(small_disk) in line, line
+        assert "Traceback" not in res.stderr
+        rrd_size = (small_disk / "run.rrd").stat().st_size
+        (small_disk / "run.rrd").unlink()
+    assert rrd_size > 300_000
+    (small_disk / "filler").write_bytes(b"\0" * 380_000)
+    res = runner.invoke(app, ["report", str(run), "--out", str(small_disk / "report")])
+    assert res.exit_code == 2, res.output
+    (line,) = _errors(res.stderr)
+    assert "is full" in line and "report figure" in line, line
+    # the recording it read is untouched and still complete
+    assert not open_recording(run).truncated
