@@ -281,7 +281,8 @@ def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1),
     """RSS of the served Rerun viewer over a `softarm train --view serve`, MiB."""
     from softarm_cli.benchmarks.view_memory import bench_view_memory as bvm
 
-    typer.echo(json.dumps(bvm(_cfg(config, set_), steps, list(set_ or []), every), indent=1))
+    typer.echo(json.dumps(bvm(_cfg(config, set_), steps, list(set_ or []), every,
+                              config=config), indent=1))
 
 
 def main() -> None:  # pragma: no cover - `python -m softarm_cli`

@@ -67,9 +67,10 @@ def _is_rerun(pid: int) -> bool:
 
 
 def bench_view_memory(cfg: Config, steps: int, sets: list[str] = (), every_s: float = 5.0,
-                      softarm: str | None = None) -> dict:
+                      softarm: str | None = None, config: str | Path | None = None) -> dict:
     """Sample the served viewer's RSS over a ``softarm train --steps STEPS --view serve``
-    (blocks for the run). Returns budget, ceiling, peak and samples (MiB, s)."""
+    (blocks for the run); ``config`` and ``sets`` go to the child as --config/--set, ``cfg``
+    (the same, loaded) sizes the budget. Returns budget, ceiling, peak and samples (MiB, s)."""
     exe = softarm or str(Path(sys.executable).with_name("softarm"))
     if not Path(exe).exists():
         exe = shutil.which("softarm") or exe
@@ -78,6 +79,8 @@ def bench_view_memory(cfg: Config, steps: int, sets: list[str] = (), every_s: fl
         cmd = [exe, "train", "--steps", str(steps), "--out", str(Path(tmp) / "run.mcap"),
                "--view", "serve",
                "--set", f"view.web_port={_free_port()}", "--set", f"view.grpc_port={_free_port()}"]
+        if config is not None:
+            cmd += ["--config", str(config)]
         for s in sets:
             cmd += ["--set", s]
         t0 = time.monotonic()
