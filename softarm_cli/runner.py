@@ -54,7 +54,6 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.set = False
-        self.signum: int | None = None
         self.release: Callable[[], None] = lambda: None  # give the signals back early
 
     def __call__(self) -> bool:
@@ -72,7 +71,7 @@ def stop_on_signals() -> Iterator[StopFlag]:
         if not flag.set:
             print("\nstopping after the current move (Ctrl-C again to abort at once) ...",
                   file=sys.stderr)
-        flag.set, flag.signum = True, signum
+        flag.set = True
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
 
@@ -243,9 +242,12 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
             net = initial_network(cfg, rng)
         recorder = _create_recording(cfg, out, info)
         out = recorder.path
+        rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
         try:
             with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
                               say=say, force=force) as rig:
+                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                    rrd.append(rig.live.mode.path)
                 sink = FanOut(recorder, rig.live)
                 session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
                                           start=cfg.targets.start, stop=stop)
@@ -261,13 +263,13 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
                 if recorder.steps_written:
                     _hold(rig.live, stop, say)
         except BaseException:
-            _abandon(recorder)
+            _abandon(recorder, rrd)
             raise
-        removed = recorder.steps_written == 0 and output.remove_quietly(out)
+        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
         return TrainRun(out, outcome, removed)
 
 
-def _abandon(recorder) -> None:
+def _abandon(recorder, rrd: list[Path]) -> None:
     """After a failure: close the recording with what reached the disk (another error of
     it would only hide the first); remove it when it holds no learning step."""
     try:
@@ -275,7 +277,15 @@ def _abandon(recorder) -> None:
     except RecordingError:
         pass
     if recorder.steps_written == 0:
-        output.remove_quietly(recorder.path)
+        _remove_empty(recorder, rrd)
+
+
+def _remove_empty(recorder, rrd: list[Path]) -> bool:
+    """Remove a recording without a learning step, and the live view's .rrd beside it,
+    so that neither blocks its name (True when the recording is gone)."""
+    for p in rrd:
+        output.remove_quietly(p)
+    return output.remove_quietly(recorder.path)
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
@@ -325,7 +335,7 @@ def run_pose(cfg: Config, pressures_psi: list[float], out_dir: Path, view: str |
         result = pose(rig.arm, cfg, pressures_psi, rig.live)
     obs = result.observation
     for path, img, det in zip(paths, obs.frames, obs.detections):
-        ok, buf = cv2.imencode(".png", draw_detections(img, det))
+        _ok, buf = cv2.imencode(".png", draw_detections(img, det))  # uint8 BGR always encodes
         _write_bytes(path, buf.tobytes(), "a camera frame")
     return {"pressures_psi": list(result.pressures_psi),
             "u_px": list(obs.u) if obs.u is not None else None,

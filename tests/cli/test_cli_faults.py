@@ -126,6 +126,28 @@ def test_a_signal_as_the_file_appears_gets_its_line(softarm_exe, tmp_path, signu
             f"stopped before the first learning step: nothing recorded ({out} removed)")
 
 
+def test_a_run_stopped_before_its_first_step_removes_its_rrd_too(tmp_path, monkeypatch):
+    """The stop flag set before the first step (as a signal sets it): no recording, and no
+    .rrd holding no step either, so neither name is blocked."""
+    from softarm_cli import runner as rn
+
+    real = rn.stop_on_signals
+
+    @rn.contextmanager
+    def stopped_at_once():
+        with real() as flag:
+            flag.set = True
+            yield flag
+
+    monkeypatch.setattr(rn, "stop_on_signals", stopped_at_once)
+    out, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
+    res = runner.invoke(app, ["train", "--steps", "3", "--out", str(out), "--view",
+                              f"save:{rrd}"])
+    assert res.exit_code == 1, res.output
+    assert "nothing recorded" in res.stderr.strip().splitlines()[-1]
+    assert not out.exists() and not rrd.exists()
+
+
 @pytest.mark.parametrize("command", [
     ["train", "--steps", "2"], ["arm", "pose", "--pressures", "30"],
     ["characterize", "relaxation"], ["bench", "train", "--steps", "1"], ["config", "show"]])

@@ -133,7 +133,7 @@ def test_a_damaged_final_snapshot_falls_back_for_evaluate_and_resume(real_run, t
     assert _steps(out) == list(range(first, STEPS + 1))
 
 
-def test_nothing_usable_left_is_one_line_and_exit_2(real_run, tmp_path, write_run, make_run):
+def test_nothing_usable_left_is_one_line_and_exit_2(real_run, tmp_path):
     bad = _damage(real_run, tmp_path / "all.mcap", "all")
     res = runner.invoke(app, ["report", str(bad), "--out", str(tmp_path / "rep")])
     assert res.exit_code == 2
