@@ -190,3 +190,19 @@ def test_a_cut_off_copy_warns_with_the_snapshot_step_and_may_still_be_running(re
     snap_step = open_recording(cut).load_snapshot("last").step
     assert any("no final network snapshot" in w and f"step {snap_step}" in w
                for w in _warnings(res.stderr)), res.stderr
+
+
+def test_a_damaged_chunk_in_a_cut_off_file_is_skipped_and_reading_goes_on(real_run, tmp_path):
+    flipped = _damage(real_run, tmp_path / "flip.mcap", "flip")
+    s = _summary(real_run)
+    chunks = sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    last = chunks[-2]  # cut in the last chunk: no summary, the linear fallback reads it
+    cut = tmp_path / "flip-cut.mcap"
+    cut.write_bytes(flipped.read_bytes()[:last.chunk_start_offset + last.chunk_length + 10])
+    rec = open_recording(cut)
+    assert rec.truncated
+    steps = [e.step for e in rec.events(kinds=(StepSummary,))]
+    after = [st for st in _steps(flipped) if st > max(set(range(STEPS)) - set(_steps(flipped)))]
+    assert steps and any(st in steps for st in after), "reading stopped at the damage"
+    assert sum("damaged chunk" in w for w in rec.warnings) == 1, rec.warnings
+    assert any("cut off" in w for w in rec.warnings)
