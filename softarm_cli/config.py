@@ -53,8 +53,10 @@ class ArmConfig:
     total_pressure_psi: list = _f([60.0, 60.0, 60.0, 60.0, 60.0],
                                   "sum of the two tubes' pressures per joint (sets stiffness)",
                                   0.0, 100.0, length=5)
-    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 30.0, 30.0],
-                                 "tube-1 pressure per joint of the safe resting posture",
+    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 44.0, 30.0],
+                                 "tube-1 pressure per joint of the safe resting posture "
+                                 "(joint 4: wrist pitched ~12 deg up, which keeps the gripper "
+                                 "from pointing at a camera)",
                                  0.0, 100.0, length=5)
     port: str = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = serial)")
     baud: int = _f(9600, "serial baud rate of the servo-drive units", 300, 1_000_000)
@@ -100,8 +102,9 @@ class ActuatorConfig:
 
     sprocket_radius_mm: list = _f([30.0, 30.0, 25.0, 28.0, 15.0], "sprocket radius r per joint",
                                   1.0, 500.0, length=5)
-    tube_diameter_mm: list = _f([41.0, 50.0, 37.0, 18.0, 16.0],
-                                "effective tube diameter D before displacement", 1.0, 500.0,
+    tube_diameter_mm: list = _f([41.0, 60.0, 45.0, 18.0, 16.0],
+                                "effective tube diameter D before displacement (joints 2, 3: the "
+                                "largest, so gravity bends the swung-out arm less)", 1.0, 500.0,
                                 length=5)
     tube_length_mm: list = _f([250.0, 300.0, 250.0, 190.0, 170.0], "relaxed tube length L",
                               10.0, 5000.0, length=5)
@@ -181,10 +184,31 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
+class CcdConfig:
+    """Sensor of both simulated cameras: a monochrome 2/3-inch interline CCD of the
+    paper's class (Cohu 4810), read through an 8-bit frame grabber.
+
+    Applied to every rendered frame (arm/sim/ccd.py): optical blur, then shot noise
+    (Poisson, as its Gaussian limit) and read noise in electrons, then 8-bit
+    quantisation. Seeded from the arm's seed."""
+
+    enabled: bool = _f(True, "add the sensor's blur and noise to the rendered frames (false: "
+                       "the ideal rendered image)")
+    full_well_electrons: float = _f(20000.0, "electrons at grey level 255 (sets the shot "
+                                    "noise: sigma = sqrt(signal electrons))", 1.0, 1e7)
+    read_noise_electrons: float = _f(50.0, "read noise of sensor and video chain, electrons "
+                                     "rms (0.64 grey levels at the default full well)",
+                                     0.0, 1e5)
+    blur_sigma_px: float = _f(0.5, "standard deviation of the Gaussian optical blur (lens and "
+                              "pixel aperture), px; 0 = none", 0.0, 10.0)
+
+
+@dataclass(frozen=True)
 class LightsConfig:
-    separation_mm: float = _f(60.0, "distance between the two gripper lights", 1.0, 500.0)
-    radius_mm: float = _f(6.0, "radius of each light", 0.5, 100.0)
-    offset_mm: float = _f(70.0, "distance of the lights' midpoint (on the roll axis) back from "
+    separation_mm: float = _f(200.0, "distance between the two gripper lamps (each on a strut "
+                              "from the roll link, clear of the palm's 100 mm width)", 1.0, 1000.0)
+    radius_mm: float = _f(10.0, "radius of each spherical lamp", 0.5, 100.0)
+    offset_mm: float = _f(50.0, "distance of the lights' midpoint (on the roll axis) back from "
                           "the gripper base, towards the wrist", 0.0, 500.0)
 
 
@@ -253,9 +277,9 @@ class FineMoveConfig:
 
 @dataclass(frozen=True)
 class TargetsConfig:
-    pressure_min_psi: list = _f([22.0, 39.0, 41.0], "lowest target pressure of joints 1-3",
-                                0.0, 100.0, length=3)
-    pressure_max_psi: list = _f([38.0, 52.0, 54.0], "highest target pressure of joints 1-3",
+    pressure_min_psi: list = _f([13.0, 22.0, 46.0], "lowest target pressure of joints 1-3 "
+                                "(elbow bent >= ~20 deg: never straight)", 0.0, 100.0, length=3)
+    pressure_max_psi: list = _f([47.0, 56.0, 54.0], "highest target pressure of joints 1-3",
                                 0.0, 100.0, length=3)
     start: str = _f("target", "posture before the coarse move: the target's (paper) or random",
                     choices=("target", "random"))
@@ -285,12 +309,15 @@ class Config:
     relaxation: RelaxationConfig = field(default_factory=RelaxationConfig)
     drift: DriftConfig = field(default_factory=DriftConfig)
     settle: SettleConfig = field(default_factory=SettleConfig)
-    # 2 m from the middle of the target workspace, 45 deg either side of the arm's
-    # reach (+x), 10 deg above it: lines of sight at right angles (paper II-A6)
+    # 2.05 m from the middle of the target workspace, 45 deg either side of the arm's
+    # reach (+x), 32 deg above it: lines of sight 74 deg apart (paper II-A6: "about
+    # 2 m", "approximately right angles"). Looking down on the lamps' line keeps
+    # either camera from seeing it end-on; ~3.1 mm per px at the workspace's middle.
     camera1: CameraConfig = field(default_factory=lambda: CameraConfig(
-        position_mm=(1913.0, -1393.0, 1397.0), look_at_mm=(520.0, 0.0, 1050.0)))
+        position_mm=(1789.0, -1229.0, 2336.0), look_at_mm=(560.0, 0.0, 1250.0)))
     camera2: CameraConfig = field(default_factory=lambda: CameraConfig(
-        position_mm=(1913.0, 1393.0, 1397.0), look_at_mm=(520.0, 0.0, 1050.0)))
+        position_mm=(1789.0, 1229.0, 2336.0), look_at_mm=(560.0, 0.0, 1250.0)))
+    ccd: CcdConfig = field(default_factory=CcdConfig)
     lights: LightsConfig = field(default_factory=LightsConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)

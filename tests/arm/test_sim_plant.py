@@ -223,8 +223,9 @@ def test_projection_matches_the_rendered_lights(cfg):
 
 
 def test_target_workspace_is_in_both_views_and_not_singular(cfg):
-    """The corners of the target pressure box: lights inside both images, upper arm
-    swung out and elbow bent, and the workspace about half a metre across."""
+    """The corners of the target pressure box: lights inside both images, elbow bent,
+    gripper well off joint 1's axis (not hanging straight down), and the workspace
+    at the paper's scale (~750 mm) along every world axis."""
     arm = SimArm(cfg)
     lo, hi = cfg.targets.pressure_min_psi, cfg.targets.pressure_max_psi
     grippers = []
@@ -234,13 +235,15 @@ def test_target_workspace_is_in_both_views_and_not_singular(cfg):
         arm.command(p)
         assert arm.settle().settled
         gt = arm.ground_truth()
-        assert gt.joint_angles_deg[1] > 5.0 and gt.joint_angles_deg[2] > 5.0
+        assert gt.joint_angles_deg[2] > 15.0, gt.joint_angles_deg  # elbow never straight
+        axis = np.asarray(gt.joint_positions_mm[0])[:2]
+        assert np.hypot(*(np.asarray(gt.gripper_mm[:2]) - axis)) > 100.0
         for k, (x, y) in enumerate(gt.lights_px):
             cam = cfg.camera1 if k < 2 else cfg.camera2
             assert 20 < x < cam.width_px - 20 and 20 < y < cam.height_px - 20
         grippers.append(gt.gripper_mm)
     span = np.ptp(np.array(grippers), axis=0)
-    assert 400.0 < max(span[0], span[1]) < 900.0
+    assert np.all((span > 550.0) & (span < 1100.0)), span
 
 
 def test_tube_model_closed_form_rest_matches_stepping(cfg):
@@ -266,6 +269,7 @@ def test_tube_torque_follows_eq_2(cfg):
     from softarm_cli.arm.sim.tubes import TubeModel
 
     tm = TubeModel(cfg)
+    tm.reset([t / 2 for t in cfg.arm.total_pressure_psi])  # both tubes at the same pressure
     tau, dtau = tm.torque(np.zeros(5))
     assert np.allclose(tau, 0.0, atol=1e-9) and np.all(dtau < 0)
     tm.reset([40.0] * 5)

@@ -16,12 +16,21 @@ coupling, joint damping and limits. Nothing Python runs per physics step.
 ``rest`` advances the slow states (creep, cooling) in closed form, moves the resting
 arm to the static equilibrium that moved with them, and checks it with a short
 physics run, so an hour costs about the same as a second.
+
+Cameras: each camera has its own MuJoCo renderer, created in and only ever used by
+its own worker thread (an EGL context is current in one thread at a time). The scene
+is filled from ``data`` in the caller's thread, then both cameras render, turn the
+RGB into grey and pass it through the CCD model (``ccd.py``) at the same time:
+``mjr_render``/``mjr_readPixels`` and the numpy/OpenCV work release the GIL, so
+the two frames use both cores. Each camera's sensor noise has its own generator
+(spawned from the arm's seed), so frames do not depend on thread timing.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import cv2
@@ -30,6 +39,7 @@ import numpy as np
 
 from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
+from softarm_cli.arm.sim.ccd import CcdSensor
 from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOINTS,
                                        LIGHT_GEOMS, build_mjcf)
 from softarm_cli.arm.sim.tubes import TubeModel
@@ -43,7 +53,8 @@ class SimArm:
     """A simulated SoftArm (MuJoCo). Implements ``softarm_cli.arm.protocol.Arm``.
 
     ``seed`` drives the small random scatter of the valves' delivered pressure
-    (``actuator.pressure_noise_psi`` per command). Extras outside the protocol:
+    (``actuator.pressure_noise_psi`` per command) and the cameras' sensor noise
+    (``ccd.*``), each from its own stream. Extras outside the protocol:
     ``timings`` (cumulative wall seconds of "physics" and "render"),
     ``physics_steps`` (MuJoCo steps taken), ``last_command``, ``joint_angles_deg()``,
     ``joint_speeds_deg_s()``, ``advance()``, ``project()``, ``model``/``data``.
@@ -59,7 +70,10 @@ class SimArm:
         self._total = np.asarray(cfg.arm.total_pressure_psi, dtype=float)
         self._home = np.asarray(cfg.arm.home_pressure_psi, dtype=float)
         self._lo, self._hi = pressure_limits(cfg.arm)
-        self._rng = np.random.default_rng(seed)
+        # independent streams: the valves, then one per camera's sensor
+        streams = np.random.SeedSequence(seed).spawn(3)
+        self._rng = np.random.default_rng(streams[0])
+        self._sensors = [CcdSensor(cfg.ccd, np.random.default_rng(s)) for s in streams[1:]]
         self._noise_psi = float(cfg.actuator.pressure_noise_psi)
 
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(cfg))
@@ -92,7 +106,8 @@ class SimArm:
         self._clock = 0.0  # arm time not spent in data.time (closed-form rests)
         self.timings = {"physics": 0.0, "render": 0.0}
         self.physics_steps = 0
-        self._renderers: dict = {}
+        self._renderers: list = [None, None]
+        self._workers: list[ThreadPoolExecutor | None] = [None, None]
         self._scene_opt = mujoco.MjvOption()
         self._closed = False
         self._fresh = False  # data's derived quantities match qpos
@@ -302,24 +317,34 @@ class SimArm:
         return self.data.qvel[:5] * _RAD2DEG
 
     def _renderer(self, i: int) -> mujoco.Renderer:
-        cam = self._cam_cfg[i]
-        key = (cam.height_px, cam.width_px)
-        r = self._renderers.get(key)
+        """Camera i's renderer, created on first use in camera i's worker thread."""
+        r = self._renderers[i]
         if r is None:
+            cam = self._cam_cfg[i]
+            worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"softarm-{CAMERAS[i]}")
+            self._workers[i] = worker
             try:
-                r = mujoco.Renderer(self.model, height=cam.height_px, width=cam.width_px)
+                r = worker.submit(mujoco.Renderer, self.model, cam.height_px,
+                                  cam.width_px).result()
             except Exception as exc:  # noqa: BLE001 - MuJoCo's FatalError and GL errors
                 raise ArmError(f"cannot render the simulated cameras ({exc}); import softarm_cli "
                                "before mujoco or set MUJOCO_GL=egl") from None
-            self._renderers[key] = r
+            self._renderers[i] = r
         return r
 
+    def _expose(self, i: int) -> np.ndarray:
+        """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread."""
+        rgb = self._renderers[i].render()
+        # ITU-R BT.601 luma, as a monochrome CCD behind a colour scene would give
+        return self._sensors[i].apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+
     def capture(self) -> Frames:
-        """Render both cameras now; monochrome uint8 (H, W) each. Blocks for the render."""
+        """Render both cameras now (concurrently), through the CCD model; monochrome uint8
+        (H, W) each. Blocks for the render."""
         self._check_open()
         self._forward()
         t0 = time.perf_counter()
-        images = []
+        pending = []
         for i, cam_id in enumerate(self._cams):
             r = self._renderer(i)
             r.update_scene(self.data, camera=cam_id, scene_option=self._scene_opt)
@@ -327,9 +352,8 @@ class SimArm:
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            rgb = r.render()
-            # ITU-R BT.601 luma, as a monochrome CCD behind a colour scene would give
-            images.append(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+            pending.append(self._workers[i].submit(self._expose, i))
+        images = [f.result() for f in pending]
         self.timings["render"] += time.perf_counter() - t0
         return Frames(t_s=self.now(), images=tuple(images))
 
@@ -399,13 +423,25 @@ class SimArm:
         if self._closed:
             return
         self.safe_stop()
-        for r in self._renderers.values():
+        for i, (r, worker) in enumerate(zip(self._renderers, self._workers)):
             try:
-                r.close()
+                if r is not None:  # its GL context is current in its own thread only
+                    worker.submit(r.close).result()
             except Exception:  # noqa: BLE001
                 pass
-        self._renderers.clear()
+            if worker is not None:
+                worker.shutdown(wait=True)
+        self._renderers = [None, None]
+        self._workers = [None, None]
         self._closed = True
+
+    def __del__(self) -> None:
+        # an arm dropped without close(): free each renderer in its own thread now,
+        # before the garbage collector would try it from whichever thread it runs in
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - nothing to report to at collection time
+            pass
 
     def __enter__(self) -> "SimArm":
         return self

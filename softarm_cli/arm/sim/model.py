@@ -11,15 +11,27 @@ positive.
     joint 3  elbow / lower arm pitch (link lower_arm_length_mm)
     joint 4  wrist pitch        (link wrist_length_mm to the gripper base)
     joint 5  wrist roll, about the wrist link's axis
-    gripper  palm, two fingers on slide joints, two emissive lights on stalks,
-             on a line perpendicular to the roll axis (in the pitch plane at roll 0),
-             their midpoint on the roll axis lights.offset_mm above the gripper base.
+    gripper  palm, two fingers on slide joints, two spherical lamps on thin struts
+             from the roll link, on a line perpendicular to the roll axis (along the
+             fingers' travel, i.e. perpendicular to the pitch plane at roll 0), their
+             midpoint on the roll axis lights.offset_mm above the gripper base.
 
 Each arm joint has a ``general`` actuator with an affine bias whose gain and bias
 the simulator rewrites every control period (``arm.py``); the fingers have position
 actuators. Contacts are disabled: nothing in the scene touches (joint limits stay).
 Materials have no specular highlight and shadows are off, so the lights are the
 only bright regions of a frame.
+
+Why the lamps sit where they do (measured with ``softarm characterize workspace``):
+a camera loses a lamp when the palm, a finger or a strut lies between them, or when
+it looks nearly along the line through both lamps (they merge). The lamps stand
+lights.offset_mm back from the palm towards the wrist, and lights.separation_mm / 2
+out from the axis, clear of the palm's 100 mm width and of the fingers below it; the
+struts meet each lamp from the wrist side, so seen along the lamps' line they pass
+above the lamp rather than across it; the line itself stays horizontal at roll 0
+and the cameras look down on it (camera elevation ~30 deg), so it is never seen
+end-on. Paper II-A.6: "two small lights fixed to the gripper"; IV: "on a line
+perpendicular to its symmetry axis".
 """
 
 from __future__ import annotations
@@ -94,10 +106,21 @@ def build_mjcf(cfg: Config) -> str:
     lights_z = -(l4 - lt.offset_mm * mm)  # in the roll body's frame (roll axis = -z)
     sep = 0.5 * lt.separation_mm * mm
     lr = lt.radius_mm * mm
-    # the lights hang on stalks from a bar further up the roll axis: nothing lies
-    # between them, so neither a bar nor a stalk covers a light seen from the side
-    bar_z = lights_z + max(0.03, 3 * lr)
+    stalk_r = 0.0015
     palm_h = 0.04
+    palm_x = 0.015  # half-thickness of the palm across the fingers' travel
+    hub = 0.012  # the stalks start inside the roll link
+    # the lamps' line: along the fingers' travel (roll frame y), perpendicular to the
+    # roll axis; at roll 0 it stays horizontal whatever the pitch joints do, and the
+    # cameras look down on it, so neither camera ever looks along it
+    ax = np.array([0.0, 1.0, 0.0])
+    cz = np.array([0.0, 0.0, lights_z])
+    lamp1, lamp2 = cz - sep * ax, cz + sep * ax
+    # struts from the roll link, 45 deg back towards the wrist, onto each lamp's top:
+    # seen along the lamps' line they pass above the lamps instead of across them
+    up = np.array([0.0, 0.0, 1.0])
+    s1a, s1b = cz - hub * ax + (sep - hub) * up, cz - sep * ax + 0.7 * lr * up
+    s2a, s2b = cz + hub * ax + (sep - hub) * up, cz + sep * ax + 0.7 * lr * up
     off_w = max(cfg.camera1.width_px, cfg.camera2.width_px)
     off_h = max(cfg.camera1.height_px, cfg.camera2.height_px)
     samples = max(cfg.camera1.antialias_samples, cfg.camera2.antialias_samples)
@@ -107,6 +130,11 @@ def build_mjcf(cfg: Config) -> str:
                 f'range="{-rng[i]:.6g} {rng[i]:.6g}" damping="{damp[i]:.6g}" '
                 f'armature="{arm_[i]:.6g}"/>')
 
+    lights_block = f"""
+                <geom name="stalk1" type="cylinder" fromto="{_v(*s1a, *s1b)}" size="{stalk_r:.6g}" material="joint" mass="0"/>
+                <geom name="stalk2" type="cylinder" fromto="{_v(*s2a, *s2b)}" size="{stalk_r:.6g}" material="joint" mass="0"/>
+                <geom name="{LIGHT_GEOMS[0]}" type="sphere" pos="{_v(*lamp1)}" size="{lr:.6g}" material="lamp" mass="0"/>
+                <geom name="{LIGHT_GEOMS[1]}" type="sphere" pos="{_v(*lamp2)}" size="{lr:.6g}" material="lamp" mass="0"/>"""
     # rods: link geometry carries the link's mass (inertia computed by MuJoCo)
     return f"""<mujoco model="softarm">
   <compiler angle="radian" autolimits="true"/>
@@ -153,15 +181,11 @@ def build_mjcf(cfg: Config) -> str:
               <geom name="wrist" type="capsule" fromto="0 0 0 0 0 {-(0.55 * l4):.6g}" size="0.022" mass="{m[3]:.6g}"/>
               <body name="roll">
                 {jnt(4, "0 0 -1")}
-                <geom name="roll" type="capsule" fromto="0 0 {-(0.55 * l4):.6g} 0 0 {bar_z + 0.01:.6g}" size="0.016" mass="{m[4]:.6g}"/>
-                <geom name="neck" type="cylinder" fromto="0 0 {bar_z:.6g} 0 0 {-l4:.6g}" size="0.005" mass="0"/>
-                <geom name="light_bar" type="cylinder" fromto="{-sep:.6g} 0 {bar_z:.6g} {sep:.6g} 0 {bar_z:.6g}" size="0.002" material="joint" mass="0"/>
-                <geom name="stalk1" type="cylinder" fromto="{-sep:.6g} 0 {bar_z:.6g} {-sep:.6g} 0 {lights_z + 0.5 * lr:.6g}" size="0.0015" material="joint" mass="0"/>
-                <geom name="stalk2" type="cylinder" fromto="{sep:.6g} 0 {bar_z:.6g} {sep:.6g} 0 {lights_z + 0.5 * lr:.6g}" size="0.0015" material="joint" mass="0"/>
-                <geom name="{LIGHT_GEOMS[0]}" type="sphere" pos="{-sep:.6g} 0 {lights_z:.6g}" size="{lr:.6g}" material="lamp" mass="0"/>
-                <geom name="{LIGHT_GEOMS[1]}" type="sphere" pos="{sep:.6g} 0 {lights_z:.6g}" size="{lr:.6g}" material="lamp" mass="0"/>
+                <geom name="roll" type="capsule" fromto="0 0 {-(0.55 * l4):.6g} 0 0 {lights_z + 0.02:.6g}" size="0.016" mass="{m[4]:.6g}"/>
+                <geom name="neck" type="cylinder" fromto="0 0 {lights_z + 0.02:.6g} 0 0 {-l4:.6g}" size="0.01" mass="0"/>
+{lights_block}
                 <body name="gripper" pos="0 0 {-l4:.6g}">
-                  <geom name="palm" type="box" pos="0 0 {-palm_h / 2:.6g}" size="0.015 {half_open + 0.01:.6g} {palm_h / 2:.6g}" mass="{palm_mass:.6g}"/>
+                  <geom name="palm" type="box" pos="0 0 {-palm_h / 2:.6g}" size="{palm_x:.6g} {half_open + 0.01:.6g} {palm_h / 2:.6g}" mass="{palm_mass:.6g}"/>
                   <body name="finger1" pos="0 0 {-palm_h:.6g}">
                     <joint name="{FINGER_JOINTS[0]}" type="slide" axis="0 1 0" range="{finger_lo:.6g} {finger_hi:.6g}" damping="4"/>
                     <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>

@@ -1,0 +1,61 @@
+"""The simulated cameras' sensor: blur, shot and read noise, 8-bit output (pure, no clock).
+
+A rendered frame is the ideal image in grey levels (0-255). A CCD of the paper's
+class (Cohu 4810, monochrome 2/3-inch interline transfer, read through an 8-bit
+frame grabber) adds, in this order:
+
+1. optical blur: a Gaussian point spread of ``blur_sigma_px`` px (lens and the
+   pixel's own aperture), applied to the ideal image I (grey levels);
+2. shot noise: the signal is S = I * g electrons with g = full_well / 255 electrons
+   per grey level; photon arrival is Poisson, variance S electrons^2;
+3. read noise: Gaussian, ``read_noise_electrons`` rms, independent of the signal;
+4. 8-bit quantisation: (S + noise) / g rounded to the nearest grey level and clipped
+   to 0..255 (the grabber's ADC; a saturated lamp stays at 255).
+
+So the grey-level variance of a pixel of mean level I is I / g + (read / g)^2 (plus
+the 1/12 of rounding). The Poisson draw is taken in its Gaussian limit (exact to
+well under a grey level for the ~10^2-10^4 electrons of these frames), which is
+several times cheaper per frame. The noise comes from the ``numpy`` generator given,
+so a seeded arm renders the same noisy frames every run.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from softarm_cli.config import CcdConfig
+
+
+class CcdSensor:
+    """Turns an ideal uint8 frame into what the CCD and frame grabber deliver.
+
+    ``apply`` does not block on anything but the computation (~2 ms for 565x350).
+    """
+
+    def __init__(self, cfg: CcdConfig, rng: np.random.Generator) -> None:
+        self.enabled = bool(cfg.enabled)
+        self.gain_e_per_level = float(cfg.full_well_electrons) / 255.0
+        self.read_levels = float(cfg.read_noise_electrons) / self.gain_e_per_level
+        self.blur_sigma_px = float(cfg.blur_sigma_px)
+        self.rng = rng
+
+    def variance_levels(self, mean_level: np.ndarray | float) -> np.ndarray | float:
+        """Grey-level variance of a pixel of mean level ``mean_level`` before rounding."""
+        return np.asarray(mean_level) / self.gain_e_per_level + self.read_levels ** 2
+
+    def apply(self, ideal: np.ndarray) -> np.ndarray:
+        """The sensor's uint8 (H, W) frame for the ideal uint8 (H, W) frame ``ideal``."""
+        if not self.enabled:
+            return ideal
+        img = ideal.astype(np.float32)
+        if self.blur_sigma_px > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma_px,
+                                   borderType=cv2.BORDER_REPLICATE)
+        sd = np.sqrt(img * np.float32(1.0 / self.gain_e_per_level)
+                     + np.float32(self.read_levels ** 2))
+        noise = self.rng.standard_normal(img.shape, dtype=np.float32)
+        img += noise * sd
+        np.rint(img, out=img)
+        np.clip(img, 0.0, 255.0, out=img)
+        return img.astype(np.uint8)
