@@ -193,33 +193,39 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 # ----------------------------------------------------------------------------- characterize
 @app.command()
 @friendly
-def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or drift"),
+def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
+                 targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
                  out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
-    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
+    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
+    measure the target workspace (section III-C) in mm and px."""
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.sessions import characterize as ch
 
     kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
-             "drift": ch.characterize_drift}
+             "drift": ch.characterize_drift,
+             "workspace": lambda arm, cfg, _joint: ch.characterize_workspace(arm, cfg, targets)}
     if kind not in kinds:
-        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
+        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation, drift or workspace")
     if not 1 <= joint <= 5:
         raise UsageError(f"--joint {joint}: allowed 1..5")
+    if kind == "workspace" and targets < 10:
+        raise UsageError(f"--targets {targets}: allowed 10 or more")
     cfg = _cfg(config, set_)
     arm = make_arm(cfg, seed=cfg.run.seed)
     try:
         result = kinds[kind](arm, cfg, joint)
     finally:
         arm.close()
-    out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
+    name = "workspace" if kind == "workspace" else f"{kind}-joint{joint}"
+    out = out or Path(cfg.run.out_dir) / f"characterize-{name}.json"
     plot = plot or out.with_suffix(".png")
     out.parent.mkdir(parents=True, exist_ok=True)
     plot.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
-    ch.plot_characterization(kind, result, plot)
+    ch.plot_characterization(kind, result, plot, cfg)
     summary = {k: v for k, v in result.items() if not isinstance(v, list)}
     typer.echo(json.dumps(summary))
     typer.echo(f"wrote {out} and {plot}", err=True)

@@ -53,9 +53,9 @@ class ArmConfig:
     total_pressure_psi: list = _f([60.0, 60.0, 60.0, 60.0, 60.0],
                                   "sum of the two tubes' pressures per joint (sets stiffness)",
                                   0.0, 100.0, length=5)
-    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 44.0, 30.0],
+    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 46.0, 30.0],
                                  "tube-1 pressure per joint of the safe resting posture "
-                                 "(joint 4: wrist pitched ~12 deg up, which keeps the gripper "
+                                 "(joint 4: wrist pitched ~15 deg up, which keeps the gripper "
                                  "from pointing at a camera)",
                                  0.0, 100.0, length=5)
     port: str = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = serial)")
@@ -208,7 +208,7 @@ class LightsConfig:
     separation_mm: float = _f(200.0, "distance between the two gripper lamps (each on a strut "
                               "from the roll link, clear of the palm's 100 mm width)", 1.0, 1000.0)
     radius_mm: float = _f(10.0, "radius of each spherical lamp", 0.5, 100.0)
-    offset_mm: float = _f(50.0, "distance of the lights' midpoint (on the roll axis) back from "
+    offset_mm: float = _f(35.0, "distance of the lights' midpoint (on the roll axis) back from "
                           "the gripper base, towards the wrist", 0.0, 500.0)
 
 

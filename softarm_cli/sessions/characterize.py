@@ -11,19 +11,28 @@ arm's clock (settle, rest); they do no I/O. ``plot_characterization`` writes a P
 - ``characterize_relaxation``: Fig. 5, a pressure step, then the angle over 200 s.
 - ``characterize_drift``: Fig. 6, the joint repeatedly moved away from and back to one
   pressure, the angle reached each time; then the same after a one-hour rest.
+- ``characterize_workspace``: section III-C's workspace, "approximately a cube of 750
+  mm per side" at "about 3 mm" per pixel: random target pressures as a training run
+  draws them, the gripper's ground truth (mm) and both cameras' view of it (px), and
+  why targets are lost.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
+
+import numpy as np
 
 from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
+from softarm_cli.sessions.position import draw_pressures  # the training run's own draw
+from softarm_cli.vision.lights import locate
 
-KINDS = ("hysteresis", "relaxation", "drift")
+KINDS = ("hysteresis", "relaxation", "drift", "workspace")
+LOSS_CAUSES = ("out_of_frame", "hidden_or_faint", "merged", "extra")
 
 
 def _check_joint(arm: Arm, joint: int) -> int:
@@ -186,10 +195,185 @@ def characterize_drift(arm: Arm, cfg: Config, joint: int, cycles: int = 40,
     }
 
 
-def plot_characterization(kind: str, result: dict, path: str | Path) -> Path:
-    """Draw one characterisation result as a PNG at ``path`` (axes in psi, deg, s)."""
+def _loss_cause(sighting, truth_px, cfg: Config) -> str | None:
+    """Why a target's lights were not both seen in both cameras (None: they were).
+
+    A camera that failed counts as ``out_of_frame`` when the ground-truth projection of
+    a lamp lies outside its image, otherwise by the vision status: ``missing`` (in the
+    frame, yet hidden by the arm or too faint) -> ``hidden_or_faint``, ``merged``,
+    ``extra``. The first failing camera decides."""
+    if sighting.ok:
+        return None
+    for det, cam in zip(sighting.detections, (cfg.camera1, cfg.camera2)):
+        if det.status == "ok":
+            continue
+        px = truth_px[2 * (det.camera - 1):2 * det.camera]
+        inside = all(0.0 <= x <= cam.width_px and 0.0 <= y <= cam.height_px for x, y in px)
+        if not inside:
+            return "out_of_frame"
+        return "hidden_or_faint" if det.status == "missing" else det.status
+    return "hidden_or_faint"
+
+
+def _extent(values: np.ndarray) -> list[float]:
+    """2-98 % extent of each column (the issue's measure: robust to a stray posture)."""
+    return [float(v) for v in np.percentile(values, 98, axis=0) - np.percentile(values, 2, axis=0)]
+
+
+def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int | None = None,
+                           find_lights: Callable = locate) -> dict:
+    """Draw ``targets`` random target pressures as training does (joints 1-3 uniform in
+    ``targets.pressure_*``, joints 4-5 at home), settle at each, capture both cameras and
+    find the lamps; read the gripper (the lamps' midpoint) from the ground truth.
+
+    Returns (lengths mm, image positions px, angles deg):
+
+    - ``extent_mm`` {x, y, z}: 2-98 % extent of the seen targets along each world axis;
+      ``principal_extent_mm`` {major, middle, minor}: the same along the principal axes
+      of the cloud (minor: the workspace's thickness);
+    - ``extent_px`` {camera1, camera2}: [x, y] 2-98 % extent of the visual input u;
+      ``margin_px``: the smallest distance of a lamp's projection from an image edge;
+    - ``mm_per_px`` {camera1, camera2}: world motion per image motion, from a linear fit
+      of each camera's u to the gripper position (1 / mean singular value, mm/px);
+    - ``lost`` {cause: count} and ``lost_fraction`` {cause: share of drawn targets}
+      for out_of_frame, hidden_or_faint, merged, extra; ``lost_total_fraction``;
+    - ``min_elbow_deg`` (|joint 3|; 0 = elbow straight), ``min_axis_distance_mm`` (gripper
+      from joint 1's axis; 0 = hanging straight down, where joint 1 moves nothing),
+      ``at_joint_limit_fraction`` (a joint within 1 deg of its limit);
+    - ``gripper_mm``, ``u_px``, ``lost_u_px`` (ground-truth projections of the lost ones):
+      the points themselves, for the plot.
+
+    Blocks on the arm's clock (one settle per target); no I/O.
+    """
+    if not isinstance(targets, int) or isinstance(targets, bool) or targets < 10:
+        raise UsageError(f"workspace needs at least 10 targets, got {targets!r}")
+    rng = np.random.default_rng(cfg.run.seed if seed is None else seed)
+    p = [float(x) for x in cfg.arm.home_pressure_psi]
+    limits = np.asarray(cfg.plant.joint_range_deg, dtype=float)
+    lost = {c: 0 for c in LOSS_CAUSES}
+    grippers, us, angles, lost_px, margins = [], [], [], [], []
+    axis_xy = None
+    for _ in range(targets):
+        p[:3] = [float(x) for x in draw_pressures(cfg, rng)]
+        arm.command(p)
+        arm.settle()
+        sighting = find_lights(arm.capture(), cfg.vision)
+        gt = arm.ground_truth()
+        if gt is None:
+            raise UsageError("characterize workspace needs the simulator's ground truth; "
+                             "this arm reports none")
+        px = [tuple(q) for q in gt.lights_px]
+        cause = _loss_cause(sighting, px, cfg)
+        if cause is not None:
+            lost[cause] += 1
+            lost_px.append([float(v) for q in (np.mean(px[:2], axis=0), np.mean(px[2:], axis=0))
+                            for v in q])
+            continue
+        if axis_xy is None and gt.joint_positions_mm:
+            axis_xy = np.asarray(gt.joint_positions_mm[0][:2], dtype=float)
+        grippers.append(gt.gripper_mm)
+        us.append(sighting.u)
+        angles.append(gt.joint_angles_deg)
+        for k, (x, y) in enumerate(px):
+            cam = cfg.camera1 if k < 2 else cfg.camera2
+            margins.append(min(x, y, cam.width_px - x, cam.height_px - y))
+    seen = len(grippers)
+    if seen < 3:
+        raise UsageError(f"only {seen} of {targets} targets were seen in both cameras; check "
+                         "the cameras, lamps and targets.pressure_* ranges")
+    g = np.asarray(grippers, dtype=float)
+    u = np.asarray(us, dtype=float)
+    a = np.asarray(angles, dtype=float)
+    centred = g - g.mean(axis=0)
+    _, _, axes = np.linalg.svd(centred, full_matrices=False)
+    ext = _extent(g)
+    mm_per_px, extent_px = {}, {}
+    design = np.column_stack([centred, np.ones(seen)])
+    for c, name in enumerate(("camera1", "camera2")):
+        uc = u[:, 2 * c:2 * c + 2]
+        extent_px[name] = _extent(uc)
+        coef, *_ = np.linalg.lstsq(design, uc, rcond=None)  # u ~ J (g - mean) + b
+        sv = np.linalg.svd(coef[:3].T, compute_uv=False)  # px per mm
+        mm_per_px[name] = float(1.0 / sv.mean())
+    if axis_xy is None:
+        axis_xy = np.zeros(2)
+    return {
+        "kind": "workspace",
+        "targets": targets,
+        "seen": seen,
+        "extent_mm": dict(zip("xyz", ext)),
+        "principal_extent_mm": dict(zip(("major", "middle", "minor"),
+                                        _extent(centred @ axes.T))),
+        "extent_px": extent_px,
+        "margin_px": float(min(margins)),
+        "mm_per_px": mm_per_px,
+        "lost": lost,
+        "lost_fraction": {c: n / targets for c, n in lost.items()},
+        "lost_total_fraction": sum(lost.values()) / targets,
+        "min_elbow_deg": float(np.abs(a[:, 2]).min()),
+        "min_axis_distance_mm": float(np.hypot(*(g[:, :2] - axis_xy).T).min()),
+        "at_joint_limit_fraction": float(np.mean(np.any(np.abs(a) > limits - 1.0, axis=1))),
+        "gripper_mm": g.tolist(),
+        "u_px": u.tolist(),
+        "lost_u_px": lost_px,
+    }
+
+
+def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
+    """Targets in both camera images (frames drawn to scale) and in 3D (mm), as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    u = np.asarray(result["u_px"], dtype=float).reshape(-1, 4)
+    lost = np.asarray(result["lost_u_px"], dtype=float).reshape(-1, 4)
+    g = np.asarray(result["gripper_mm"], dtype=float).reshape(-1, 3)
+    fig = plt.figure(figsize=(13.0, 4.4), dpi=110)
+    try:
+        for c, cam in enumerate((cfg.camera1, cfg.camera2)):
+            ax = fig.add_subplot(1, 3, c + 1)
+            ax.add_patch(plt.Rectangle((0, 0), cam.width_px, cam.height_px, fill=False, lw=1.0))
+            ax.plot(u[:, 2 * c], u[:, 2 * c + 1], ".", ms=3, label="target (seen)")
+            if len(lost):
+                ax.plot(lost[:, 2 * c], lost[:, 2 * c + 1], "x", ms=4, color="C3",
+                        label="lost (ground truth)")
+            ex = result["extent_px"][f"camera{c + 1}"]
+            ax.set_title(f"camera {c + 1}: {ex[0]:.0f} x {ex[1]:.0f} px, "
+                         f"{result['mm_per_px'][f'camera{c + 1}']:.2f} mm/px", fontsize=9)
+            ax.set_xlim(-10, cam.width_px + 10)
+            ax.set_ylim(cam.height_px + 10, -10)  # image rows grow downwards
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (px)")
+            ax.set_ylabel("y (px)")
+            ax.legend(fontsize=7, loc="lower right")
+        ax3 = fig.add_subplot(1, 3, 3, projection="3d")
+        ax3.scatter(g[:, 0], g[:, 1], g[:, 2], s=3)
+        ax3.set_xlabel("x (mm)")
+        ax3.set_ylabel("y (mm)")
+        ax3.set_zlabel("z (mm)")
+        e = result["extent_mm"]
+        ax3.set_title(f"gripper, 2-98 %: {e['x']:.0f} x {e['y']:.0f} x {e['z']:.0f} mm; "
+                      f"lost {100 * result['lost_total_fraction']:.1f} %", fontsize=9)
+        fig.tight_layout()
+        out = Path(path)
+        fig.savefig(out)
+    finally:
+        plt.close(fig)
+    return out
+
+
+def plot_characterization(kind: str, result: dict, path: str | Path,
+                          cfg: Config | None = None) -> Path:
+    """Draw one characterisation result as a PNG at ``path`` (axes in psi, deg, s; px, mm).
+
+    ``cfg`` (the cameras' image sizes) is needed for ``workspace``."""
     if kind not in KINDS:
         raise UsageError(f"unknown characterisation {kind!r}; choose one of {', '.join(KINDS)}")
+    if kind == "workspace":
+        if cfg is None:
+            raise UsageError("plotting the workspace needs the configuration (image sizes)")
+        return plot_workspace(result, cfg, path)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -1,8 +1,10 @@
 """Light detection against MuJoCo's own projection of the light positions.
 
-The issue's acceptance test: over random postures across the workspace, the median
-centroid error of the lights found with status "ok" is at most 0.25 px, and at least
-90 % of the postures give "ok" in both cameras. Real simulator, real renderer.
+The issue's acceptance test: over random postures across the workspace, with the
+cameras' CCD noise on (read and shot noise, blur, 8-bit), the median centroid error
+of the lights found with status "ok" is at most 0.25 px and the 90th percentile at
+most 0.5 px, and at least 90 % of the postures give "ok" in both cameras. Real
+simulator, real renderer, real sensor model.
 
 Two posture sets: the position experiment's (paper section III: random target
 pressures for joints 1-3, wrist pitch and roll at home) carries both requirements; the
@@ -41,6 +43,7 @@ def _nearest_errors(found, projected) -> list[float]:
 def _observe(wrist_psi: float, seed: int) -> list:
     """(sighting, ground truth) at POSTURES random settled postures."""
     cfg = load_config(None)
+    assert cfg.ccd.enabled  # the default cameras are noisy ones
     rng = np.random.default_rng(seed)
     lo = np.asarray(cfg.targets.pressure_min_psi)
     hi = np.asarray(cfg.targets.pressure_max_psi)
@@ -83,6 +86,7 @@ def test_median_centroid_error_against_mujoco_projection(observations):
     assert len(errs) >= 4 * POSTURES // 2, f"only {len(errs)} lights found with status ok"
     med, p90 = float(np.median(errs)), float(np.percentile(errs, 90))
     assert med <= 0.25, f"median centroid error {med:.3f} px (90th percentile {p90:.3f} px)"
+    assert p90 <= 0.5, f"90th percentile centroid error {p90:.3f} px (median {med:.3f} px)"
 
 
 def test_most_postures_are_seen_in_both_cameras(position_postures):
