@@ -138,7 +138,16 @@ class RelaxationConfig:
     enabled: bool = _f(True, "turn the creep on or off")
     fraction: list = _f([0.02, 0.03], "share of a pressure step each creep mode adds in the end",
                         0.0, 1.0)
-    time_constant_s: list = _f([20.0, 120.0], "time constants of the creep modes", 0.01, 1e6)
+    time_constant_s: list = _f([20.0, 120.0], "time constants of the creep modes at room "
+                               "temperature (drift.ambient_c)", 0.01, 1e6)
+    glass_transition_c: float = _f(-70.0, "glass transition of the tubes' rubber (natural "
+                                   "rubber: about -70 C); anchors the WLF shift of the creep "
+                                   "times with temperature", -150.0, 0.0)
+    wlf_c1: float = _f(17.44, "WLF constant C1 at the glass transition (universal value, "
+                       "Williams, Landel & Ferry 1955); 0 = creep times do not depend on "
+                       "temperature", 0.0, 100.0)
+    wlf_c2_c: float = _f(51.6, "WLF constant C2 at the glass transition, deg C (universal "
+                         "value)", 1.0, 500.0)
 
 
 @dataclass(frozen=True)
@@ -152,7 +161,7 @@ class DriftConfig:
     max_rise_c: float = _f(15.0, "temperature rise at which heating saturates", 0.0, 200.0)
     cooling_time_constant_s: float = _f(1200.0, "time constant of cooling towards ambient",
                                         1.0, 1e7)
-    offset_psi_per_c: float = _f(0.15, "shift of the effective pressure per degree of warming",
+    offset_psi_per_c: float = _f(0.125, "shift of the effective pressure per degree of warming",
                                  -10.0, 10.0)
     softening_per_c: float = _f(0.004, "relative loss of tube stiffness per degree of warming",
                                 0.0, 0.1)

@@ -30,6 +30,18 @@ Heating: every change of a tube's pressure warms that joint's tubes by
 heating_c_per_psi per psi, less as the rise nears max_rise_c; they cool towards
 ambient with cooling_time_constant_s. Creep and cooling rates are multiplied by
 settle.time_scale; heating is per psi and does not scale.
+
+Temperature and creep (time-temperature superposition, WLF): rubber's relaxation
+times shorten as it warms. A joint whose tubes are T deg C above ambient creeps with
+time constants tau_m * a_T, where
+
+    log10 a_T = -C1 * dT / (C2 + dT),   C1 = c1_g * c2_g / (c2_g + T_amb - T_g),
+                                        C2 = c2_g + T_amb - T_g,
+
+the Williams-Landel-Ferry equation re-referenced from the glass transition T_g
+(c1_g = relaxation.wlf_c1, c2_g = relaxation.wlf_c2_c) to room temperature. Warm
+tubes (in use) creep faster; after a rest they are back at ambient and creep at the
+configured time constants. See docs/plant.md.
 """
 
 from __future__ import annotations
@@ -78,6 +90,10 @@ class TubeModel:
         self.creep_f: list[float] = [float(x) for x in rel.fraction] if rel.enabled else []
         self.creep_tau_s: list[float] = [float(x) for x in rel.time_constant_s] \
             if rel.enabled else []
+        # WLF constants re-referenced from the glass transition to room temperature
+        c2 = float(rel.wlf_c2_c) + float(cfg.drift.ambient_c) - float(rel.glass_transition_c)
+        self.wlf_c1 = float(rel.wlf_c1) * float(rel.wlf_c2_c) / c2 if rel.wlf_c1 > 0 else 0.0
+        self.wlf_c2 = c2
 
         on = bool(dr.enabled)
         self.ambient_c = float(dr.ambient_c)
@@ -89,6 +105,8 @@ class TubeModel:
         self.time_scale = float(cfg.settle.time_scale)
 
         self._dt = -1.0
+        self._shift_rise = [0.0] * self.n  # the rise each joint's creep decays were made for
+        self._joint_creep_d: list[list[float]] = [[] for _ in range(self.n)]
         self.reset(cfg.arm.home_pressure_psi)
 
     # ------------------------------------------------------------------ state
@@ -138,6 +156,12 @@ class TubeModel:
 
     # -------------------------------------------------------------- dynamics
 
+    def shift_factor(self, rise_c: float) -> float:
+        """WLF a_T of tubes rise_c deg C above ambient: creep times are tau * a_T."""
+        if self.wlf_c1 == 0.0:
+            return 1.0
+        return 10.0 ** (-self.wlf_c1 * rise_c / (self.wlf_c2 + rise_c))
+
     def _decays(self, dt_s: float) -> None:
         if dt_s == self._dt:
             return
@@ -146,6 +170,17 @@ class TubeModel:
         self._valve_a = 1.0 - math.exp(-dt_s / self.valve_tau_s) if self.valve_tau_s > 0 else 1.0
         self._creep_d = [math.exp(-dt_s * s / tau) for tau in self.creep_tau_s]
         self._cool_d = math.exp(-dt_s * s / self.cool_tau_s)
+        self._shift_rise = [math.nan] * self.n  # the per-joint decays are stale
+
+    def _joint_decays(self, j: int) -> list[float]:
+        """Creep decays of joint j over one period at its present temperature (cached:
+        recomputed when the rise moved by more than 0.01 deg C, a_T by ~0.05 %)."""
+        rise = self.rise[j]
+        if not abs(rise - self._shift_rise[j]) < 0.01:
+            a_t = self.shift_factor(rise)
+            self._joint_creep_d[j] = [d ** (1.0 / a_t) for d in self._creep_d]
+            self._shift_rise[j] = rise
+        return self._joint_creep_d[j]
 
     def _update(self, j: int, step: float, creep_d: list[float], cool_d: float) -> None:
         """Joint j after its valve moved by ``step`` psi: plays, heat, creep, cooling."""
@@ -181,7 +216,7 @@ class TubeModel:
         """One control period of dt_s seconds: valve lag, hysteresis, creep, heating, cooling."""
         self._decays(dt_s)
         a = self._valve_a
-        cd, co = self._creep_d, self._cool_d
+        co = self._cool_d
         for j in range(self.n):
             gap = self.cmd[j] - self.valve[j]
             if -1e-7 < gap < 1e-7:
@@ -191,24 +226,32 @@ class TubeModel:
             else:
                 step = gap * a
                 self.valve[j] += step
-            self._update(j, step, cd, co)
+            self._update(j, step, self._joint_decays(j), co)
 
     def advance_slow(self, duration_s: float) -> None:
         """Hold the present command for duration_s seconds, in closed form (any length).
 
         The valve reaches the command (its lag is negligible against a rest), the
         hysteresis takes the final input (it is rate-independent), creep and cooling
-        decay exponentially over the whole interval. The cost does not depend on
-        duration_s.
+        decay exponentially over the whole interval; as the tubes cool, their creep
+        slows (WLF), so each joint's creep decays by exp(-(s / tau) * integral of
+        dt / a_T(rise(t))) with rise(t) = rise_0 exp(-s t / tau_cool), the integral by
+        16-point Gauss-Legendre. The cost does not depend on duration_s.
         """
         s = self.time_scale
         frac = 1.0 - math.exp(-duration_s / self.valve_tau_s) if self.valve_tau_s > 0 else 1.0
-        cd = [math.exp(-duration_s * s / tau) for tau in self.creep_tau_s]
         co = math.exp(-duration_s * s / self.cool_tau_s)
+        nodes, weights = np.polynomial.legendre.leggauss(16)
+        t = 0.5 * duration_s * (nodes + 1.0)
         for j in range(self.n):
+            rise_t = self.rise[j] * np.exp(-t * s / self.cool_tau_s)
+            a_t = np.array([self.shift_factor(float(r)) for r in rise_t])
+            held = 0.5 * duration_s * float(np.dot(weights, 1.0 / a_t))  # s at ambient pace
+            cd = [math.exp(-held * s / tau) for tau in self.creep_tau_s]
             step = (self.cmd[j] - self.valve[j]) * frac
             self.valve[j] += step
             self._update(j, step, cd, co)
+        self._shift_rise = [math.nan] * self.n
 
     # ----------------------------------------------------------------- torque
 
