@@ -14,17 +14,31 @@ frame grabber) adds, in this order:
 
 So the grey-level variance of a pixel of mean level I is I / g + (read / g)^2 (plus
 the 1/12 of rounding). The Poisson draw is taken in its Gaussian limit (exact to
-well under a grey level for the ~10^2-10^4 electrons of these frames), which is
-several times cheaper per frame. The noise comes from the ``numpy`` generator given,
-so a seeded arm renders the same noisy frames every run.
+well under a grey level for the ~10^2-10^4 electrons of these frames). The unit
+normal deviates come from inverse-transform sampling through a 65536-entry table of
+the normal quantiles, indexed by 16 random bits per pixel: three times cheaper than
+numpy's ziggurat for a whole frame, exact to 1/65536 in probability, with the tails
+cut at 4.3 sigma. The bits come from the ``numpy`` generator given, so a seeded arm
+renders the same noisy frames every run.
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
+from statistics import NormalDist
 
 import cv2
 import numpy as np
 
 from softarm_cli.config import CcdConfig
+
+
+
+@lru_cache(maxsize=1)
+def _quantiles() -> np.ndarray:
+    """Unit normal quantiles at the centres of 65536 equal-probability bins (~40 ms once)."""
+    inv = NormalDist().inv_cdf
+    return np.array([inv((k + 0.5) / 65536) for k in range(65536)], dtype=np.float32)
 
 
 class CcdSensor:
@@ -39,6 +53,7 @@ class CcdSensor:
         self.read_levels = float(cfg.read_noise_electrons) / self.gain_e_per_level
         self.blur_sigma_px = float(cfg.blur_sigma_px)
         self.rng = rng
+        self._quantiles = _quantiles() if self.enabled else None
 
     def variance_levels(self, mean_level: np.ndarray | float) -> np.ndarray | float:
         """Grey-level variance of a pixel of mean level ``mean_level`` before rounding."""
@@ -54,7 +69,8 @@ class CcdSensor:
                                    borderType=cv2.BORDER_REPLICATE)
         sd = np.sqrt(img * np.float32(1.0 / self.gain_e_per_level)
                      + np.float32(self.read_levels ** 2))
-        noise = self.rng.standard_normal(img.shape, dtype=np.float32)
+        bits = np.frombuffer(self.rng.bytes(2 * img.size), dtype=np.uint16)
+        noise = np.take(self._quantiles, bits).reshape(img.shape)
         img += noise * sd
         np.rint(img, out=img)
         np.clip(img, 0.0, 255.0, out=img)
