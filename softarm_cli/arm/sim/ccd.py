@@ -54,24 +54,34 @@ class CcdSensor:
         self.blur_sigma_px = float(cfg.blur_sigma_px)
         self.rng = rng
         self._quantiles = _quantiles() if self.enabled else None
+        self._buf: tuple[np.ndarray, ...] | None = None
 
     def variance_levels(self, mean_level: np.ndarray | float) -> np.ndarray | float:
         """Grey-level variance of a pixel of mean level ``mean_level`` before rounding."""
         return np.asarray(mean_level) / self.gain_e_per_level + self.read_levels ** 2
 
     def apply(self, ideal: np.ndarray) -> np.ndarray:
-        """The sensor's uint8 (H, W) frame for the ideal uint8 (H, W) frame ``ideal``."""
+        """The sensor's uint8 (H, W) frame for the ideal uint8 (H, W) frame ``ideal``.
+
+        Works in buffers kept per sensor (a new 0.8 MB array per step costs page faults
+        that add up to more than the arithmetic); one sensor serves one camera thread."""
         if not self.enabled:
             return ideal
-        img = ideal.astype(np.float32)
+        if self._buf is None or self._buf[0].shape != ideal.shape:
+            self._buf = (np.empty(ideal.shape, np.float32), np.empty(ideal.shape, np.float32),
+                         np.empty(ideal.shape, np.float32))
+        img, sd, noise = self._buf
+        np.copyto(img, ideal, casting="unsafe")
         if self.blur_sigma_px > 0.0:
-            img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma_px,
-                                   borderType=cv2.BORDER_REPLICATE)
-        sd = np.sqrt(img * np.float32(1.0 / self.gain_e_per_level)
-                     + np.float32(self.read_levels ** 2))
-        bits = np.frombuffer(self.rng.bytes(2 * img.size), dtype=np.uint16)
-        noise = np.take(self._quantiles, bits).reshape(img.shape)
-        img += noise * sd
-        np.rint(img, out=img)
+            cv2.GaussianBlur(img, (0, 0), self.blur_sigma_px, dst=img,
+                             borderType=cv2.BORDER_REPLICATE)
+        np.multiply(img, np.float32(1.0 / self.gain_e_per_level), out=sd)
+        sd += np.float32(self.read_levels ** 2)
+        np.sqrt(sd, out=sd)
+        bits = np.frombuffer(self.rng.bytes(2 * img.size), dtype=np.uint16).reshape(img.shape)
+        np.take(self._quantiles, bits, out=noise)
+        noise *= sd
+        img += noise
+        img += np.float32(0.5)  # round half up by truncation below, after clipping at 0
         np.clip(img, 0.0, 255.0, out=img)
         return img.astype(np.uint8)
