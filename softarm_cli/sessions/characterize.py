@@ -19,6 +19,7 @@ arm's clock (settle, rest); they do no I/O. ``plot_characterization`` writes a P
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -319,21 +320,39 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
     }
 
 
-def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
-    """Targets in both camera images (frames drawn to scale) and in 3D (mm), as a PNG."""
+@contextmanager
+def _figure(**kwargs):
+    """A matplotlib figure (Agg, no display) that is closed however drawing ends."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig = plt.figure(**kwargs)
+    try:
+        yield fig
+    finally:
+        plt.close(fig)
+
+
+def _save(fig, path: str | Path) -> Path:
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    return out
+
+
+def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
+    """Targets in both camera images (frames drawn to scale) and in 3D (mm), as a PNG."""
+    from matplotlib.patches import Rectangle
+
     u = np.asarray(result["u_px"], dtype=float).reshape(-1, 4)
     lost = np.asarray(result["lost_u_px"], dtype=float).reshape(-1, 4)
     g = np.asarray(result["gripper_mm"], dtype=float).reshape(-1, 3)
-    fig = plt.figure(figsize=(13.0, 4.4), dpi=110)
-    try:
+    with _figure(figsize=(13.0, 4.4), dpi=110) as fig:
         for c, cam in enumerate((cfg.camera1, cfg.camera2)):
             ax = fig.add_subplot(1, 3, c + 1)
-            ax.add_patch(plt.Rectangle((0, 0), cam.width_px, cam.height_px, fill=False, lw=1.0))
+            ax.add_patch(Rectangle((0, 0), cam.width_px, cam.height_px, fill=False, lw=1.0))
             ax.plot(u[:, 2 * c], u[:, 2 * c + 1], ".", ms=3, label="target (seen)")
             if len(lost):
                 ax.plot(lost[:, 2 * c], lost[:, 2 * c + 1], "x", ms=4, color="C3",
@@ -355,12 +374,7 @@ def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
         e = result["extent_mm"]
         ax3.set_title(f"gripper, 2-98 %: {e['x']:.0f} x {e['y']:.0f} x {e['z']:.0f} mm; "
                       f"lost {100 * result['lost_total_fraction']:.1f} %", fontsize=9)
-        fig.tight_layout()
-        out = Path(path)
-        fig.savefig(out)
-    finally:
-        plt.close(fig)
-    return out
+        return _save(fig, path)
 
 
 def plot_characterization(kind: str, result: dict, path: str | Path,
@@ -374,14 +388,9 @@ def plot_characterization(kind: str, result: dict, path: str | Path,
         if cfg is None:
             raise UsageError("plotting the workspace needs the configuration (image sizes)")
         return plot_workspace(result, cfg, path)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     joint = result.get("joint", "?")
-    fig, ax = plt.subplots(figsize=(7.0, 4.6), dpi=110)
-    try:
+    with _figure(figsize=(7.0, 4.6), dpi=110) as fig:
+        ax = fig.add_subplot()
         if kind == "hysteresis":
             p = result["pressure_psi"]
             ax.plot(p, result["angle_up_deg"], "o-", ms=3, label="pressure increasing")
@@ -413,9 +422,4 @@ def plot_characterization(kind: str, result: dict, path: str | Path,
                          fontsize=10)
             ax.legend()
         ax.grid(True, alpha=0.3)
-        fig.tight_layout()
-        out = Path(path)
-        fig.savefig(out)
-    finally:
-        plt.close(fig)
-    return out
+        return _save(fig, path)
