@@ -1,6 +1,6 @@
 """Benchmark (not a test): microseconds per frame of detect_lights and locate.
 
-Run:  /work/venv/bin/python tests/vision/bench_vision.py [--sim]
+Run:  /work/venv/bin/python tests/vision/bench_vision.py [--sim] [--accuracy N] [--jitter N]
 
 Synthetic 565x350 frames with two anti-aliased lights on a noisy background; with
 ``--sim`` also frames rendered by the MuJoCo simulator. Target: well under 2 ms a frame.
@@ -40,6 +40,9 @@ def main() -> None:
                          "over this many random postures (as tests/vision/test_vision_accuracy.py)")
     ap.add_argument("--offsamples", type=int, default=None,
                     help="experiment: override the model's MSAA samples before rendering")
+    ap.add_argument("--jitter", type=int, default=0, metavar="POSTURES",
+                    help="also measure how much u of a still arm moves from frame to frame "
+                         "(CCD noise on) over this many random target postures")
     ap.add_argument("--seed", type=int, default=2024)
     ap.add_argument("--wrist-psi", type=float, default=10.0,
                     help="joints 4 and 5 random within +- this of home (0: at home)")
@@ -69,6 +72,33 @@ def main() -> None:
               f"status {[d.status for d in locate(sim, cfg.vision).detections]}")
     if args.accuracy:
         accuracy(cfg, args.accuracy, args.seed, args.offsamples, args.wrist_psi)
+    if args.jitter:
+        jitter(cfg, args.jitter, args.seed)
+
+
+def jitter(cfg, postures: int, seed: int, frames: int = 10) -> None:
+    """Standard deviation (px) of each coordinate of u over ``frames`` frames of a settled,
+    still arm, per posture: the sensor noise's share of the visual input's jitter."""
+    from softarm_cli.arm.sim import SimArm
+
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(cfg.targets.pressure_min_psi), np.asarray(cfg.targets.pressure_max_psi)
+    home = np.asarray(cfg.arm.home_pressure_psi)
+    sds, spans = [], []
+    with SimArm(cfg, seed=5) as arm:
+        for _ in range(postures):
+            arm.command(np.concatenate([rng.uniform(lo, hi), home[3:]]).tolist())
+            arm.settle()
+            us = [s.u for s in (locate(arm.capture(), cfg.vision) for _ in range(frames)) if s.ok]
+            if len(us) >= 3:
+                u = np.asarray(us)
+                sds.append(u.std(axis=0, ddof=1))
+                spans.append(np.ptp(u, axis=0).max())
+    sd = np.asarray(sds)
+    print(f"jitter of a still arm over {len(sds)} postures x {frames} frames (ccd on: "
+          f"{cfg.ccd.enabled}): sd per coordinate median {np.median(sd):.4f} px, "
+          f"90th percentile {np.percentile(sd, 90):.4f} px; largest frame-to-frame span "
+          f"{max(spans):.4f} px")
 
 
 def accuracy(cfg, postures: int, seed: int, offsamples: int | None, wrist_psi: float) -> None:
