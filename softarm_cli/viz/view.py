@@ -655,6 +655,9 @@ class RerunView:
             now = self.mode.path.stat().st_size if self.mode.path.exists() else 0
             if worker.is_alive() and (now == size or self._disk_full(margin=1 << 20)):
                 failed.append(RuntimeError("the file writer stopped"))
+                # Rerun's exit handler would wait on the stuck flush for ever: the process
+                # could not end. The file is as complete as it will get.
+                rr.unregister_shutdown()
                 break
             size = now
         if failed:

@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
+from softarm_cli.config import Config
 from softarm_cli.record.events import StepSummary
 from softarm_cli.record.reader import open_recording
 
@@ -79,7 +80,9 @@ def test_a_run_that_cannot_start_leaves_no_file(tmp_path):
         "bogus view": ["--view", "bogus"],
         "busy served port": ["--view", "serve", "--set", f"view.web_port={port}"],
         "existing .rrd": ["--view", f"save:{existing_rrd}"],
-        "camera without a line of sight": ["--set", "camera1.look_at_mm=[1913.0,-1393.0,1397.0]"],
+        # camera 1 looking at its own position
+        "camera without a line of sight": ["--set", "camera1.look_at_mm="
+                                           + str(list(Config().camera1.position_mm))],
     }
     try:
         for name, extra in cases.items():
@@ -152,7 +155,7 @@ def test_a_run_stopped_before_its_first_step_removes_its_rrd_too(tmp_path, monke
     ["train", "--steps", "2"], ["arm", "pose", "--pressures", "30"],
     ["characterize", "relaxation"], ["bench", "train", "--steps", "1"], ["config", "show"]])
 @pytest.mark.parametrize("camera", [
-    "camera2.position_mm=[520.0,0.0,1050.0]",  # on its look-at point
+    "camera2.position_mm=" + str(list(Config().camera2.look_at_mm)),  # on its look-at point
     "camera1.position_mm=[1e300,0.0,0.0]",  # far beyond any use
     "camera1.look_at_mm=[0.0,0.0,-1e12]"])
 def test_bad_cameras_are_refused_on_load(tmp_path, command, camera):

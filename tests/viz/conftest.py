@@ -3,7 +3,7 @@ arm, the real recorder), run once per test session, its recording and its events
 back; free TCP ports.
 
 The run is 10 learning steps of a fresh network with the tolerance of eq. (13) held at
-8 px from the first step (its amplitude 0) and at most 8 moves per target, so that in
+20 px (about 60 mm at the paper-scale workspace) from the first step (its amplitude 0) and at most 8 moves per target, so that in
 those few steps some targets are met by the coarse move alone, some after fine moves
 and some only at the cap, with the extra move of section III-C on the way: the view
 is shown the events the session really emits, in the order it emits them.
@@ -21,7 +21,7 @@ from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 
 STEPS = 10
-TRAIN_SETTINGS = ("tolerance.amplitude_px=0", "tolerance.floor_px=8", "fine.max_moves=8",
+TRAIN_SETTINGS = ("tolerance.amplitude_px=0", "tolerance.floor_px=20", "fine.max_moves=8",
                   "run.snapshot_every=3")
 
 
