@@ -25,9 +25,13 @@ from softarm_cli.errors import ConfigError
 
 
 def _f(default: Any, help: str, lo: float | None = None, hi: float | None = None,
-       choices: tuple[str, ...] | None = None, length: int | None = None) -> Any:
-    """A config field with its help text, its allowed range and (for lists) its length."""
-    meta = {"help": help, "min": lo, "max": hi, "choices": choices, "length": length}
+       choices: tuple[str, ...] | None = None, length: int | None = None,
+       ports: int | None = None) -> Any:
+    """A config field with its help text, its allowed range and (for lists) its length.
+
+    ``ports=N``: a string, or a list of N strings (one serial line per unit)."""
+    meta = {"help": help, "min": lo, "max": hi, "choices": choices, "length": length,
+            "ports": ports}
     if isinstance(default, list):
         return field(default_factory=lambda d=tuple(default): tuple(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -56,8 +60,20 @@ class ArmConfig:
     home_pressure_psi: list = _f([30.0, 30.0, 30.0, 30.0, 30.0],
                                  "tube-1 pressure per joint of the safe resting posture",
                                  0.0, 100.0, length=5)
-    port: str = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = serial)")
+    port: str | tuple = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = "
+                           "serial): one shared line (units addressed 1-5), or a list of five, "
+                           "one line per unit; a device path or a pyserial URL (socket://...)",
+                           ports=5)
     baud: int = _f(9600, "serial baud rate of the servo-drive units", 300, 1_000_000)
+    watchdog_s: float = _f(2.0, "a unit that hears nothing from the host for this long vents to "
+                           "the home pressures (set on every unit at connect)", 0.05, 60.0)
+    retries: int = _f(2, "serial requests are tried 1 + this many times (no reply, bad checksum, "
+                      "checksum NAK) before the arm is stopped", 0, 20)
+    reply_margin_s: float = _f(0.1, "added to the line time of a request and its reply (10 bits "
+                               "a byte at arm.baud) before a reply counts as missing", 0.001, 10.0)
+    slew_max_psi: float = _f(20.0, "largest change of a tube-1 pressure one serial command may "
+                             "make; larger changes are sent as a ramp of commands", 0.1, 100.0)
+    gripper_unit: int = _f(5, "the servo-drive unit that switches the gripper valves", 1, 5)
 
 
 @dataclass(frozen=True)
@@ -178,6 +194,14 @@ class CameraConfig:
     antialias_samples: int = _f(0, "MSAA samples of the simulator's render (0 = off; 4 roughly "
                                 "halves the lights' centroid error but renders ~3x slower)",
                                 0, 16)
+    source: str = _f("", "real camera for arm.backend = serial: a device index (0), a video file "
+                     "or a stream URL (http://.../camera1.mjpg); empty: none")
+    open_timeout_s: float = _f(5.0, "a real camera that does not open within this is an error",
+                               0.1, 120.0)
+    read_timeout_s: float = _f(2.0, "a real camera that delivers no frame within this is an error",
+                               0.05, 120.0)
+    flush_frames: int = _f(2, "a capture after settling returns the Nth frame that arrives after "
+                           "it was asked for (older, buffered frames are stale)", 1, 100)
 
 
 @dataclass(frozen=True)
@@ -276,6 +300,21 @@ class ViewConfig:
 
 
 @dataclass(frozen=True)
+class EmulatorConfig:
+    """`softarm emulate`: the simulated arm behind a pseudo-terminal and MJPEG cameras."""
+
+    time_scale: float = _f(10.0, "simulated seconds per wall second; the serial line stays paced "
+                           "at arm.baud in wall time (at 10 the line looks 10x slower to the arm)",
+                           0.01, 1000.0)
+    lines: int = _f(1, "1: one shared line, units addressed 1-5; 5: one pseudo-terminal per unit",
+                    1, 5)
+    fps: float = _f(15.0, "frames per wall second each MJPEG camera stream sends", 0.5, 120.0)
+    http_port: int = _f(0, "port of the MJPEG camera server on 127.0.0.1 (0: any free port)",
+                        0, 65535)
+    jpeg_quality: int = _f(95, "JPEG quality of the camera streams", 10, 100)
+
+
+@dataclass(frozen=True)
 class Config:
     run: RunConfig = field(default_factory=RunConfig)
     arm: ArmConfig = field(default_factory=ArmConfig)
@@ -298,6 +337,7 @@ class Config:
     fine: FineMoveConfig = field(default_factory=FineMoveConfig)
     targets: TargetsConfig = field(default_factory=TargetsConfig)
     view: ViewConfig = field(default_factory=ViewConfig)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
 
 
 # ------------------------------------------------------------------------- machinery
@@ -308,8 +348,10 @@ _TYPES = {"int": int, "float": float, "bool": bool, "str": str, "list": list}
 
 def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
     """Check one value against its field's type and range; return it in canonical form."""
-    tp = _TYPES[f.type] if isinstance(f.type, str) else f.type
     meta = f.metadata
+    if meta.get("ports"):
+        return _coerce_ports(value, meta["ports"], where)
+    tp = _TYPES[f.type] if isinstance(f.type, str) else f.type
     lo, hi, choices, length = meta.get("min"), meta.get("max"), meta.get("choices"), meta.get("length")
 
     def scalar(v: Any, want: type, key: str) -> Any:
@@ -344,6 +386,17 @@ def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
             raise ConfigError(f"{where}: expected {length} values, got {len(value)}")
         return tuple(scalar(v, float, where) for v in value)
     return scalar(value, tp, where)
+
+
+def _coerce_ports(value: Any, n: int, where: str) -> str | tuple[str, ...]:
+    """One port (a non-empty string) or a list of ``n`` of them."""
+    if isinstance(value, str) and value.strip():
+        return value
+    if (isinstance(value, (list, tuple)) and len(value) == n
+            and all(isinstance(v, str) and v.strip() for v in value)):
+        return tuple(value)
+    raise ConfigError(f"{where}: expected a port (\"/dev/ttyUSB0\", \"socket://host:port\") or a "
+                      f"list of {n} ports, one per unit; got {value!r}")
 
 
 def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
@@ -435,6 +488,9 @@ def _validate_whole(cfg: Config, source: str) -> None:
         if tlo < lo[j] or thi > hi[j]:
             raise ConfigError(f"{source}: targets.pressure_min_psi/max_psi[{j}] = {tlo}..{thi} "
                               f"leaves joint {j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi")
+    if cfg.emulator.lines not in (1, 5):
+        raise ConfigError(f"{source}: emulator.lines = {cfg.emulator.lines}: allowed 1 (one shared "
+                          "line) or 5 (one per unit)")
     if cfg.plant.control_period_s < cfg.plant.timestep_s:
         raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
 

@@ -8,10 +8,14 @@ from softarm_cli.errors import ArmError
 
 
 def make_arm(cfg: Config, seed: int = 0) -> Arm:
-    """The simulated SoftArm (``arm.backend = "sim"``) or a real one on a serial port."""
+    """The simulated SoftArm (``arm.backend = "sim"``) or a real one on its serial
+    port(s) (``"serial"``: connects, blocks ~1 s)."""
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim import SimArm
 
         return SimArm(cfg, seed=seed)
-    raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available in this version; "
-                   "allowed: sim")
+    if cfg.arm.backend == "serial":
+        from softarm_cli.arm.serial.arm import SerialArm
+
+        return SerialArm(cfg, seed=seed)
+    raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available; allowed: sim, serial")

@@ -42,7 +42,8 @@ class Frames:
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """The simulator's own state. Never shown to the controller; recorded for analysis."""
+    """The arm's own state (the simulator's, or what a real arm's sensors report: see
+    ``source``). Never shown to the controller; recorded for analysis."""
 
     t_s: float
     joint_angles_deg: tuple[float, ...]  # 5 joints
@@ -51,6 +52,10 @@ class GroundTruth:
     lights_px: tuple[tuple[float, float], ...]  # projection: cam1 light1, cam1 light2, cam2 l1, cam2 l2
     gripper_mm: tuple[float, float, float]  # midpoint of the two lights, world frame
     joint_positions_mm: tuple[tuple[float, float, float], ...] = ()  # mount, joints 2-4, roll
+    # "simulator": the simulator's own state; "encoders": a real arm's encoders and
+    # measured tube pressures, with lights, gripper and chain from forward kinematics
+    source: str = "simulator"
+    measured_pressures_psi: tuple[float, ...] = ()  # tube 1 per joint as measured, psi
 
 
 @runtime_checkable

@@ -242,6 +242,11 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "gripper_mm": "world position (x, y, z) of the gripper, mm",
         "joint_positions_mm": "world positions of the mount, joints 2-4 and the wrist roll "
                               "body (the arm's chain), mm",
+        "source": '"simulator" (the simulator\'s own state) or "encoders" (a real arm: joint '
+                  'angles from its encoders, lights, gripper and chain by forward kinematics '
+                  'of them, no temperatures)',
+        "measured_pressures_psi": "tube-1 pressure per joint as the real arm's drives measured "
+                                  "it, psi (empty for the simulator)",
     },
     "StepSummary": {
         "tolerance_px": "tolerance tol(t) of eq. (13) for this step, px",

@@ -87,7 +87,8 @@ class Observation:
 
 @dataclass(frozen=True)
 class GroundTruthEvent:
-    """The simulator's state at an observation. Never seen by the controller."""
+    """The arm's state at an observation (the simulator's, or a real arm's encoders and
+    measured pressures: ``source``). Never seen by the controller."""
 
     step: int
     move: int
@@ -97,6 +98,8 @@ class GroundTruthEvent:
     lights_mm: tuple[tuple[float, float, float], ...]
     gripper_mm: tuple[float, float, float]
     joint_positions_mm: tuple[tuple[float, float, float], ...] = ()  # mount .. wrist roll
+    source: str = "simulator"  # or "encoders": a real arm's sensors (see arm/protocol.py)
+    measured_pressures_psi: tuple[float, ...] = ()  # tube 1 per joint, real arms only
 
 
 @dataclass(frozen=True)

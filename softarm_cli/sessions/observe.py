@@ -74,7 +74,8 @@ class Eye:
             self.sink.emit(GroundTruthEvent(
                 self.step, self.move, truth.t_s, tuple(truth.joint_angles_deg),
                 tuple(truth.tube_temperature_c), tuple(tuple(p) for p in truth.lights_mm),
-                tuple(truth.gripper_mm), tuple(tuple(p) for p in truth.joint_positions_mm)))
+                tuple(truth.gripper_mm), tuple(tuple(p) for p in truth.joint_positions_mm),
+                truth.source, tuple(truth.measured_pressures_psi)))
         if not settle.settled:
             self.note(f"{purpose}: the arm had not settled after {settle.duration_s:.1f} s "
                       f"(fastest joint {settle.residual_speed_deg_s:.2f} deg/s); observed anyway")
