@@ -32,6 +32,30 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the
                          "position experiment, configs/paper-position.toml)")
 SetOpt = typer.Option(None, "--set", help="override one key: section.key=value (repeatable)")
 ViewOpt = typer.Option(None, "--view", help="live Rerun view: spawn, serve or save:PATH.rrd")
+ArmOpt = typer.Option(None, "--arm", help="sim or serial (sets arm.backend)")
+PortOpt = typer.Option(None, "--port", help="serial port of the units, or five joined by commas, "
+                       "one per unit (sets arm.port)")
+Cam1Opt = typer.Option(None, "--camera1", help="camera 1: device index, video file or stream URL "
+                       "(sets camera1.source)")
+Cam2Opt = typer.Option(None, "--camera2", help="camera 2 (sets camera2.source)")
+
+
+def _arm_sets(arm: Optional[str], port: Optional[str], camera1: Optional[str],
+              camera2: Optional[str]) -> list[str]:
+    """--arm/--port/--camera1/--camera2 as --set overrides (the config stays the one truth)."""
+    sets = []
+    if arm is not None:
+        sets.append(f"arm.backend={json.dumps(arm)}")
+    if port is not None:
+        ports = [p.strip() for p in port.split(",")]
+        if len(ports) not in (1, 5) or not all(ports):
+            raise UsageError(f"--port {port!r}: give one port, or five joined by commas "
+                             "(one per unit)")
+        sets.append(f"arm.port={json.dumps(ports[0] if len(ports) == 1 else ports)}")
+    for i, src in ((1, camera1), (2, camera2)):
+        if src is not None:
+            sets.append(f"camera{i}.source={json.dumps(src)}")
+    return sets
 
 
 def friendly(fn):
@@ -78,14 +102,20 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
           resume: Optional[Path] = typer.Option(None, "--resume",
                                                 help="continue this recording's run in a new file"),
-          view: Optional[str] = ViewOpt) -> None:
+          view: Optional[str] = ViewOpt, arm: Optional[str] = ArmOpt,
+          port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+          camera2: Optional[str] = Cam2Opt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
     from softarm_cli import report, runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
-    cfg = _cfg(config, set_, extra)
+    arm_sets = _arm_sets(arm, port, camera1, camera2)
+    cfg = _cfg(config, set_, extra + arm_sets)
     if resume is not None:
         _existing(resume)
+        if arm_sets:
+            raise UsageError("--resume uses the recorded config; --arm, --port and --camera1/2 "
+                             "cannot change it")
         if config is not None or set_ or seed is not None:
             raise UsageError("--resume uses the recorded config and random state; drop --config, "
                              "--set and --seed")
@@ -197,7 +227,9 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
                  out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
-                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+                 arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
+                 camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
     """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.sessions import characterize as ch
@@ -208,12 +240,12 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or
         raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
     if not 1 <= joint <= 5:
         raise UsageError(f"--joint {joint}: allowed 1..5")
-    cfg = _cfg(config, set_)
-    arm = make_arm(cfg, seed=cfg.run.seed)
+    cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
+    the_arm = make_arm(cfg, seed=cfg.run.seed)
     try:
-        result = kinds[kind](arm, cfg, joint)
+        result = kinds[kind](the_arm, cfg, joint)
     finally:
-        arm.close()
+        the_arm.close()
     out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
     plot = plot or out.with_suffix(".png")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -233,7 +265,9 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
              out_dir: Path = typer.Option(Path("recordings/pose"), "--out-dir",
                                           help="folder for camera1.png and camera2.png"),
              config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
-             view: Optional[str] = ViewOpt) -> None:
+             view: Optional[str] = ViewOpt, arm: Optional[str] = ArmOpt,
+             port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+             camera2: Optional[str] = Cam2Opt) -> None:
     """Move the arm to given pressures; print u, orientation and joint angles; save both frames."""
     import cv2
 
@@ -246,18 +280,18 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
         values = [float(x) for x in pressures.replace(" ", "").split(",") if x]
     except ValueError:
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
-    cfg = _cfg(config, set_)
-    arm = make_arm(cfg, seed=cfg.run.seed)
+    cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
+    the_arm = make_arm(cfg, seed=cfg.run.seed)
     live = None
     try:
         live = runner.make_view(view, cfg, "pose", out_dir / "pose.rrd", say=ui.console.print)
-        result = pose(arm, cfg, values, live)
+        result = pose(the_arm, cfg, values, live)
     finally:
         try:
             if live is not None:
                 live.close()
         finally:
-            arm.close()
+            the_arm.close()
     out_dir.mkdir(parents=True, exist_ok=True)
     obs = result.observation
     files = []
@@ -274,6 +308,35 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
             "joint_angles_deg": list(result.truth.joint_angles_deg) if result.truth else None,
             "frames": files}
     typer.echo(json.dumps(info, indent=1))
+
+
+# ----------------------------------------------------------------------------- serial
+@app.command()
+@friendly
+def emulate(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Serve the simulated arm on a pseudo-terminal (SDU protocol) and its cameras as MJPEG.
+
+    Prints the device path (five joined by commas with emulator.lines = 5) and both
+    camera URLs, one per line; runs until Ctrl-C or SIGTERM."""
+    from softarm_cli.arm.serial.emulator import run_emulator
+
+    run_emulator(_cfg(config, set_), say=lambda line: print(line, flush=True))
+
+
+@app.command()
+@friendly
+def ports(as_json: bool = typer.Option(False, "--json", help="print one JSON list")) -> None:
+    """List the serial ports on this machine (pyserial's list_ports)."""
+    from softarm_cli.arm.serial.arm import list_ports
+
+    found = list_ports()
+    if as_json:
+        typer.echo(json.dumps(found))
+    elif not found:
+        typer.echo("no serial ports found (a USB adapter plugged in? `softarm emulate` makes one)",
+                   err=True)
+    for p in ([] if as_json else found):
+        typer.echo(f"{p['device']}\t{p['description']}\t{p['hwid']}")
 
 
 # ----------------------------------------------------------------------------- bench

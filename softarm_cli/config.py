@@ -69,7 +69,7 @@ class ArmConfig:
                            "the home pressures (set on every unit at connect)", 0.05, 60.0)
     retries: int = _f(2, "serial requests are tried 1 + this many times (no reply, bad checksum, "
                       "checksum NAK) before the arm is stopped", 0, 20)
-    reply_margin_s: float = _f(0.1, "added to the line time of a request and its reply (10 bits "
+    reply_margin_s: float = _f(0.3, "added to the line time of a request and its reply (10 bits "
                                "a byte at arm.baud) before a reply counts as missing", 0.001, 10.0)
     slew_max_psi: float = _f(20.0, "largest change of a tube-1 pressure one serial command may "
                              "make; larger changes are sent as a ramp of commands", 0.1, 100.0)

@@ -1,26 +1,55 @@
 """The ``Arm`` contract every backend keeps, run against each backend in ``BACKENDS``.
 
-To add a backend (e.g. the emulated serial arm) append ``(name, factory)`` where
-``factory(cfg)`` returns a fresh arm. Besides the protocol, a backend is expected to
-expose ``last_command`` (the most recent ``PressureCommand`` it sent, including the
-one of ``safe_stop``) so that the safe state can be checked from outside.
+To add a backend append ``(name, factory, clock_slack_s)`` where ``factory(cfg)``
+returns a fresh arm and ``clock_slack_s`` is how far past a requested rest or settle
+timeout its clock may run (the simulator steps in control periods; a serial arm learns
+the time by reading the units, one read of the line at a time). Besides the protocol,
+a backend is expected to expose ``last_command`` (the most recent ``PressureCommand``
+it sent, including the one of ``safe_stop``) so that the safe state can be checked
+from outside. Both refuse a command outside the limits with ArmError (neither clamps
+silently).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from softarm_cli.arm.protocol import Arm, Frames, PressureCommand, SettleResult
+from softarm_cli.arm.serial.arm import SerialArm
+from softarm_cli.arm.serial.emulator import Emulator
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config, pressure_step_psi
 from softarm_cli.errors import ArmError
 
+_EMULATORS: list[Emulator] = []
+
+
+def _serial_over_emulator(cfg):
+    """A SerialArm on a fresh emulator's pseudo-terminal (a port has one owner at a time)."""
+    emu = Emulator(cfg, seed=0).start()
+    _EMULATORS.append(emu)
+    r = dataclasses.replace
+    cfg = r(cfg, arm=r(cfg.arm, backend="serial", port=emu.ports[0]),
+            camera1=r(cfg.camera1, source=emu.camera_urls[0]),
+            camera2=r(cfg.camera2, source=emu.camera_urls[1]))
+    return SerialArm(cfg)
+
+
 BACKENDS = [
-    ("sim", lambda cfg: SimArm(cfg, seed=0)),
+    ("sim", lambda cfg: SimArm(cfg, seed=0), 0.02),
+    ("serial-emulated", _serial_over_emulator, 1.5),
 ]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _stop_emulators():
+    yield
+    while _EMULATORS:
+        _EMULATORS.pop().stop()
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +58,18 @@ def cfg():
 
 
 @pytest.fixture(scope="module", params=BACKENDS, ids=[b[0] for b in BACKENDS])
-def factory(request):
-    return request.param[1]
+def backend(request):
+    return request.param
+
+
+@pytest.fixture(scope="module")
+def factory(backend):
+    return backend[1]
+
+
+@pytest.fixture(scope="module")
+def slack(backend):
+    return backend[2]
 
 
 @pytest.fixture(scope="module")
@@ -78,16 +117,16 @@ def test_bad_commands_raise_arm_error_with_one_line(arm, bad):
     assert msg and "\n" not in msg
 
 
-def test_settle_returns_a_settle_result(arm, cfg):
+def test_settle_returns_a_settle_result(arm, cfg, slack):
     arm.command(list(cfg.arm.home_pressure_psi))
     res = arm.settle()
     assert isinstance(res, SettleResult)
     assert isinstance(res.settled, bool)
-    assert 0.0 <= res.duration_s <= cfg.settle.timeout_s + 1e-6
+    assert 0.0 <= res.duration_s <= cfg.settle.timeout_s + slack
     assert res.residual_speed_deg_s >= 0.0
 
 
-def test_capture_gives_two_uint8_frames_of_the_configured_size(arm, cfg):
+def test_capture_gives_two_uint8_frames_of_the_configured_size(arm, cfg, slack):
     frames = arm.capture()
     assert isinstance(frames, Frames)
     assert len(frames.images) == 2
@@ -96,10 +135,10 @@ def test_capture_gives_two_uint8_frames_of_the_configured_size(arm, cfg):
         assert img.dtype == np.uint8
         assert img.shape == (cam.height_px, cam.width_px)
         assert img.max() > cfg.vision.threshold  # the lights are in view
-    assert frames.t_s == pytest.approx(arm.now())
+    assert 0.0 <= arm.now() - frames.t_s <= slack
 
 
-def test_clock_advances(arm, cfg):
+def test_clock_advances(arm, cfg, slack):
     t0 = arm.now()
     p = list(cfg.arm.home_pressure_psi)
     p[1] += 3.0
@@ -108,7 +147,7 @@ def test_clock_advances(arm, cfg):
     t1 = arm.now()
     assert t1 > t0
     arm.rest(2.5)
-    assert arm.now() == pytest.approx(t1 + 2.5, abs=0.02)
+    assert t1 + 2.5 - 0.02 <= arm.now() <= t1 + 2.5 + slack
 
 
 def test_set_gripper_accepts_both_states(arm):
@@ -122,9 +161,14 @@ def test_ground_truth_when_reported_is_complete(arm):
     gt = arm.ground_truth()
     if gt is None:
         pytest.skip("backend reports no ground truth")
-    assert len(gt.joint_angles_deg) == 5 and len(gt.tube_temperature_c) == 5
-    assert len(gt.lights_mm) == 2 and len(gt.lights_px) == 4
-    assert all(math.isfinite(v) for p in gt.lights_px for v in p)
+    assert len(gt.joint_angles_deg) == 5 and len(gt.lights_mm) == 2
+    assert all(math.isfinite(v) for p in gt.lights_mm for v in p)
+    if gt.source == "simulator":
+        assert len(gt.tube_temperature_c) == 5 and len(gt.lights_px) == 4
+        assert all(math.isfinite(v) for p in gt.lights_px for v in p)
+    else:  # a real arm reports its encoders and measured pressures, and says so
+        assert gt.source == "encoders"
+        assert len(gt.measured_pressures_psi) == 5
 
 
 def test_safe_stop_leaves_home_pressures_and_close_is_idempotent(factory, cfg):

@@ -123,6 +123,9 @@ class SerialArm:
         self._measured = self._home.copy()
         self._gripper_closed = False
         self._kin = None
+        self._sync: tuple | None = None  # (wall, arm s) of unit 1's first and last read
+        self._now = 0.0
+        self._heard_wall: dict[int, float] = {}  # when each unit last answered (monotonic s)
         self._cameras: CameraPair | None = None
         ports = [a.port] if isinstance(a.port, str) else list(a.port)
         groups = [[1, 2, 3, 4, 5]] if len(ports) == 1 else [[u] for u in range(1, 6)]
@@ -224,6 +227,7 @@ class SerialArm:
                     try:
                         replies[unit] = self._read_reply(ln, r, t0 + self._timeout(len(raw),
                                                                                    r.command))
+                        self._heard_wall[unit] = time.monotonic()
                         del todo[unit]
                     except _Failure as f:
                         todo[unit] = (r, raw, str(f))
@@ -278,8 +282,9 @@ class SerialArm:
         # the ramp to home starts where the tubes are
         self._sent_psi = np.clip(self._measured, self._lo, self._hi)
 
-    def _read_all(self) -> None:
-        replies, _ = self._exchange([sp.ReadState(u) for u in range(1, 6)])
+    def _read_all(self, units: Sequence[int] = (1, 2, 3, 4, 5)) -> None:
+        """Read the state of ``units`` (blocks ~47 ms a unit at 9600 baud on one line)."""
+        replies, _ = self._exchange([sp.ReadState(u) for u in units])
         for u, st in replies.items():
             assert isinstance(st, sp.State)
             last = self._tick_last.get(u)
@@ -290,6 +295,10 @@ class SerialArm:
                     tick += sp.TICK_MODULUS
             self._tick0.setdefault(u, tick)
             self._tick_last[u] = tick
+            if u == 1:  # when the unit read its clock: before the reply crossed the line
+                sample = (self._heard_wall[1] - 37 * self._byte_s,
+                          (tick - self._tick0[1]) / 1000.0)
+                self._sync = (sample if self._sync is None else self._sync[0], sample)
             self._angles[u - 1] = st.angle_deg
             self._measured[u - 1] = sp.counts_to_psi(st.measured_counts[0],
                                                      self.pressure_max_psi, self._bits)
@@ -361,10 +370,19 @@ class SerialArm:
 
     # -------------------------------------------------------------- sensing
     def now(self) -> float:
-        """The arm's clock (s): the units' ticks since connecting, as of the last read."""
-        if not self._tick_last:
+        """The arm's clock (s since connecting): unit 1's tick at its last read, carried
+        forward at the rate its ticks have run against the wall clock since connecting
+        (1 on hardware; the time scale on the emulator). Monotonic. (Each unit's own
+        ticks time its own encoder in ``settle``.)"""
+        if self._sync is None:
             return 0.0
-        return max((self._tick_last[u] - self._tick0[u]) / 1000.0 for u in self._tick_last)
+        (w0, a0), (w1, a1) = self._sync
+        rate = (a1 - a0) / (w1 - w0) if w1 - w0 > 0.2 and a1 > a0 else 1.0
+        self._now = max(self._now, a1 + (time.monotonic() - w1) * rate)
+        return self._now
+
+    def _unit_time(self, u: int) -> float:
+        return self._tick_last[u] / 1000.0
 
     def settle(self) -> SettleResult:
         """Read the encoders until every joint is slower than settle.velocity_deg_s over
@@ -372,22 +390,26 @@ class SerialArm:
         self._check_open()
         st = self.cfg.settle
         self._read_all()
-        t_start = t_prev = self.now()
-        prev = self._angles.copy()
+        t_start = self.now()
+        units = range(1, 6)
+        prev = [(self._angles[u - 1], self._unit_time(u)) for u in units]
         still_since: float | None = None
         speed = math.inf
         wall_prev = time.monotonic()
         while True:
+            t_prev = self.now()
             self._read_all()
             t = self.now()
-            dt = t - t_prev
-            if dt <= 0:
+            now = [(self._angles[u - 1], self._unit_time(u)) for u in units]
+            if any(b[1] <= a[1] for a, b in zip(prev, now)):
                 if time.monotonic() - wall_prev > 2.0:
                     self._fault = "serial arm: the units' clocks stopped advancing"
                     raise ArmError(self._fault)
                 continue
             wall_prev = time.monotonic()
-            speed = float(np.abs(self._angles - prev).max() / dt)
+            # each joint's speed on its own unit's clock, deg/s of arm time
+            speed = max(abs(b[0] - a[0]) / (b[1] - a[1]) for a, b in zip(prev, now))
+            prev = now
             if speed < st.velocity_deg_s:
                 still_since = t_prev if still_since is None else still_since
                 if t - still_since >= st.hold_s:
@@ -396,7 +418,6 @@ class SerialArm:
                 still_since = None
             if t - t_start >= st.timeout_s:
                 return SettleResult(False, t - t_start, speed)
-            prev, t_prev = self._angles.copy(), t
 
     def capture(self) -> Frames:
         """A fresh frame from each camera (one taken after this call; blocks ~0.1-0.2 s)."""
@@ -411,11 +432,20 @@ class SerialArm:
         if not math.isfinite(duration_s) or duration_s < 0:
             raise ArmError(f"rest duration must be a finite number of seconds >= 0, "
                            f"got {duration_s!r}")
-        self._read_all()
         end = self.now() + duration_s
-        while self.now() < end - 1e-3:
-            time.sleep(min(0.05, self.cfg.arm.watchdog_s / 4))
-            self._read_all()
+        feed = self.cfg.arm.watchdog_s / 4  # every unit hears the host at least this often
+        while self.now() < end:
+            stale = [u for u in range(1, 6)
+                     if time.monotonic() - self._heard_wall.get(u, 0.0) > feed]
+            if stale:
+                self._read_all(stale)
+                continue
+            (w0, a0), (w1, a1) = self._sync
+            rate = (a1 - a0) / (w1 - w0) if w1 - w0 > 0.2 and a1 > a0 else 1.0
+            oldest = min(self._heard_wall.values())
+            time.sleep(max(0.0, min((end - self.now()) / rate,
+                                    feed - (time.monotonic() - oldest))))
+        self._read_all((1,))  # the clock from the unit again
 
     def ground_truth(self) -> GroundTruth:
         """What the real arm reports: encoder angles and measured tube pressures from the

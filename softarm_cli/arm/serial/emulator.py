@@ -24,6 +24,7 @@ bad checksums, a silent unit, or the whole device vanishing.
 
 from __future__ import annotations
 
+import collections
 import os
 import pty
 import random
@@ -123,6 +124,8 @@ class Emulator:
         self._plant_error: BaseException | None = None
         self._state = (np.zeros(5), home.copy(), 0.0)  # angles deg, valve psi, sim time s
         self._faults: list[Fault] = []
+        # every line the units received, as it arrived (what a line analyser would show)
+        self.wire_log: collections.deque[bytes] = collections.deque(maxlen=100_000)
         self._rng = random.Random(self.seed)
         self.hub = _FrameHub()
         groups = [[1, 2, 3, 4, 5]] if ec.lines == 1 else [[u] for u in range(1, 6)]
@@ -327,6 +330,7 @@ class Emulator:
                     return  # the device was closed under us
 
     def _answer(self, ln: dict, line: bytes) -> None:
+        self.wire_log.append(line)
         try:
             req = sp.decode_request(line, max_count=self.levels)
         except sp.ProtocolError as exc:
@@ -336,7 +340,18 @@ class Emulator:
             return  # an unreadable address: not ours to answer
         if req.unit not in ln["units"]:
             return
-        self._reply(ln, req.unit, self._serve(req))
+        with self._lock:
+            ln["heard"] += 1
+            fault = self._active_fault(ln, req.unit)
+        if fault is not None and fault.kind in ("silent", "vanish", "nak"):
+            # the unit is dead, gone, or claims the request arrived garbled: it does nothing
+            if fault.kind == "vanish":
+                self._close_line(ln)
+            elif fault.kind == "nak":
+                self._reply(ln, req.unit, sp.Nak(req.unit, req.command, self._flags(req.unit),
+                                                 sp.ERR_CHECKSUM))
+            return
+        self._reply(ln, req.unit, self._serve(req), fault)
 
     def _flags(self, unit: int) -> int:
         u = self.units[unit]
@@ -391,17 +406,10 @@ class Emulator:
         return (self._lo[j] - lsb <= p1 <= self._hi[j] + lsb and 0 <= p2 <= self.pmax
                 and abs(p1 + p2 - self._total[j]) <= 2 * lsb)
 
-    def _reply(self, ln: dict, unit: int, reply: sp.Reply) -> None:
+    def _reply(self, ln: dict, unit: int, reply: sp.Reply, fault: Fault | None = None) -> None:
+        """Send ``reply``, damaged on the way by ``fault`` (garbage, truncate, badsum)."""
         data = encode = sp.encode_reply(reply)
-        with self._lock:
-            ln["heard"] += 1
-            fault = self._active_fault(ln, unit)
         if fault is not None:
-            if fault.kind == "silent":
-                return
-            if fault.kind == "vanish":
-                self._close_line(ln)
-                return
             if fault.kind == "garbage":
                 data = bytes(self._rng.choice(b"$*,0123456789ABCDEFNAR\r\n\x00\xff")
                              for _ in range(len(encode)))
@@ -410,9 +418,6 @@ class Emulator:
             elif fault.kind == "badsum":
                 bad = (int(encode[-4:-2], 16) ^ 0x5A)
                 data = encode[:-4] + f"{bad:02X}".encode() + b"\r\n"
-            elif fault.kind == "nak":
-                data = sp.encode_reply(sp.Nak(unit, reply.command, reply.flags,
-                                              sp.ERR_CHECKSUM))
         self._write_paced(ln, data)
 
     def _active_fault(self, ln: dict, unit: int) -> Fault | None:

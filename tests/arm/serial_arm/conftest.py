@@ -1,0 +1,36 @@
+"""Fixtures for the serial arm: the emulator on real pseudo-terminals, and configs that
+point a SerialArm at it."""
+
+from __future__ import annotations
+
+import pytest
+
+from softarm_cli.arm.serial.emulator import Emulator
+from softarm_cli.config import load_config
+
+
+def serial_sets(emu: Emulator) -> list[str]:
+    """--set overrides that connect a SerialArm to ``emu``."""
+    ports = emu.ports
+    port = f'"{ports[0]}"' if len(ports) == 1 else "[" + ",".join(f'"{p}"' for p in ports) + "]"
+    return ["arm.backend=serial", f"arm.port={port}",
+            f'camera1.source="{emu.camera_urls[0]}"', f'camera2.source="{emu.camera_urls[1]}"']
+
+
+@pytest.fixture
+def make_emulator():
+    """make_emulator(*sets) -> a started Emulator (stopped after the test)."""
+    started = []
+
+    def make(*sets: str, seed: int = 0) -> Emulator:
+        emu = Emulator(load_config(None, list(sets)), seed=seed).start()
+        started.append(emu)
+        return emu
+
+    yield make
+    for emu in started:
+        emu.stop()
+
+
+def host_config(emu: Emulator, *sets: str):
+    return load_config(None, serial_sets(emu) + list(sets))
