@@ -33,6 +33,7 @@ ports and raises ArmError naming the units that did not confirm. Every unit is a
 from __future__ import annotations
 
 import math
+import termios
 import time
 from typing import Sequence
 
@@ -46,6 +47,8 @@ from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError
 
+# what a port that went away raises (pyserial's own, the OS's, and tcflush's)
+_PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 _REPLY_BYTES = {"I": sp.MAX_FRAME_BYTES, "R": 40}  # longest reply per command; others 16
 
 
@@ -80,6 +83,8 @@ class _Line:
 
 
 def _why(exc: BaseException) -> str:
+    if isinstance(exc, termios.error) and len(exc.args) == 2:
+        return str(exc.args[1])  # (errno, text)
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
 
@@ -155,10 +160,9 @@ class SerialArm:
                 if pending:
                     raise _Failure(f"truncated reply {pending[:40]!r}")
                 raise _Failure("no reply")
-            ln.ser.timeout = min(left, 0.02)
-            try:
+            try:  # the port's read timeout is 10 ms: the deadline is checked that often
                 data = ln.ser.read(max(1, ln.ser.in_waiting))
-            except (serial.SerialException, OSError) as exc:
+            except _PORT_ERRORS as exc:
                 ln.dead = _why(exc)
                 raise _Failure(f"serial port {ln.url} failed ({ln.dead}); the device vanished?",
                                final=True) from None
@@ -217,7 +221,7 @@ class SerialArm:
                         ln.ser.write(raw)
                         self.wire_requests += 1
                         started[unit] = time.monotonic()
-                    except (serial.SerialException, OSError) as exc:
+                    except _PORT_ERRORS as exc:
                         ln.dead = _why(exc)
                         failures[unit] = f"serial port {ln.url} failed ({ln.dead})"
                         del todo[unit]

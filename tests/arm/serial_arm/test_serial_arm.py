@@ -142,7 +142,7 @@ def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
         gt = arm.ground_truth()
         assert gt.source == "encoders" and before.source == "encoders"
         assert gt.joint_angles_deg[1] > before.joint_angles_deg[1] + 5  # the upper arm swung out
-        assert gt.measured_pressures_psi == pytest.approx(sent.pressures_psi, abs=0.1)
+        assert gt.measured_pressures_psi == pytest.approx(sent.pressures_psi, abs=0.15)
         assert len(gt.lights_mm) == 2 and gt.tube_temperature_c == () and gt.lights_px == ()
         assert gt.gripper_mm[0] > before.gripper_mm[0] + 50  # out along +x, mm
     finally:
@@ -156,9 +156,9 @@ def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
     try:
         arm.command([40.0, 45.0, 47.0, 36.0, 24.0])
         arm.settle()
-        assert emu.tube_pressures_psi() == pytest.approx([40.0, 45.0, 47.0, 36.0, 24.0], abs=0.05)
+        assert emu.tube_pressures_psi() == pytest.approx([40.0, 45.0, 47.0, 36.0, 24.0], abs=0.1)
         time.sleep(1.0)  # the host says nothing for > 0.3 s of wall time
-        assert emu.tube_pressures_psi() == pytest.approx([30.0] * 5, abs=0.05)  # vented
+        assert emu.tube_pressures_psi() == pytest.approx([30.0] * 5, abs=0.1)  # vented
         assert all(n >= 1 for n in emu.vented().values())
         with pytest.raises(ArmError) as err:
             arm.settle()

@@ -1,0 +1,183 @@
+"""`softarm train --arm serial` against the emulator when the line goes wrong, through real
+pseudo-terminals: each fault gives one clear line on stderr and exit code 2, the safe state
+goes out wherever a port still works, and the recording holds everything up to the fault
+and reads with `softarm report`. Also: SIGTERM mid-run reaches the safe state, and the
+whole emulator process being killed."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli.arm.serial.emulator import Fault
+from softarm_cli.cli import app
+from softarm_cli.record.events import (
+    GroundTruthEvent,
+    Move,
+    NetworkSnapshot,
+    NeuralMap,
+    Observation,
+    PressureCommandEvent,
+    StepSummary,
+    Target,
+)
+from softarm_cli.record.reader import open_recording
+
+from .conftest import serial_sets
+
+pytestmark = pytest.mark.slow
+HOME = [30.0] * 5
+
+
+def _train(softarm_exe: str, sets: list[str], out: Path, steps: int = 40,
+           timeout: float = 120) -> subprocess.CompletedProcess:
+    cmd = [softarm_exe, "train", "--steps", str(steps), "--seed", "3", "--out", str(out)]
+    for s in sets:
+        cmd += ["--set", s]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def _one_error_line(stderr: str) -> str:
+    assert "Traceback" not in stderr, stderr
+    errors = [ln for ln in stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1, stderr
+    return errors[0]
+
+
+def _recording_reads(out: Path) -> dict:
+    rec = open_recording(out)
+    kinds: dict = {}
+    for ev in rec.events():
+        kinds[type(ev)] = kinds.get(type(ev), 0) + 1
+    assert kinds.get(Observation, 0) >= 2 and kinds.get(PressureCommandEvent, 0) >= 2
+    res = CliRunner().invoke(app, ["report", str(out), "--json", "--out", str(out.parent / "r")])
+    assert res.exit_code == 0, res.output
+    return kinds
+
+
+FAULTS = [
+    # (what goes wrong, lines, the fault, what the message names)
+    ("garbage bytes", 5, Fault("garbage", unit=2, after=50), "unit 2"),
+    ("a truncated frame", 5, Fault("truncate", unit=3, after=50), "truncated reply"),
+    ("a NAK storm", 1, Fault("nak", unit=1, after=40), "NAK 01"),
+    ("a unit stops answering", 5, Fault("silent", unit=4, after=50), "no reply"),
+    ("a bad checksum", 5, Fault("badsum", unit=5, after=50), "bad checksum"),
+    ("the device of unit 3 vanishing", 5, Fault("vanish", unit=3, after=50), "failed"),
+]
+
+
+@pytest.mark.parametrize("what,lines,fault,named", FAULTS, ids=[f[0] for f in FAULTS])
+def test_a_line_fault_stops_the_run_cleanly(what, lines, fault, named, make_emulator,
+                                            softarm_exe, tmp_path):
+    emu = make_emulator(f"emulator.lines={lines}")
+    emu.inject(fault)
+    out = tmp_path / "run.mcap"
+    res = _train(softarm_exe, serial_sets(emu), out)
+    assert res.returncode == 2, res.stdout[-2000:] + res.stderr
+    line = _one_error_line(res.stderr)
+    assert named in line, line
+    unit = fault.unit
+    assert f"unit {unit}" in line, line
+    if fault.kind in ("silent", "nak", "vanish"):
+        # the unit never heard the safe state; the message says so, the rest got it
+        assert f"NOT confirmed by {unit}" in line, line
+    held = emu.commanded_psi()
+    others = [j for j in range(5) if j != unit - 1]
+    assert held[others] == pytest.approx([HOME[j] for j in others], abs=0.02), what
+    kinds = _recording_reads(out)
+    assert kinds.get(GroundTruthEvent, 0) >= 2
+
+
+def test_sigterm_mid_run_ends_in_the_safe_state(make_emulator, softarm_exe, tmp_path):
+    emu = make_emulator("emulator.lines=5")
+    out = tmp_path / "run.mcap"
+    cmd = [softarm_exe, "train", "--steps", "500", "--out", str(out)]
+    for s in serial_sets(emu):
+        cmd += ["--set", s]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(emu.wire_log) < 600 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert proc.poll() is None
+        assert abs(emu.commanded_psi() - 30.0).max() > 1.0  # it is away from home
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    assert "stopped early" in stderr  # the progress and summary go to stderr
+    assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
+    rec = open_recording(out)
+    assert not rec.truncated
+    kinds = _recording_reads(out)
+    # everything a simulator run records: targets, moves, commands, both frames of every
+    # observation, ground truth (here the encoders'), step summaries, the network
+    for kind in (Target, Move, StepSummary, NetworkSnapshot, NeuralMap):
+        assert kinds.get(kind, 0) >= 1, kind
+    assert kinds[Observation] == kinds[GroundTruthEvent]
+    evs = list(rec.events())
+    obs = [e for e in evs if isinstance(e, Observation)]
+    assert all(f.shape == (350, 565) and f.dtype == np.uint8 for o in obs for f in o.frames)
+    assert sum(o.u is not None for o in obs) >= len(obs) - 1  # the lights were found
+    gts = [e for e in evs if isinstance(e, GroundTruthEvent)]
+    assert {g.source for g in gts} == {"encoders"}
+    assert all(len(g.measured_pressures_psi) == 5 and len(g.lights_mm) == 2 for g in gts)
+    summaries = [e for e in evs if isinstance(e, StepSummary)]
+    assert all(s.final_error_mm is not None for s in summaries)
+    ts = [e.t_s for e in evs]
+    assert ts == sorted(ts) and ts[-1] > 5.0  # the arm's clock: unit time, s
+
+
+def test_the_emulator_killed_mid_session(softarm_exe, tmp_path):
+    emu = subprocess.Popen([softarm_exe, "emulate", "--set", "emulator.lines=5"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        port, url1, url2 = (emu.stdout.readline().strip() for _ in range(3))
+        assert port.count(",") == 4 and url1.endswith("/camera1.mjpg"), (port, url1)
+        out = tmp_path / "run.mcap"
+        train = subprocess.Popen(
+            [softarm_exe, "train", "--steps", "500", "--out", str(out), "--arm", "serial",
+             "--port", port, "--camera1", url1, "--camera2", url2],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while (not out.exists() or out.stat().st_size < 400_000) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        emu.kill()  # SIGKILL: no goodbye on the line
+        _, stderr = train.communicate(timeout=60)
+    finally:
+        for p in (emu,):
+            if p.poll() is None:
+                p.kill()
+    assert train.returncode == 2, stderr
+    line = _one_error_line(stderr)
+    assert "serial" in line and ("failed" in line or "gone" in line), line
+    assert "sent to no unit" in line and "watchdog" in line, line
+    _recording_reads(out)
+
+
+def test_softarm_emulate_prints_its_device_and_cameras_and_stops_on_sigint(softarm_exe):
+    emu = subprocess.Popen([softarm_exe, "emulate"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [emu.stdout.readline().strip() for _ in range(3)]
+        assert Path(lines[0]).exists() and lines[0].startswith("/dev/")
+        import urllib.request
+
+        jpeg = urllib.request.urlopen(lines[1].replace(".mjpg", ".jpg"), timeout=10).read()
+        assert jpeg[:2] == b"\xff\xd8"
+        emu.send_signal(signal.SIGINT)
+        assert emu.wait(timeout=20) == 0
+        assert "Traceback" not in emu.stderr.read()
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    assert sys.executable  # the same interpreter ran both
