@@ -69,8 +69,11 @@ class CameraSource:
             self._thread = threading.Thread(target=self._reader, daemon=True,
                                             name=f"camera{number}")
             self._thread.start()
-        first = self.grab(flush=1, timeout_s=max(self.read_timeout_s, cam_cfg.open_timeout_s))
-        del first  # checked for size inside grab
+        try:  # the first frame: it arrives, and has the configured size
+            self.grab(flush=1, timeout_s=max(self.read_timeout_s, cam_cfg.open_timeout_s))
+        except BaseException:
+            self.close()
+            raise
 
     def _reader(self) -> None:
         misses = 0
