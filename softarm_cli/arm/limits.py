@@ -3,6 +3,7 @@
 Each joint is an agonist/antagonist pair: tube 1 gets ``p``, tube 2 gets ``total - p``
 (psi). Both must lie in 0 .. ``arm.pressure_max_psi``, so tube 1's allowed range is
 ``max(0, total - max) .. min(total, max)``. Pure numpy, no I/O.
+``check_pressures`` is how a backend refuses a command outside that range (ArmError).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+
+from softarm_cli.errors import ArmError
 
 
 def pressure_limits(arm_cfg) -> tuple[np.ndarray, np.ndarray]:
@@ -24,3 +27,22 @@ def clamp_pressures(arm_cfg, pressures_psi: Sequence[float]) -> np.ndarray:
     lo, hi = pressure_limits(arm_cfg)
     p = np.asarray(pressures_psi, dtype=float)
     return np.clip(p, lo[:p.size], hi[:p.size])
+
+
+def check_pressures(arm_cfg, pressures_psi, n_joints: int = 5) -> np.ndarray:
+    """``pressures_psi`` as an array when it is ``n_joints`` finite numbers (psi) inside the
+    allowed range of each joint; otherwise ArmError with one line naming the first bad one."""
+    try:
+        p = np.asarray(pressures_psi, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ArmError(f"pressure command must be {n_joints} numbers (psi), "
+                       f"got {pressures_psi!r}") from None
+    if p.shape != (n_joints,):
+        raise ArmError(f"pressure command needs {n_joints} values (psi), got {p.size}")
+    lo, hi = pressure_limits(arm_cfg)
+    bad = ~np.isfinite(p) | (p < lo - 1e-9) | (p > hi + 1e-9)
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise ArmError(f"joint {j + 1} pressure {float(p[j])!r} psi is out of range; allowed "
+                       f"{lo[j]:g} .. {hi[j]:g} psi")
+    return p

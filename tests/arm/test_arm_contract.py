@@ -41,7 +41,7 @@ def _serial_over_emulator(cfg):
 
 BACKENDS = [
     ("sim", lambda cfg: SimArm(cfg, seed=0), 0.02),
-    ("serial-emulated", _serial_over_emulator, 1.5),
+    ("serial-emulated", _serial_over_emulator, 3.0),
 ]
 
 

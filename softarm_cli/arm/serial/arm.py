@@ -41,7 +41,7 @@ import numpy as np
 import serial
 
 from softarm_cli.arm.cameras import CameraPair
-from softarm_cli.arm.limits import clamp_pressures, pressure_limits
+from softarm_cli.arm.limits import check_pressures, clamp_pressures, pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
@@ -350,19 +350,7 @@ class SerialArm:
         ArmError for a wrong length, a non-number or a value outside the limits (nothing
         is sent then), or when a unit does not acknowledge."""
         self._check_open()
-        try:
-            p = np.asarray(pressures_psi, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ArmError(f"pressure command must be {self.n_joints} numbers (psi), "
-                           f"got {pressures_psi!r}") from None
-        if p.shape != (self.n_joints,):
-            raise ArmError(f"pressure command needs {self.n_joints} values (psi), got {p.size}")
-        bad = ~np.isfinite(p) | (p < self._lo - 1e-9) | (p > self._hi + 1e-9)
-        if bad.any():
-            j = int(np.argmax(bad))
-            raise ArmError(f"joint {j + 1} pressure {float(p[j])!r} psi is out of range; allowed "
-                           f"{self._lo[j]:g} .. {self._hi[j]:g} psi")
-        self._ramp(p, tolerate=False)
+        self._ramp(check_pressures(self.cfg.arm, pressures_psi, self.n_joints), tolerate=False)
         assert self.last_command is not None
         return self.last_command
 

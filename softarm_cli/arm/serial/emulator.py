@@ -42,6 +42,7 @@ from softarm_cli import __version__
 from softarm_cli.arm.limits import clamp_pressures, pressure_limits
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
+from softarm_cli.errors import ArmError
 
 FAULT_KINDS = ("garbage", "truncate", "nak", "badsum", "silent", "vanish")
 
@@ -243,33 +244,40 @@ class Emulator:
             self._ready.set()
             return
         self._ready.set()
-        period = arm._period
+        try:
+            self._run_plant(arm)
+        except Exception as exc:  # noqa: BLE001 - the lines go silent; run_emulator reports it
+            self._plant_error = exc
+            self.vanish()
+        finally:
+            arm.close()
+
+    def _run_plant(self, arm) -> None:
+        """The plant loop (blocks until stop): commands in, time on, frames out."""
+        period = self.cfg.plant.control_period_s
         wall0, sim0 = time.monotonic(), arm.now()
         frame_dt = 1.0 / self.cfg.emulator.fps
         next_frame = wall0 + frame_dt
-        try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                self._watchdogs(now)
-                with self._lock:
-                    cmd = self._cmd_psi.copy() if self._dirty else None
-                    grip = self._gripper_closed
-                    self._dirty = False
-                if cmd is not None:
-                    arm.command(cmd)
-                    arm.set_gripper(grip)
-                lag = sim0 + (now - wall0) * self.time_scale - arm.now()
-                if lag >= period:
-                    # at most 0.1 s of arm time between looks at the lines' commands
-                    arm.advance(min(lag, 0.1))
-                    self._snapshot(arm)
-                else:
-                    time.sleep(max(0.0005, (period - lag) / self.time_scale))
-                if now >= next_frame:
-                    self._publish_frames(arm)
-                    next_frame = max(next_frame + frame_dt, now)
-        finally:
-            arm.close()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            self._watchdogs(now)
+            with self._lock:
+                cmd = self._cmd_psi.copy() if self._dirty else None
+                grip = self._gripper_closed
+                self._dirty = False
+            if cmd is not None:
+                arm.command(cmd)
+                arm.set_gripper(grip)
+            lag = sim0 + (now - wall0) * self.time_scale - arm.now()
+            if lag >= period:
+                # at most 0.1 s of arm time between looks at the lines' commands
+                arm.advance(min(lag, 0.1))
+                self._snapshot(arm)
+            else:
+                time.sleep(max(0.0005, (period - lag) / self.time_scale))
+            if now >= next_frame:
+                self._publish_frames(arm)
+                next_frame = max(next_frame + frame_dt, now)
 
     def _snapshot(self, arm) -> None:
         state = (arm.joint_angles_deg(), arm.tubes.valve_psi, arm.now())
@@ -518,8 +526,9 @@ def run_emulator(cfg: Config, say=print) -> None:
         for url in emu.camera_urls:
             say(url)
         while not stopped.wait(0.2):
-            if emu._plant_error is not None or not any(t.is_alive() for t in emu._threads[:1]):
-                break
+            if emu._plant_error is not None:
+                raise ArmError(f"the emulated arm stopped ({emu._plant_error}); its lines are "
+                               "closed")
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -28,7 +28,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from softarm_cli.arm.limits import pressure_limits
+from softarm_cli.arm.limits import check_pressures, pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOINTS,
                                        LIGHT_GEOMS, build_mjcf)
@@ -135,18 +135,7 @@ class SimArm:
         value outside max(0, total - max) .. min(total, max).
         """
         self._check_open()
-        try:
-            p = np.asarray(pressures_psi, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ArmError(f"pressure command must be {self.n_joints} numbers (psi), "
-                           f"got {pressures_psi!r}") from None
-        if p.shape != (self.n_joints,):
-            raise ArmError(f"pressure command needs {self.n_joints} values (psi), got {p.size}")
-        bad = ~np.isfinite(p) | (p < self._lo - 1e-9) | (p > self._hi + 1e-9)
-        if bad.any():
-            j = int(np.argmax(bad))
-            raise ArmError(f"joint {j + 1} pressure {float(p[j])!r} psi is out of range; allowed "
-                           f"{self._lo[j]:g} .. {self._hi[j]:g} psi")
+        p = check_pressures(self.cfg.arm, pressures_psi, self.n_joints)
         return self._send(np.clip(p, self._lo, self._hi))
 
     def set_gripper(self, closed: bool) -> None:
