@@ -150,14 +150,14 @@ def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
 
 
 def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
-    wd = ["arm.watchdog_s=0.3"]
+    wd = ["arm.watchdog_s=0.8"]  # well above a settle poll (0.23 s) on a busy machine
     emu = make_emulator(*wd)
     arm = SerialArm(host_config(emu, *wd))
     try:
         arm.command([40.0, 45.0, 47.0, 36.0, 24.0])
         arm.settle()
         assert emu.tube_pressures_psi() == pytest.approx([40.0, 45.0, 47.0, 36.0, 24.0], abs=0.1)
-        time.sleep(1.0)  # the host says nothing for > 0.3 s of wall time
+        time.sleep(2.0)  # the host says nothing for > 0.8 s of wall time
         assert emu.tube_pressures_psi() == pytest.approx([30.0] * 5, abs=0.1)  # vented
         assert all(n >= 1 for n in emu.vented().values())
         with pytest.raises(ArmError) as err:
