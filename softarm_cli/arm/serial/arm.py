@@ -394,8 +394,11 @@ class SerialArm:
             t = self.now()
             now = [(self._angles[u - 1], self._unit_time(u)) for u in units]
             if any(b[1] <= a[1] for a, b in zip(prev, now)):
-                if time.monotonic() - wall_prev > 2.0:
-                    self._fault = "serial arm: the units' clocks stopped advancing"
+                # a unit whose clock stands still is hung (or starved of CPU, for the emulator)
+                stuck = time.monotonic() - wall_prev
+                if stuck > max(5.0, st.timeout_s):
+                    self._fault = (f"serial arm: the units' clocks stood still for {stuck:.0f} s "
+                                   "of wall time")
                     raise ArmError(self._fault)
                 continue
             wall_prev = time.monotonic()
