@@ -291,8 +291,10 @@ SCHEMA_INFO: dict[type, tuple[str, str]] = {
     ev.Observation: ("softarm.Lights", "What vision made of both camera frames after the arm "
                      "settled; the frames themselves are on /camera1/image and /camera2/image "
                      "at the same log_time."),
-    ev.GroundTruthEvent: ("softarm.GroundTruth", "SIMULATOR GROUND TRUTH at an observation. "
-                          "Never seen by the controller; for evaluation and reports only."),
+    ev.GroundTruthEvent: ("softarm.GroundTruth", "GROUND TRUTH at an observation: the "
+                          "simulator's state, or a real arm's encoders and measured pressures "
+                          "(source). Never seen by the controller; for evaluation and reports "
+                          "only."),
     ev.StepSummary: ("softarm.StepSummary", "The outcome of one learning step and its "
                      "learning statistics."),
     ev.NeuralMap: ("softarm.NeuralMap", "The neural map's neuron positions and topology after "
