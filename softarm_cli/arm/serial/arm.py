@@ -92,9 +92,9 @@ def _why(exc: BaseException) -> str:
 class SerialArm:
     """A SoftArm on five SDUs. Implements ``softarm_cli.arm.protocol.Arm``.
 
-    Connecting (blocks ~0.5 s at 9600 baud): opens the ports, identifies every unit,
-    sets its watchdog, reads its state, opens both cameras, then ramps to the home
-    pressures with the gripper open. Extras: ``last_command``, ``wire_requests``
+    Connecting (blocks ~0.9 s at 9600 baud on one shared line): opens the ports,
+    identifies every unit, sets its watchdog, reads its state, opens both cameras, then
+    ramps to the home pressures with the gripper open. Extras: ``last_command``, ``wire_requests``
     (requests sent), ``retries_used``, ``units_failed_safe`` (after ``safe_stop``)."""
 
     n_joints = 5
