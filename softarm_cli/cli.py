@@ -145,8 +145,11 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
              rest_s: float = typer.Option(0.0, "--rest-s", min=0.0,
                                           help="then hold still this long, s (3600: the "
                                                "paper's one-hour pause)"),
-             view: Optional[str] = ViewOpt) -> None:
-    """Reach fresh targets with a recording's final network, learning frozen."""
+             view: Optional[str] = ViewOpt, arm: Optional[str] = ArmOpt,
+             port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+             camera2: Optional[str] = Cam2Opt) -> None:
+    """Reach fresh targets with a recording's final network, learning frozen (on the recorded
+    arm, or the one --arm/--port/--camera1/--camera2 name)."""
     from softarm_cli import report, runner, ui
 
     if start not in ("target", "random"):
@@ -154,7 +157,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
-                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s)
+                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s,
+                                    overrides=_arm_sets(arm, port, camera1, camera2))
     stats = report.evaluation_stats(summaries)
     stats.update(start=start, warm_up=warm_up, rest_s=rest_s)
     if as_json:

@@ -520,6 +520,12 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    _apply_overrides(data, overrides)
+    return config_from_dict(data, source + (" with --set" if overrides else ""))
+
+
+def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
+    """Put ``--set section.key=value`` items into TOML-shaped ``data`` (in place)."""
     for item in overrides:
         keys, value = _parse_override(item)
         node = data
@@ -528,16 +534,18 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
             if not isinstance(node, dict):
                 raise ConfigError(f"--set {item!r}: '{k}' is not a section")
         node[keys[-1]] = value
-    return config_from_dict(data, source + (" with --set" if overrides else ""))
 
 
-def config_from_toml(text: str, source: str = "<recorded config>") -> Config:
-    """Load a configuration from TOML text (as recorded in an MCAP's metadata)."""
+def config_from_toml(text: str, source: str = "<recorded config>",
+                     overrides: typing.Sequence[str] = ()) -> Config:
+    """Load a configuration from TOML text (as recorded in an MCAP's metadata), with
+    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
-    return config_from_dict(data, source)
+    _apply_overrides(data, overrides)
+    return config_from_dict(data, source + (" with --set" if overrides else ""))
 
 
 def _toml_value(v: Any) -> str:

@@ -170,23 +170,25 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     return TrainRun(out, outcome)
 
 
-def load_trained(run: Path) -> tuple[Config, NeuralMap, object]:
-    """The recorded config and the final (or last) network of a recording."""
+def load_trained(run: Path, overrides=()) -> tuple[Config, NeuralMap, object]:
+    """The recorded config (with ``--set``-style ``overrides``, e.g. the arm to use) and the
+    final (or last) network of a recording."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
-    cfg = config_from_toml(rec.config_toml, f"{run} (recorded config)")
+    cfg = config_from_toml(rec.config_toml, f"{run} (recorded config)", overrides)
     snap = rec.load_snapshot("final")
     return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), rec
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
                  progress_factory=None, say=print, warm_up: int = 0,
-                 rest_s: float = 0.0) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
+                 rest_s: float = 0.0, overrides=()) -> list:
+    """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
+    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.events import ListSink
 
-    cfg, net, _ = load_trained(run)
+    cfg, net, _ = load_trained(run, overrides)
     arm = make_arm(cfg, seed=seed)
     name = f"{run.stem}-evaluate"
     live = make_view(view, cfg, name, run.with_name(name + ".rrd"), say=say)

@@ -181,3 +181,23 @@ def test_softarm_emulate_prints_its_device_and_cameras_and_stops_on_sigint(softa
         if emu.poll() is None:
             emu.kill()
     assert sys.executable  # the same interpreter ran both
+
+
+def test_a_network_trained_on_the_simulator_is_evaluated_on_the_serial_arm(
+        make_emulator, softarm_exe, tmp_path):
+    import json
+
+    run = tmp_path / "sim.mcap"
+    res = CliRunner().invoke(app, ["train", "--steps", "8", "--out", str(run)])
+    assert res.exit_code == 0, res.output
+    emu = make_emulator("emulator.lines=5")
+    n0 = len(emu.wire_log)
+    cmd = [softarm_exe, "evaluate", str(run), "--targets", "2", "--json", "--arm", "serial",
+           "--port", emu.port_option, "--camera1", emu.camera_urls[0],
+           "--camera2", emu.camera_urls[1]]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    stats = json.loads(res.stdout)
+    assert stats["targets"] == 2 and stats["final_error_mm"]["median"] is not None
+    assert len(emu.wire_log) - n0 > 50  # it really drove the serial arm
+    assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)  # and left it safe
