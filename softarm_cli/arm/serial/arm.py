@@ -154,14 +154,12 @@ class SerialArm:
     def _read_reply(self, ln: _Line, req: sp.Request, deadline: float) -> sp.Reply:
         """The reply to ``req`` on ``ln`` before ``deadline`` (monotonic s); raises _Failure."""
         while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                pending = ln.splitter.pending
-                if pending:
-                    raise _Failure(f"truncated reply {pending[:40]!r}")
-                raise _Failure("no reply")
+            late = time.monotonic() >= deadline
             try:  # the port's read timeout is 10 ms: the deadline is checked that often
-                data = ln.ser.read(max(1, ln.ser.in_waiting))
+                # past the deadline, only what already arrived counts (other lines' replies
+                # wait in their buffers while one line is read)
+                data = ln.ser.read(ln.ser.in_waiting) if late else \
+                    ln.ser.read(max(1, ln.ser.in_waiting))
             except _PORT_ERRORS as exc:
                 ln.dead = _why(exc)
                 raise _Failure(f"serial port {ln.url} failed ({ln.dead}); the device vanished?",
@@ -181,6 +179,11 @@ class SerialArm:
                     raise _Failure(f"the unit refused it: {reply.reason} (NAK {reply.code:02d})",
                                    final=True)
                 return reply
+            if late:
+                pending = ln.splitter.pending
+                if pending:
+                    raise _Failure(f"truncated reply {pending[:40]!r}")
+                raise _Failure("no reply")
 
     def _exchange(self, reqs: Sequence[sp.Request], tolerate: bool = False
                   ) -> tuple[dict[int, sp.Reply], dict[int, str]]:
@@ -240,8 +243,8 @@ class SerialArm:
                             del todo[unit]
             for unit, (r, raw, why) in todo.items():
                 budget = self._timeout(len(raw), r.command)
-                failures[unit] = (f"{why} to {r.command} within {budget:.2f} s, "
-                                  f"{self._tries} tries")
+                failures[unit] = (f"{why} (request {r.command}, {self._tries} tries of "
+                                  f"{budget:.2f} s)")
         if not tolerate:  # a safe stop goes on regardless of what the units say
             for reply in replies.values():
                 self._note_flags(reply)

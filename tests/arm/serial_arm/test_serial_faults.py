@@ -85,11 +85,11 @@ def test_a_line_fault_stops_the_run_cleanly(what, lines, fault, named, make_emul
     assert named in line, line
     unit = fault.unit
     assert f"unit {unit}" in line, line
-    if fault.kind in ("silent", "nak", "vanish"):
-        # the unit never heard the safe state; the message says so, the rest got it
-        assert f"NOT confirmed by {unit}" in line, line
-    held = emu.commanded_psi()
+    # the safe state: confirmed by every other unit, and the faulty one is named
     others = [j for j in range(5) if j != unit - 1]
+    assert f"sent to unit(s) {', '.join(str(j + 1) for j in others)}, NOT confirmed by " \
+           f"{unit} " in line, line
+    held = emu.commanded_psi()
     assert held[others] == pytest.approx([HOME[j] for j in others], abs=0.02), what
     kinds = _recording_reads(out)
     assert kinds.get(GroundTruthEvent, 0) >= 2
