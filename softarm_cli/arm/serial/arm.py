@@ -245,6 +245,8 @@ class SerialArm:
                 budget = self._timeout(len(raw), r.command)
                 failures[unit] = (f"{why} (request {r.command}, {self._tries} tries of "
                                   f"{budget:.2f} s)")
+            if failures and not tolerate:
+                break  # the rest of a shared line's queue waits for the safe state instead
         if not tolerate:  # a safe stop goes on regardless of what the units say
             for reply in replies.values():
                 self._note_flags(reply)

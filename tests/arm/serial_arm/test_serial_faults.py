@@ -95,7 +95,8 @@ def test_a_line_fault_stops_the_run_cleanly(what, lines, fault, named, make_emul
     assert kinds.get(GroundTruthEvent, 0) >= 2
 
 
-def test_sigterm_mid_run_ends_in_the_safe_state(make_emulator, softarm_exe, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "Ctrl-C"])
+def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe, tmp_path):
     emu = make_emulator("emulator.lines=5")
     out = tmp_path / "run.mcap"
     cmd = [softarm_exe, "train", "--steps", "500", "--out", str(out)]
@@ -108,7 +109,7 @@ def test_sigterm_mid_run_ends_in_the_safe_state(make_emulator, softarm_exe, tmp_
             time.sleep(0.1)
         assert proc.poll() is None
         assert abs(emu.commanded_psi() - 30.0).max() > 1.0  # it is away from home
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
