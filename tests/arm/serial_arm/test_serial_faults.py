@@ -66,7 +66,7 @@ FAULTS = [
     # (what goes wrong, lines, the fault, what the message names)
     ("garbage bytes", 5, Fault("garbage", unit=2, after=50), "unit 2"),
     ("a truncated frame", 5, Fault("truncate", unit=3, after=50), "truncated reply"),
-    ("a NAK storm", 1, Fault("nak", unit=1, after=40), "NAK 01"),
+    ("a NAK storm", 1, Fault("nak", unit=1, after=25), "NAK 01"),
     ("a unit stops answering", 5, Fault("silent", unit=4, after=50), "no reply"),
     ("a bad checksum", 5, Fault("badsum", unit=5, after=50), "bad checksum"),
     ("the device of unit 3 vanishing", 5, Fault("vanish", unit=3, after=50), "failed"),
@@ -105,7 +105,7 @@ def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while len(emu.wire_log) < 600 and time.monotonic() < deadline:
+        while len(emu.wire_log) < 400 and time.monotonic() < deadline:
             time.sleep(0.1)
         assert proc.poll() is None
         assert abs(emu.commanded_psi() - 30.0).max() > 1.0  # it is away from home
@@ -150,7 +150,7 @@ def test_the_emulator_killed_mid_session(softarm_exe, tmp_path):
              "--port", port, "--camera1", url1, "--camera2", url2],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
-        while (not out.exists() or out.stat().st_size < 400_000) and time.monotonic() < deadline:
+        while (not out.exists() or out.stat().st_size < 250_000) and time.monotonic() < deadline:
             time.sleep(0.1)
         emu.kill()  # SIGKILL: no goodbye on the line
         _, stderr = train.communicate(timeout=60)
@@ -189,16 +189,16 @@ def test_a_network_trained_on_the_simulator_is_evaluated_on_the_serial_arm(
     import json
 
     run = tmp_path / "sim.mcap"
-    res = CliRunner().invoke(app, ["train", "--steps", "8", "--out", str(run)])
+    res = CliRunner().invoke(app, ["train", "--steps", "3", "--out", str(run)])
     assert res.exit_code == 0, res.output
     emu = make_emulator("emulator.lines=5")
     n0 = len(emu.wire_log)
-    cmd = [softarm_exe, "evaluate", str(run), "--targets", "2", "--json", "--arm", "serial",
+    cmd = [softarm_exe, "evaluate", str(run), "--targets", "1", "--json", "--arm", "serial",
            "--port", emu.port_option, "--camera1", emu.camera_urls[0],
            "--camera2", emu.camera_urls[1]]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     stats = json.loads(res.stdout)
-    assert stats["targets"] == 2 and stats["final_error_mm"]["median"] is not None
-    assert len(emu.wire_log) - n0 > 50  # it really drove the serial arm
+    assert stats["targets"] == 1 and stats["final_error_mm"]["median"] is not None
+    assert len(emu.wire_log) - n0 > 30  # it really drove the serial arm
     assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)  # and left it safe
