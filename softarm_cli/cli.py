@@ -322,18 +322,18 @@ def emulate(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetO
 
     Prints the device path (five joined by commas with emulator.lines = 5) and both
     camera URLs, one per line; runs until Ctrl-C or SIGTERM."""
-    from softarm_cli.arm.serial.emulator import run_emulator
+    from softarm_cli.arm.factory import serve_emulator
 
-    run_emulator(_cfg(config, set_), say=lambda line: print(line, flush=True))
+    serve_emulator(_cfg(config, set_), say=lambda line: print(line, flush=True))
 
 
 @app.command()
 @friendly
 def ports(as_json: bool = typer.Option(False, "--json", help="print one JSON list")) -> None:
     """List the serial ports on this machine (pyserial's list_ports)."""
-    from softarm_cli.arm.serial.arm import list_ports
+    from softarm_cli.arm.factory import serial_ports
 
-    found = list_ports()
+    found = serial_ports()
     if as_json:
         typer.echo(json.dumps(found))
     elif not found:

@@ -16,6 +16,32 @@ def make_arm(cfg: Config, seed: int = 0) -> Arm:
         return SimArm(cfg, seed=seed)
     if cfg.arm.backend == "serial":
         from softarm_cli.arm.serial.arm import SerialArm
+        from softarm_cli.arm.sim.kinematics import Kinematics
 
-        return SerialArm(cfg, seed=seed)
+        return SerialArm(cfg, kinematics=Kinematics(cfg))
     raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available; allowed: sim, serial")
+
+
+def make_emulator(cfg: Config, seed: int | None = None):
+    """The simulated arm (seeded with ``seed``, default run.seed) behind pseudo-terminals
+    that speak the serial protocol, and its cameras as MJPEG on 127.0.0.1; not started."""
+    from softarm_cli.arm.serial.emulator import Emulator
+    from softarm_cli.arm.sim import SimArm
+
+    s = cfg.run.seed if seed is None else seed
+    return Emulator(cfg, make_plant=lambda: SimArm(cfg, seed=s))
+
+
+def serve_emulator(cfg: Config, say=print) -> None:
+    """`softarm emulate`: ``make_emulator`` served until Ctrl-C or SIGTERM (blocks); says
+    the device path(s) and both camera URLs, one per line."""
+    from softarm_cli.arm.serial.emulator import run_emulator
+
+    run_emulator(make_emulator(cfg), say=say)
+
+
+def serial_ports() -> list[dict]:
+    """The serial ports on this machine: device, description, hardware id (pyserial)."""
+    from softarm_cli.arm.serial.arm import list_ports
+
+    return list_ports()

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from softarm_cli.arm.protocol import Arm, Frames, PressureCommand, SettleResult
-from softarm_cli.arm.serial.arm import SerialArm
+from softarm_cli.arm.factory import make_arm, make_emulator
 from softarm_cli.arm.serial.emulator import Emulator
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config, pressure_step_psi
@@ -30,13 +30,13 @@ _EMULATORS: list[Emulator] = []
 
 def _serial_over_emulator(cfg):
     """A SerialArm on a fresh emulator's pseudo-terminal (a port has one owner at a time)."""
-    emu = Emulator(cfg, seed=0).start()
+    emu = make_emulator(cfg, seed=0).start()
     _EMULATORS.append(emu)
     r = dataclasses.replace
     cfg = r(cfg, arm=r(cfg.arm, backend="serial", port=emu.ports[0]),
             camera1=r(cfg.camera1, source=emu.camera_urls[0]),
             camera2=r(cfg.camera2, source=emu.camera_urls[1]))
-    return SerialArm(cfg)
+    return make_arm(cfg)
 
 
 BACKENDS = [

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import termios
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import serial
@@ -92,6 +92,9 @@ def _why(exc: BaseException) -> str:
 class SerialArm:
     """A SoftArm on five SDUs. Implements ``softarm_cli.arm.protocol.Arm``.
 
+    ``kinematics(angles_deg) -> (lights_mm, chain_mm)`` places the lights and links for
+    the ground truth (``arm/factory.py`` passes the configured geometry's).
+
     Connecting (blocks ~0.9 s at 9600 baud on one shared line): opens the ports,
     identifies every unit, sets its watchdog, reads its state, opens both cameras, then
     ramps to the home pressures with the gripper open. Extras: ``last_command``, ``wire_requests``
@@ -99,8 +102,10 @@ class SerialArm:
 
     n_joints = 5
 
-    def __init__(self, cfg: Config, seed: int = 0) -> None:  # noqa: ARG002 - no randomness
+    def __init__(self, cfg: Config, kinematics: Callable) -> None:
         a = cfg.arm
+        # joint angles (deg) -> (lights (2, 3), chain (5, 3)) in mm: the rig's geometry
+        self._kinematics = kinematics
         self.cfg = cfg
         self.pressure_max_psi = float(a.pressure_max_psi)
         self._bits = int(a.pressure_bits)
@@ -127,7 +132,6 @@ class SerialArm:
         self._angles = np.zeros(5)
         self._measured = self._home.copy()
         self._gripper_closed = False
-        self._kin = None
         self._sync: tuple | None = None  # (wall, arm s) of unit 1's first and last read
         self._now = 0.0
         self._heard_wall: dict[int, float] = {}  # when each unit last answered (monotonic s)
@@ -453,27 +457,13 @@ class SerialArm:
         the lights, gripper and chain in mm. Marked ``source = "encoders"``; no
         temperatures and no projected pixels."""
         self._check_open()
-        lights, chain = self._forward_kinematics(self._angles)
+        lights, chain = self._kinematics(self._angles)
         return GroundTruth(
             t_s=self.now(), joint_angles_deg=tuple(float(x) for x in self._angles),
             tube_temperature_c=(), lights_mm=tuple(tuple(map(float, p)) for p in lights),
             lights_px=(), gripper_mm=tuple(float(v) for v in lights.mean(axis=0)),
             joint_positions_mm=tuple(tuple(map(float, p)) for p in chain),
             source="encoders", measured_pressures_psi=tuple(float(x) for x in self._measured))
-
-    def _forward_kinematics(self, angles_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        import mujoco
-
-        from softarm_cli.arm.sim.model import LIGHT_GEOMS, build_mjcf
-
-        if self._kin is None:
-            m = mujoco.MjModel.from_xml_string(build_mjcf(self.cfg))
-            bodies = [m.body(n).id for n in ("mount", "upper_arm", "lower_arm", "wrist", "roll")]
-            self._kin = (m, mujoco.MjData(m), [m.geom(n).id for n in LIGHT_GEOMS], bodies)
-        m, d, geoms, bodies = self._kin
-        d.qpos[:5] = np.radians(angles_deg)
-        mujoco.mj_kinematics(m, d)
-        return d.geom_xpos[geoms] * 1e3, d.xpos[bodies] * 1e3
 
     # -------------------------------------------------------------- safety
     def safe_stop(self) -> None:

@@ -3,7 +3,8 @@ protocol, and its two cameras as MJPEG streams over HTTP on 127.0.0.1.
 
 Threads (all daemons, all stopped by ``Emulator.stop``):
 
-- the plant: owns the ``SimArm`` (MuJoCo and its renderer live in one thread). It
+- the plant: owns the simulated arm (a ``SimArm`` that ``arm/factory.py`` builds, so
+  this backend imports no other) (MuJoCo and its renderer live in one thread). It
   advances simulated time at ``emulator.time_scale`` simulated seconds per wall second,
   applies the tube commands the units received, vents a unit whose watchdog ran out,
   and renders both cameras ``emulator.fps`` times per wall second;
@@ -33,6 +34,7 @@ import threading
 import time
 import tty
 from dataclasses import dataclass
+from typing import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import cv2
@@ -102,9 +104,11 @@ class Emulator:
     """The simulated arm on pseudo-terminals plus MJPEG cameras. ``start()`` returns once
     the arm is built and the first frames are served (blocks ~1-2 s)."""
 
-    def __init__(self, cfg: Config, seed: int | None = None) -> None:
+    def __init__(self, cfg: Config, make_plant: Callable[[], object]) -> None:
         self.cfg = cfg
-        self.seed = cfg.run.seed if seed is None else seed
+        # builds the simulated arm, in the plant thread (its GL context lives there)
+        self._make_plant = make_plant
+        self.seed = cfg.run.seed
         ec = cfg.emulator
         self.time_scale = float(ec.time_scale)
         self.byte_s = sp.byte_time_s(cfg.arm.baud)
@@ -233,10 +237,8 @@ class Emulator:
         return c1, c2
 
     def _plant(self) -> None:
-        from softarm_cli.arm.sim import SimArm  # MuJoCo and GL live in this thread
-
         try:
-            arm = SimArm(self.cfg, seed=self.seed)
+            arm = self._make_plant()
             self._publish_frames(arm)
             self._snapshot(arm)
         except BaseException as exc:  # noqa: BLE001 - reported by start()
@@ -509,12 +511,12 @@ def _handler(emu: Emulator):
     return Handler
 
 
-def run_emulator(cfg: Config, say=print) -> None:
-    """Serve until interrupted (blocks): print the device path(s) and both camera URLs,
-    one per line. Ctrl-C or SIGTERM stop it."""
+def run_emulator(emu: Emulator, say=print) -> None:
+    """Start ``emu`` and serve until interrupted (blocks): print the device path(s) and
+    both camera URLs, one per line. Ctrl-C or SIGTERM stop it."""
     import signal
 
-    emu = Emulator(cfg).start()
+    emu.start()
     stopped = threading.Event()
 
     def handler(signum, frame):  # noqa: ARG001

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from softarm_cli.arm.factory import make_emulator as build_emulator
 from softarm_cli.arm.serial.emulator import Emulator
 from softarm_cli.config import load_config
 
@@ -23,7 +24,7 @@ def make_emulator():
     started = []
 
     def make(*sets: str, seed: int = 0) -> Emulator:
-        emu = Emulator(load_config(None, list(sets)), seed=seed).start()
+        emu = build_emulator(load_config(None, list(sets)), seed=seed).start()
         started.append(emu)
         return emu
 

@@ -1,5 +1,6 @@
-"""SerialArm against the emulator on real pseudo-terminals: handshake, limits on the
-wire, slew ramps, retries, faults, the safe state and the watchdog."""
+"""SerialArm (built by arm/factory.py) against the emulator on real pseudo-terminals:
+handshake, limits on the wire, slew ramps, retries, faults, the safe state and the
+watchdog."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 
 from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.serial import protocol as sp
-from softarm_cli.arm.serial.arm import SerialArm
+from softarm_cli.arm.factory import make_arm
 from softarm_cli.arm.serial.emulator import Fault
 from softarm_cli.errors import ArmError
 
@@ -26,7 +27,7 @@ def _pressure_lines(emu, since: int) -> list[sp.SetPressures]:
 
 def test_connect_identifies_every_unit_then_goes_home(make_emulator):
     emu = make_emulator()
-    arm = SerialArm(host_config(emu))
+    arm = make_arm(host_config(emu))
     try:
         reqs = [sp.decode_request(line) for line in emu.wire_log]
         for kind in (sp.Identify, sp.SetWatchdog, sp.ReadState, sp.SetPressures):
@@ -47,7 +48,7 @@ def test_a_unit_that_does_not_answer_is_named(make_emulator):
     emu.inject(Fault("silent", unit=3))
     t0 = time.monotonic()
     with pytest.raises(ArmError) as err:
-        SerialArm(host_config(emu, *FAST))
+        make_arm(host_config(emu, *FAST))
     msg = str(err.value)
     assert "unit 3" in msg and "identity handshake" in msg and "3 tries" in msg, msg
     assert "\n" not in msg
@@ -63,7 +64,7 @@ def test_out_of_range_pressures_never_reach_the_wire(make_emulator):
     lo, hi = pressure_limits(cfg.arm)
     assert lo[0] == 10.0  # tube 2 of joint 1 would pass 60 psi below 10 psi on tube 1
     lsb = cfg.arm.pressure_max_psi / (2 ** cfg.arm.pressure_bits - 1)
-    arm = SerialArm(cfg)
+    arm = make_arm(cfg)
     try:
         for bad in ([9.0, 30, 30, 30, 30], [30, 61.0, 30, 30, 30], [30, 30, -1.0, 30, 30],
                     [30, 30, 30, float("nan"), 30], [30, 30, 30, 30]):
@@ -98,7 +99,7 @@ def test_out_of_range_pressures_never_reach_the_wire(make_emulator):
 
 def test_a_short_burst_of_line_faults_is_retried(make_emulator):
     emu = make_emulator()
-    arm = SerialArm(host_config(emu, *FAST))
+    arm = make_arm(host_config(emu, *FAST))
     try:
         for f in (Fault("nak", unit=2, count=1), Fault("badsum", unit=4, count=1),
                   Fault("garbage", unit=1, count=1), Fault("truncate", unit=5, count=1)):
@@ -114,7 +115,7 @@ def test_a_short_burst_of_line_faults_is_retried(make_emulator):
 
 def test_a_nak_storm_stops_the_arm_and_the_others_still_get_the_safe_state(make_emulator):
     emu = make_emulator()
-    arm = SerialArm(host_config(emu, *FAST))
+    arm = make_arm(host_config(emu, *FAST))
     arm.command([32.0, 44.0, 46.0, 33.0, 30.0])
     emu.inject(Fault("nak", unit=2))
     with pytest.raises(ArmError) as err:
@@ -132,7 +133,7 @@ def test_a_nak_storm_stops_the_arm_and_the_others_still_get_the_safe_state(make_
 
 def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
     emu = make_emulator()
-    arm = SerialArm(host_config(emu))
+    arm = make_arm(host_config(emu))
     try:
         before = arm.ground_truth()
         sent = arm.command([30.0, 46.0, 48.0, 30.0, 30.0])
@@ -152,7 +153,7 @@ def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
 def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
     wd = ["arm.watchdog_s=0.8"]  # well above a settle poll (0.23 s) on a busy machine
     emu = make_emulator(*wd)
-    arm = SerialArm(host_config(emu, *wd))
+    arm = make_arm(host_config(emu, *wd))
     try:
         arm.command([40.0, 45.0, 47.0, 36.0, 24.0])
         arm.settle()
@@ -170,7 +171,7 @@ def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
 
 def test_the_device_vanishing_is_an_arm_error_and_close_says_the_safe_state_failed(make_emulator):
     emu = make_emulator()
-    arm = SerialArm(host_config(emu, *FAST))
+    arm = make_arm(host_config(emu, *FAST))
     emu.vanish()
     with pytest.raises(ArmError) as err:
         arm.command([32.0, 44.0, 46.0, 30.0, 30.0])
@@ -184,7 +185,7 @@ def test_the_device_vanishing_is_an_arm_error_and_close_says_the_safe_state_fail
 def test_five_lines_one_unit_each(make_emulator):
     emu = make_emulator("emulator.lines=5")
     assert len(emu.ports) == 5
-    arm = SerialArm(host_config(emu))
+    arm = make_arm(host_config(emu))
     try:
         t0 = time.monotonic()
         arm.command([32.0, 44.0, 46.0, 30.0, 30.0])

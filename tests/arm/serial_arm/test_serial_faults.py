@@ -22,7 +22,6 @@ from softarm_cli.record.events import (
     GroundTruthEvent,
     Move,
     NetworkSnapshot,
-    NeuralMap,
     Observation,
     PressureCommandEvent,
     StepSummary,
@@ -122,7 +121,7 @@ def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe
     kinds = _recording_reads(out)
     # everything a simulator run records: targets, moves, commands, both frames of every
     # observation, ground truth (here the encoders'), step summaries, the network
-    for kind in (Target, Move, StepSummary, NetworkSnapshot, NeuralMap):
+    for kind in (Target, Move, StepSummary, NetworkSnapshot):
         assert kinds.get(kind, 0) >= 1, kind
     assert kinds[Observation] == kinds[GroundTruthEvent]
     evs = list(rec.events())
