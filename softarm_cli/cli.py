@@ -41,6 +41,32 @@ def _warn(text: str) -> None:
     typer.echo(f"warning: {text}", err=True)
 
 
+ArmOpt = typer.Option(None, "--arm", help="sim or serial (sets arm.backend)")
+PortOpt = typer.Option(None, "--port", help="serial port of the units, or five joined by commas, "
+                       "one per unit (sets arm.port)")
+Cam1Opt = typer.Option(None, "--camera1", help="camera 1: device index, video file or stream URL "
+                       "(sets camera1.source)")
+Cam2Opt = typer.Option(None, "--camera2", help="camera 2 (sets camera2.source)")
+
+
+def _arm_sets(arm: Optional[str], port: Optional[str], camera1: Optional[str],
+              camera2: Optional[str]) -> list[str]:
+    """--arm/--port/--camera1/--camera2 as --set overrides (the config stays the one truth)."""
+    sets = []
+    if arm is not None:
+        sets.append(f"arm.backend={json.dumps(arm)}")
+    if port is not None:
+        ports = [p.strip() for p in port.split(",")]
+        if len(ports) not in (1, 5) or not all(ports):
+            raise UsageError(f"--port {port!r}: give one port, or five joined by commas "
+                             "(one per unit)")
+        sets.append(f"arm.port={json.dumps(ports[0] if len(ports) == 1 else ports)}")
+    for i, src in ((1, camera1), (2, camera2)):
+        if src is not None:
+            sets.append(f"camera{i}.source={json.dumps(src)}")
+    return sets
+
+
 def friendly(fn):
     """Turn SoftarmError into one line and exit code 2 (the only place that does)."""
 
@@ -85,14 +111,20 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
           resume: Optional[Path] = typer.Option(None, "--resume",
                                                 help="continue this recording's run in a new file"),
-          view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+          view: Optional[str] = ViewOpt, force: bool = ForceOpt, arm: Optional[str] = ArmOpt,
+          port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+          camera2: Optional[str] = Cam2Opt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
     from softarm_cli import report, runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
-    cfg = _cfg(config, set_, extra)
+    arm_sets = _arm_sets(arm, port, camera1, camera2)
+    cfg = _cfg(config, set_, extra + arm_sets)
     if resume is not None:
         _existing(resume)
+        if arm_sets:
+            raise UsageError("--resume uses the recorded config; --arm, --port and --camera1/2 "
+                             "cannot change it")
         if config is not None or set_ or seed is not None:
             raise UsageError("--resume uses the recorded config and random state; drop --config, "
                              "--set and --seed")
@@ -126,8 +158,11 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
              rest_s: float = typer.Option(0.0, "--rest-s", min=0.0,
                                           help="then hold still this long, s (3600: the "
                                                "paper's one-hour pause; at most 7 days)"),
-             view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
-    """Reach fresh targets with a recording's final network, learning frozen."""
+             view: Optional[str] = ViewOpt, force: bool = ForceOpt, arm: Optional[str] = ArmOpt,
+             port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+             camera2: Optional[str] = Cam2Opt) -> None:
+    """Reach fresh targets with a recording's final network, learning frozen (on the recorded
+    arm, or the one --arm/--port/--camera1/--camera2 name)."""
     from softarm_cli import report, runner, ui
 
     if start not in ("target", "random"):
@@ -136,7 +171,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
                                     say=ui.console.print, warm_up=warm_up, rest_s=rest_s,
-                                    warn=_warn, force=force)
+                                    warn=_warn, force=force,
+                                    overrides=_arm_sets(arm, port, camera1, camera2))
     stats = report.evaluation_stats(summaries)
     stats.update(start=start, warm_up=warm_up, rest_s=rest_s)
     if as_json:
@@ -211,12 +247,14 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, d
                  targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
                  out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
-                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+                 arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
+                 camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
     """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
     measure the target workspace (section III-C) in mm and px."""
     from softarm_cli import runner
 
-    cfg = _cfg(config, set_)
+    cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
     summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
     typer.echo(json.dumps(summary))
     typer.echo(f"wrote {out} and {plot}", err=True)
@@ -230,7 +268,9 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
              out_dir: Path = typer.Option(Path("recordings/pose"), "--out-dir",
                                           help="folder for camera1.png and camera2.png"),
              config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
-             view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+             view: Optional[str] = ViewOpt, force: bool = ForceOpt, arm: Optional[str] = ArmOpt,
+             port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+             camera2: Optional[str] = Cam2Opt) -> None:
     """Move the arm to given pressures; print u, orientation and joint angles; save both frames."""
     from softarm_cli import runner, ui
 
@@ -238,9 +278,38 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
         values = [float(x) for x in pressures.replace(" ", "").split(",") if x]
     except ValueError:
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
-    info = runner.run_pose(_cfg(config, set_), values, out_dir, view, say=ui.console.print,
-                           force=force)
+    info = runner.run_pose(_cfg(config, set_, _arm_sets(arm, port, camera1, camera2)), values,
+                           out_dir, view, say=ui.console.print, force=force)
     typer.echo(json.dumps(info, indent=1))
+
+
+# ----------------------------------------------------------------------------- serial
+@app.command()
+@friendly
+def emulate(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Serve the simulated arm on a pseudo-terminal (SDU protocol) and its cameras as MJPEG.
+
+    Prints the device path (five joined by commas with emulator.lines = 5) and both
+    camera URLs, one per line; runs until Ctrl-C or SIGTERM."""
+    from softarm_cli.arm.factory import serve_emulator
+
+    serve_emulator(_cfg(config, set_), say=lambda line: print(line, flush=True))
+
+
+@app.command()
+@friendly
+def ports(as_json: bool = typer.Option(False, "--json", help="print one JSON list")) -> None:
+    """List the serial ports on this machine (pyserial's list_ports)."""
+    from softarm_cli.arm.factory import serial_ports
+
+    found = serial_ports()
+    if as_json:
+        typer.echo(json.dumps(found))
+    elif not found:
+        typer.echo("no serial ports found (a USB adapter plugged in? `softarm emulate` makes one)",
+                   err=True)
+    for p in ([] if as_json else found):
+        typer.echo(f"{p['device']}\t{p['description']}\t{p['hwid']}")
 
 
 # ----------------------------------------------------------------------------- bench

@@ -158,18 +158,20 @@ def _hold(view: EventSink | None, stop: StopFlag, say: Say = print) -> None:
 
 
 # ----------------------------------------------------------------------------- recordings
-def _recorded_config(rec, path: Path) -> Config:
-    """The config a recording ran with; refuses one without (never the defaults)."""
-    return config_from_toml(rec.config_toml, f"{path} (recorded config)")
+def _recorded_config(rec, path: Path, overrides=()) -> Config:
+    """The config a recording ran with, with ``--set``-style ``overrides`` (e.g. the arm
+    to use); refuses one without (never the defaults)."""
+    return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides)
 
 
-def load_trained(run: Path, which: str = "final", warn: Say | None = None):
+def load_trained(run: Path, which: str = "final", warn: Say | None = None, overrides=()):
     """(config, network, snapshot, recording) of a recording's final network (or, with a
-    warning naming its step, the last intact one). ``warn`` gets the reader's warnings."""
+    warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
+    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
-    cfg = _recorded_config(rec, run)
+    cfg = _recorded_config(rec, run, overrides)
     snap = rec.load_snapshot(which)
     if warn is not None:
         for w in rec.warnings:
@@ -290,15 +292,17 @@ def _remove_empty(recorder, rrd: list[Path]) -> bool:
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
                  progress_factory=None, say: Say = print, warm_up: int = 0,
-                 rest_s: float = 0.0, warn: Say = print, force: bool = False) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen."""
+                 rest_s: float = 0.0, warn: Say = print, force: bool = False,
+                 overrides=()) -> list:
+    """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
+    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.events import ListSink
 
     if not 0 <= rest_s <= MAX_REST_S:
         raise UsageError(f"--rest-s {rest_s:g}: allowed 0 .. {MAX_REST_S:g} s (7 days; "
                          "longer rests change nothing more in the plant)")
     with stop_on_signals() as stop:
-        cfg, net, _, _ = load_trained(run, warn=warn)
+        cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
         name = f"{run.stem}-evaluate"
         fallback = run.with_name(name + ".rrd")
         check_view(view, cfg, fallback, force)

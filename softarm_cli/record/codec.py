@@ -242,6 +242,11 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "gripper_mm": "world position (x, y, z) of the gripper, mm",
         "joint_positions_mm": "world positions of the mount, joints 2-4 and the wrist roll "
                               "body (the arm's chain), mm",
+        "source": '"simulator" (the simulator\'s own state) or "encoders" (a real arm: joint '
+                  'angles from its encoders, lights, gripper and chain by forward kinematics '
+                  'of them, no temperatures)',
+        "measured_pressures_psi": "tube-1 pressure per joint as the real arm's drives measured "
+                                  "it, psi (empty for the simulator)",
     },
     "StepSummary": {
         "tolerance_px": "tolerance tol(t) of eq. (13) for this step, px",
@@ -286,8 +291,10 @@ SCHEMA_INFO: dict[type, tuple[str, str]] = {
     ev.Observation: ("softarm.Lights", "What vision made of both camera frames after the arm "
                      "settled; the frames themselves are on /camera1/image and /camera2/image "
                      "at the same log_time."),
-    ev.GroundTruthEvent: ("softarm.GroundTruth", "SIMULATOR GROUND TRUTH at an observation. "
-                          "Never seen by the controller; for evaluation and reports only."),
+    ev.GroundTruthEvent: ("softarm.GroundTruth", "GROUND TRUTH at an observation: the "
+                          "simulator's state, or a real arm's encoders and measured pressures "
+                          "(source). Never seen by the controller; for evaluation and reports "
+                          "only."),
     ev.StepSummary: ("softarm.StepSummary", "The outcome of one learning step and its "
                      "learning statistics."),
     ev.NeuralMapEvent: ("softarm.NeuralMap", "The neural map's neuron positions and topology after "
