@@ -97,12 +97,14 @@ def test_a_run_that_cannot_start_leaves_no_file(tmp_path):
 
 
 def test_a_failure_after_the_file_appears_removes_it(tmp_path):
-    # the arm backend is checked when the arm is built, after the file is created
+    # the serial port is opened when the arm is built, after the file is created
     out = tmp_path / "serial.mcap"
+    port = tmp_path / "no-such-port"
     res = runner.invoke(app, ["train", "--steps", "2", "--out", str(out),
-                              "--set", "arm.backend=serial"])
+                              "--arm", "serial", "--port", str(port)])
     assert res.exit_code == 2, res.output
-    assert "backend" in _one_error(res.stderr)
+    line = _one_error(res.stderr)
+    assert "serial port" in line and str(port) in line, line
     assert not out.exists()
 
 

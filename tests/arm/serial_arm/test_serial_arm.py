@@ -13,9 +13,12 @@ from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.arm.factory import make_arm
 from softarm_cli.arm.serial.emulator import Fault
+from softarm_cli.config import Config
 from softarm_cli.errors import ArmError
 
 from .conftest import host_config
+
+HOME = np.asarray(Config().arm.home_pressure_psi)  # where connect and the safe state send the arm
 
 FAST = ["arm.reply_margin_s=0.05"]  # a missing reply is noticed quickly in these tests
 
@@ -38,7 +41,7 @@ def test_connect_identifies_every_unit_then_goes_home(make_emulator):
         assert {r.unit for r in reqs[:first_p] if isinstance(r, sp.SetWatchdog)} == {1, 2, 3, 4, 5}
         wd = [r for r in reqs if isinstance(r, sp.SetWatchdog)][0]
         assert wd.timeout_ms == 2000
-        assert emu.commanded_psi() == pytest.approx([30.0] * 5, abs=0.02)
+        assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
     finally:
         arm.close()
 
@@ -127,8 +130,8 @@ def test_a_nak_storm_stops_the_arm_and_the_others_still_get_the_safe_state(make_
     assert "NOT confirmed by 2" in msg and "sent to unit(s) 1, 3, 4, 5" in msg, msg
     assert "\n" not in msg
     held = emu.commanded_psi()
-    assert held[[0, 2, 3, 4]] == pytest.approx([30.0] * 4, abs=0.02)
-    assert held[1] != pytest.approx(30.0, abs=0.5)  # unit 2 never heard it
+    assert held[[0, 2, 3, 4]] == pytest.approx(HOME[[0, 2, 3, 4]], abs=0.02)
+    assert held[1] != pytest.approx(HOME[1], abs=0.5)  # unit 2 never heard it
 
 
 def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
@@ -159,14 +162,14 @@ def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
         arm.settle()
         assert emu.tube_pressures_psi() == pytest.approx([40.0, 45.0, 47.0, 36.0, 24.0], abs=0.1)
         time.sleep(2.0)  # the host says nothing for > 0.8 s of wall time
-        assert emu.tube_pressures_psi() == pytest.approx([30.0] * 5, abs=0.1)  # vented
+        assert emu.tube_pressures_psi() == pytest.approx(HOME, abs=0.1)  # vented
         assert all(n >= 1 for n in emu.vented().values())
         with pytest.raises(ArmError) as err:
             arm.settle()
         assert "watchdog vented" in str(err.value)
     finally:
         arm.close()  # the safe state still goes out
-    assert emu.commanded_psi() == pytest.approx([30.0] * 5, abs=0.02)
+    assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
 
 
 def test_the_device_vanishing_is_an_arm_error_and_close_says_the_safe_state_failed(make_emulator):

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 
 from softarm_cli.arm.serial.emulator import Fault
 from softarm_cli.cli import app
+from softarm_cli.config import Config
 from softarm_cli.record.events import (
     GroundTruthEvent,
     Move,
@@ -32,7 +33,7 @@ from softarm_cli.record.reader import open_recording
 from .conftest import serial_sets
 
 pytestmark = pytest.mark.slow
-HOME = [30.0] * 5
+HOME = list(Config().arm.home_pressure_psi)
 
 
 def _train(softarm_exe: str, sets: list[str], out: Path, steps: int = 40,
@@ -107,7 +108,7 @@ def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe
         while len(emu.wire_log) < 400 and time.monotonic() < deadline:
             time.sleep(0.1)
         assert proc.poll() is None
-        assert abs(emu.commanded_psi() - 30.0).max() > 1.0  # it is away from home
+        assert abs(emu.commanded_psi() - np.asarray(HOME)).max() > 1.0  # it is away from home
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
