@@ -78,6 +78,12 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
           resume: Optional[Path] = typer.Option(None, "--resume",
                                                 help="continue this recording's run in a new file"),
+          at_step: Optional[int] = typer.Option(None, "--at-step", min=1,
+                                                help="with --resume: continue from the network "
+                                                     "snapshot before this step, not the last"),
+          rest_s: float = typer.Option(0.0, "--rest-s", min=0.0,
+                                       help="with --resume: the arm rests this long first, s "
+                                            "(3600: the paper's one-hour pause)"),
           view: Optional[str] = ViewOpt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
     from softarm_cli import report, runner, ui
@@ -89,9 +95,12 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
         if config is not None or set_ or seed is not None:
             raise UsageError("--resume uses the recorded config and random state; drop --config, "
                              "--set and --seed")
+    elif at_step is not None or rest_s > 0:
+        raise UsageError("--at-step and --rest-s continue a recorded run; give it with "
+                         "--resume RUN.mcap")
     result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
-                              say=ui.console.print)
+                              say=ui.console.print, at_step=at_step, rest_s=rest_s)
     table = report.step_table(result.outcome.summaries)
     ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
                                                      else 50), f"{result.out}"))
@@ -139,22 +148,34 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
-               as_json: bool = typer.Option(False, "--json", help="print one JSON object")) -> None:
+               as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+               compare: Optional[Path] = typer.Option(
+                   None, "--compare", help="the run RUN was resumed from: compare their fine "
+                   "moves over the steps both made")) -> None:
     """Draw the paper's figures 7, 8 and 9 from a recording and summarise it."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(_existing(run))
+    base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
     result = report.build_report(rec, out_dir)
+    if base is not None:
+        result["comparison"] = report.compare_runs(rec, base, out_dir)
+        result["figures"].append(result["comparison"]["figure"])
     paths = result["figures"]
-    for w in rec.warnings:
+    for w in rec.warnings + (base.warnings if base is not None else []):
         typer.echo(f"warning: {w}", err=True)
     if as_json:
         typer.echo(json.dumps(result))
     else:
         ui.console.print(ui.windows_table(result["windows"], str(run)))
         ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
+        ui.console.print(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
+                                       "lost lights and neurons"))
+        if base is not None:
+            comp = {k: v for k, v in result["comparison"].items() if k != "figure"}
+            ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
             ui.console.print(f"wrote {p}")
 

@@ -5,6 +5,12 @@
 paper's three figures as PNG: final error per step (Fig. 7), fine moves per step
 (Fig. 8) and the histogram of fine moves over the mature steps 485-1484 (Fig. 9).
 ``evaluation_stats`` turns evaluation summaries into the JSON of `softarm evaluate`.
+``lost_lights`` sums the steps' lost-light counts into rates (of the targets drawn,
+of the coarse and of the fine moves); ``MapUse`` finds, from the recording alone,
+which neuron won each step (the one nearest the target u in the map the step ranked
+it with) and so how many took part (``active_neurons``); ``draw_neural_map`` shows
+the map over a recorded frame of each camera. ``compare_runs`` sets a resumed run
+beside the run it came from, step by step (the paper's one-hour pause).
 Errors are image pixels (max-norm unless named euclid), distances mm.
 """
 
@@ -15,10 +21,15 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from softarm_cli.record.events import StepSummary
+from softarm_cli.record.events import NeuralMapEvent, Observation, StepSummary, Target
+from softarm_cli.sessions.observe import LOSS_CAUSES
 
 WINDOW = 50
 MATURE_FROM, MATURE_TO = 485, 1484  # the paper's Fig. 9 range, inclusive
+ACTIVE_WINDOW = 500  # active_neurons: neurons that won in the last this many steps
+COMPARE_STEPS = 100  # compare_runs: the steps right after the resume point
+_LOST_COLUMNS = tuple(f"targets_lost_{c}" for c in LOSS_CAUSES) + (
+    "coarse_lost", "fine_lost", "abandoned_fine_moves")
 
 
 def step_table(summaries: Iterable[StepSummary]) -> dict[str, np.ndarray]:
@@ -35,6 +46,44 @@ def step_table(summaries: Iterable[StepSummary]) -> dict[str, np.ndarray]:
         "capped": np.array([s.capped for s in rows], dtype=bool),
         "final_error_mm": np.array([np.nan if s.final_error_mm is None else s.final_error_mm
                                     for s in rows]),
+        # lost lights: counted (False in recordings made before they were), then counts
+        "lost_counted": np.array([s.coarse_lost is not None for s in rows], dtype=bool),
+        **{c: np.array([getattr(s, c) or 0 for s in rows], dtype=int) for c in _LOST_COLUMNS},
+    }
+
+
+def lost_lights(table: dict[str, np.ndarray]) -> dict | None:
+    """Lights lost over the steps of ``table`` that counted them (None when none did).
+
+    Targets drawn = the steps + the reaches given up (each had its target) + the
+    targets thrown away; coarse moves = the steps + the reaches given up; fine moves =
+    the steps' fine and extra moves + those of the reaches given up. Fractions are of
+    these totals; ``targets_lost`` is per cause (LOSS_CAUSES)."""
+    m = table["lost_counted"]
+    if not m.any():
+        return None
+    col = {c: int(table[c][m].sum()) for c in _LOST_COLUMNS}
+    steps = int(m.sum())
+    targets = {c: col[f"targets_lost_{c}"] for c in LOSS_CAUSES}
+    given_up = col["coarse_lost"] + col["fine_lost"]
+    drawn = steps + given_up + sum(targets.values())
+    coarse = steps + given_up
+    fine = int(table["fine_moves"][m].sum()) + col["abandoned_fine_moves"]
+
+    def frac(n: int, d: int) -> float:
+        return n / d if d else 0.0
+
+    return {
+        "steps": steps,
+        "targets_drawn": drawn,
+        "targets_lost": {**targets, "total": sum(targets.values())},
+        "targets_lost_fraction": {**{c: frac(n, drawn) for c, n in targets.items()},
+                                  "total": frac(sum(targets.values()), drawn)},
+        "coarse_moves": coarse, "coarse_lost": col["coarse_lost"],
+        "coarse_lost_fraction": frac(col["coarse_lost"], coarse),
+        "fine_moves": fine, "fine_lost": col["fine_lost"],
+        "fine_lost_fraction": frac(col["fine_lost"], fine),
+        "moves_lost_fraction": frac(given_up, coarse + fine),
     }
 
 
@@ -57,8 +106,18 @@ def windows(table: dict[str, np.ndarray], size: int = WINDOW) -> list[dict]:
             "max_fine_moves": int(table["fine_moves"][m].max()),
             "median_final_error_px": float(np.median(table["final_error_px"][m])),
             "median_coarse_error_px": float(np.median(table["coarse_error_px"][m])),
+            **_window_lost(table, m),
         })
     return out
+
+
+def _window_lost(table: dict[str, np.ndarray], m: np.ndarray) -> dict:
+    """Lost targets and lost moves of a window (None when its steps did not count them)."""
+    if not table["lost_counted"][m].any():
+        return {"lost_targets": None, "lost_moves": None}
+    targets = sum(int(table[f"targets_lost_{c}"][m].sum()) for c in LOSS_CAUSES)
+    moves = int(table["coarse_lost"][m].sum() + table["fine_lost"][m].sum())
+    return {"lost_targets": targets, "lost_moves": moves}
 
 
 def headline(table: dict[str, np.ndarray]) -> dict:
@@ -142,9 +201,14 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
 
 def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Path,
                     image_size: tuple[tuple[int, int], tuple[int, int]] = ((565, 350), (565, 350)),
-                    title: str = "") -> Path:
+                    title: str = "", frames: Sequence[np.ndarray] | None = None,
+                    active: np.ndarray | None = None, active_label: str = "") -> Path:
     """The neural map projected into both cameras (w_k's x1, y1 and x2, y2) with its
-    competitive Hebbian edges, as the network stood at ``step``: neural-map.png."""
+    competitive Hebbian edges, as the network stood at ``step``: neural-map.png.
+
+    ``frames`` (uint8 (H, W) per camera, from the recording) are drawn beneath, so
+    the neurons are seen against the images they map; ``active`` (neuron indices)
+    are marked as the neurons that won (``active_label`` says over which steps)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -153,21 +217,74 @@ def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     w = np.asarray(w_px, dtype=float).reshape(-1, 4)
     e = np.asarray(edges, dtype=int).reshape(-1, 2)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    won = np.zeros(len(w), dtype=bool)
+    if active is not None:
+        won[np.asarray(active, dtype=int)] = True
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
     for cam, ax in enumerate(axes):
+        width, height = image_size[cam]
+        if frames is not None:
+            ax.imshow(frames[cam], cmap="gray", vmin=0, vmax=255, extent=(0, width, height, 0))
         xy = w[:, 2 * cam:2 * cam + 2]
         if len(e):
-            ax.add_collection(LineCollection(xy[e], colors="tab:gray", linewidths=0.6))
-        ax.plot(xy[:, 0], xy[:, 1], "o", ms=3, color="tab:orange")
-        width, height = image_size[cam]
+            ax.add_collection(LineCollection(xy[e], colors="tab:cyan", linewidths=0.5,
+                                             alpha=0.7))
+        ax.plot(xy[~won, 0], xy[~won, 1], "o", ms=3, mfc="none", color="tab:orange",
+                label=f"{int((~won).sum())} neurons" + (" that did not win" if active is not None
+                                                        else ""))
+        if active is not None:
+            ax.plot(xy[won, 0], xy[won, 1], "o", ms=4, color="tab:red",
+                    label=f"{int(won.sum())} that won {active_label}".rstrip())
         ax.set_xlim(0, width)
         ax.set_ylim(height, 0)  # image coordinates: y grows downwards
         ax.set_aspect("equal")
         ax.set_xlabel(f"x{cam + 1} [px]")
         ax.set_ylabel(f"y{cam + 1} [px]")
         ax.set_title(f"camera {cam + 1}")
+        ax.legend(loc="lower right", fontsize=7)
     fig.suptitle(f"neural map at step {step}: {len(w)} neurons, {len(e)} edges {title}")
     return _save(fig, out_dir / "neural-map.png")
+
+
+class MapUse:
+    """Which neuron won each step, from a recording's events alone (feed them in order).
+
+    Step t ranks its target u (the last ``Target`` of the step: the one its summary
+    belongs to) in the map as it stood before t learnt, i.e. the ``NeuralMapEvent`` of
+    step t - 1; the winner (rank 0) is the neuron nearest u there. A step without the
+    map before it (the first step of a run) has no winner here. Keeps the last target
+    observation's frames (PNG bytes) for the figure."""
+
+    def __init__(self) -> None:
+        self.winners: dict[int, int] = {}  # step -> neuron
+        self.last_map: NeuralMapEvent | None = None
+        self.frames_png: tuple | None = None
+        self._target: dict[int, np.ndarray] = {}
+
+    def add(self, e) -> None:
+        if isinstance(e, Target):
+            self._target[e.step] = np.asarray(e.u, dtype=float)
+        elif isinstance(e, StepSummary):
+            u = self._target.pop(e.step, None)
+            m = self.last_map
+            if u is not None and m is not None and m.step == e.step - 1:
+                d2 = np.sum((np.asarray(m.w_px, dtype=float) - u) ** 2, axis=1)
+                self.winners[e.step] = int(np.argmin(d2))
+        elif isinstance(e, NeuralMapEvent):
+            self.last_map = e
+        elif isinstance(e, Observation) and e.purpose == "target" and e.u is not None:
+            self.frames_png = e.frames
+
+    def active(self, window: int = ACTIVE_WINDOW) -> dict:
+        """The neurons that won at least once in the last ``window`` steps."""
+        if not self.winners:
+            return {"active_neurons": None, "active_neurons_steps": None, "active_set": []}
+        last = max(self.winners)
+        steps = [t for t in self.winners if t > last - window]
+        won = sorted({self.winners[t] for t in steps})
+        return {"active_neurons": len(won),
+                "active_neurons_steps": {"from": min(steps), "to": last, "steps": len(steps)},
+                "active_set": won}
 
 
 def build_report(rec, out_dir: Path) -> dict:
@@ -175,14 +292,16 @@ def build_report(rec, out_dir: Path) -> dict:
     `softarm report`. Raises UsageError when it holds no completed learning step."""
     from softarm_cli.config import config_from_toml
     from softarm_cli.errors import SoftarmError, UsageError
-    from softarm_cli.record.events import NeuralMapEvent
+    from softarm_cli.record.codec import decode_png
 
-    summaries, last_map = [], None
-    for e in rec.events(kinds=(StepSummary, NeuralMapEvent)):
+    summaries, use = [], MapUse()
+    # frames stay PNG bytes: only the one drawn beneath the map is decoded
+    for e in rec.events(kinds=(StepSummary, NeuralMapEvent, Target, Observation),
+                        encoded_frames=True):
         if isinstance(e, StepSummary):
             summaries.append(e)
-        else:
-            last_map = e
+        use.add(e)
+    last_map = use.last_map
     table = step_table(summaries)
     if table["step"].size == 0:
         raise UsageError(f"{rec.path}: the recording has no completed learning step")
@@ -194,10 +313,21 @@ def build_report(rec, out_dir: Path) -> dict:
             sizes = tuple((c.width_px, c.height_px) for c in (cfg.camera1, cfg.camera2))
         except SoftarmError:  # no or foreign config: the paper's camera size
             sizes = ((565, 350), (565, 350))
+        active = use.active()
+        frames = (None if use.frames_png is None
+                  else [decode_png(png) for png in use.frames_png])
+        span = active["active_neurons_steps"]
+        label = f"in steps {span['from']}-{span['to']}" if span else ""
         paths.append(draw_neural_map(last_map.w_px, last_map.edges, last_map.step, out_dir,
-                                     sizes, title=title))
+                                     sizes, title=title, frames=frames,
+                                     active=np.asarray(active["active_set"], dtype=int),
+                                     active_label=label))
+    active = use.active()
     return {"recording": str(rec.path), "truncated": rec.truncated, "windows": windows(table),
-            "headline": headline(table), "figures": [str(p) for p in paths]}
+            "headline": headline(table), "lost_lights": lost_lights(table),
+            "active_neurons": active["active_neurons"],
+            "active_neurons_steps": active["active_neurons_steps"],
+            "figures": [str(p) for p in paths]}
 
 
 def _pct(x: Sequence[float], q: float) -> float:
@@ -220,4 +350,92 @@ def evaluation_stats(summaries: Sequence[StepSummary]) -> dict:
                        "p90": _pct(fine, 90), "max": int(max(fine)) if fine else 0},
         "final_error_mm": {"median": _pct(mm, 50) if mm else None},
         "failures": int(sum(1 for s in summaries if s.capped)),
+        "lost_lights": lost_lights(step_table(summaries)),
     }
+
+
+def _run_steps(rec) -> tuple[dict[str, np.ndarray], dict[int, tuple[float, ...]]]:
+    """The step table of a recording and each step's target pressures (psi; the last
+    target of the step, the one its summary belongs to). Blocks on reading."""
+    summaries, targets = [], {}
+    for e in rec.events(kinds=(StepSummary, Target)):
+        if isinstance(e, Target):
+            targets[e.step] = tuple(e.pressures_psi)
+        else:
+            summaries.append(e)
+    return step_table(summaries), targets
+
+
+def _moves_stats(table: dict[str, np.ndarray], m: np.ndarray) -> dict:
+    return {"mean_fine_moves": float(table["fine_moves"][m].mean()),
+            "max_fine_moves": int(table["fine_moves"][m].max()),
+            "median_coarse_error_px": float(np.median(table["coarse_error_px"][m])),
+            "median_final_error_px": float(np.median(table["final_error_px"][m]))}
+
+
+def compare_runs(rec, base, out_dir: Path, steps: int = COMPARE_STEPS) -> dict:
+    """``rec`` (a run resumed from ``base``, e.g. after a rest) beside ``base`` over the
+    steps both recorded: the fine moves over the first ``steps`` shared steps from the
+    resume point (rec's first step), whether both reached for the same targets, and
+    compare-fine-moves.png. Blocks on reading both. Raises UsageError when the two
+    share no step."""
+    from softarm_cli.errors import UsageError
+
+    table, targets = _run_steps(rec)
+    btable, btargets = _run_steps(base)
+    if table["step"].size == 0:
+        raise UsageError(f"{rec.path}: the recording has no completed learning step")
+    start = int(table["step"].min())
+    shared = np.intersect1d(table["step"], btable["step"])
+    shared = shared[shared >= start]
+    if shared.size == 0:
+        raise UsageError(f"--compare {base.path}: it shares no learning step with {rec.path} "
+                         f"(steps {start}-{int(table['step'].max())}); compare a resumed run "
+                         "with the run it was resumed from")
+    first = shared[:steps]
+    mine, theirs = np.isin(table["step"], first), np.isin(btable["step"], first)
+    a, b = _moves_stats(table, mine), _moves_stats(btable, theirs)
+    same = [t for t in shared
+            if np.allclose(targets.get(int(t), ()), btargets.get(int(t), (np.nan,)), atol=1e-9)]
+    result = {
+        "recording": str(rec.path), "compare": str(base.path),
+        "resume_step": start,
+        "resumed_from": rec.run_info.get("resumed_from"),
+        "rest_s": float(rec.run_info["rest_s"]) if "rest_s" in rec.run_info else None,
+        "shared_steps": {"from": int(shared[0]), "to": int(shared[-1]),
+                         "steps": int(shared.size)},
+        "same_targets_fraction": len(same) / int(shared.size),
+        "first_steps": {"from": int(first[0]), "to": int(first[-1]), "steps": int(first.size),
+                        "run": a, "compare": b,
+                        "mean_fine_moves_ratio": (a["mean_fine_moves"] / b["mean_fine_moves"]
+                                                  if b["mean_fine_moves"] > 0 else None)},
+    }
+    result["figure"] = str(_draw_comparison(table, btable, shared, start, out_dir,
+                                            Path(rec.path).name, Path(base.path).name, steps))
+    return result
+
+
+def _draw_comparison(table, btable, shared, start: int, out_dir: Path, name: str,
+                     base_name: str, steps: int) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    k = min(10, int(shared.size))
+    for tab, label, colour in ((btable, base_name, "tab:blue"), (table, name, "tab:red")):
+        m = np.isin(tab["step"], shared)
+        x, y = tab["step"][m], tab["fine_moves"][m]
+        ax.plot(x, y, ".", ms=3, color=colour, alpha=0.5)
+        if k > 1:
+            ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, mode="valid"), color=colour,
+                    label=f"{label}: mean over {k} steps")
+    ax.axvspan(start, min(start + steps, int(shared[-1]) + 1), color="tab:gray", alpha=0.15,
+               label=f"first {steps} steps after the resume point")
+    ax.set_xlabel("learning step t")
+    ax.set_ylabel("fine moves to reach tolerance")
+    ax.set_title(f"fine moves per step: {name} resumed from {base_name}")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, out_dir / "compare-fine-moves.png")

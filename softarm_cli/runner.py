@@ -31,6 +31,7 @@ from softarm_cli.sessions.position import (
     rng_from_snapshot,
     train,
 )
+from softarm_cli.sessions.resume import Command, Rest, resume_at
 
 
 def default_out(cfg: Config, kind: str) -> Path:
@@ -109,25 +110,84 @@ class TrainRun:
     outcome: TrainOutcome
 
 
+@dataclass
+class ResumePoint:
+    """Where a resumed run starts: the recorded config, the network and random state of
+    the snapshot, its step and move, and the arm's history up to it (sessions/resume.py)."""
+
+    cfg: Config
+    net: NeuralMap
+    rng: np.random.Generator
+    step: int  # the first step the resumed run makes
+    move: int
+    history: list
+
+
+def resume_point(resume: Path, at_step: int | None = None) -> ResumePoint:
+    """The snapshot a resumed run starts from: the last one, or the one a run made before
+    step ``at_step`` (refused, naming the steps that have one, when there is none)."""
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(resume)
+    cfg = config_from_toml(rec.config_toml, f"{resume} (recorded config)")
+    if at_step is None:
+        snap = rec.load_snapshot("last")
+    else:
+        # a snapshot taken before step N is stored as the one of step N - 1
+        have = sorted({step + 1 for step, _ in rec.snapshots()})
+        if at_step not in have:
+            listed = ", ".join(map(str, have)) or "none"
+            raise UsageError(f"--at-step {at_step}: {resume} has a network snapshot only "
+                             f"before steps {listed} (every run.snapshot_every steps)")
+        snap = rec.load_snapshot(at_step - 1)
+    if "session_rng_state" not in snap.arrays:
+        raise RecordingError(f"{resume}: its network snapshot has no session state to resume")
+    step = int(snap.arrays["session_next_step"])
+    return ResumePoint(cfg, NeuralMap.from_arrays(cfg.network, snap.arrays),
+                       rng_from_snapshot(snap.arrays), step, snap.move,
+                       arm_history(resume, snap.move))
+
+
+def arm_history(path: Path, move: int) -> list:
+    """What the arm of the run recorded in ``path`` went through before its observation
+    ``move`` (a snapshot's move: every command before a snapshot was followed by an
+    observation before it): the run it was resumed from, up to its resume point, the
+    rest between the two, then its own pressure commands (sessions.resume's Command and
+    Rest). Blocks on reading."""
+    from softarm_cli.record.events import PressureCommandEvent
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(path)
+    info = rec.run_info
+    history: list = []
+    if "resumed_from" in info:
+        parent = Path(info["resumed_from"])
+        if "resumed_at_move" not in info or not parent.exists():
+            raise RecordingError(f"{path} was resumed from {parent}, which is needed to "
+                                 "rebuild the arm's state and is not there (or is older "
+                                 "than this version)")
+        history = arm_history(parent, int(info["resumed_at_move"]))
+        if float(info.get("rest_s", 0.0)) > 0:
+            history.append(Rest(float(info["rest_s"])))
+    history += [Command(e.pressures_psi) for e in rec.events(kinds=(PressureCommandEvent,))
+                if e.move < move]
+    return history
+
+
 def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | None,
               view: str | None, argv: list[str], on_step=None, progress_factory=None,
-              say=print) -> TrainRun:
-    """Train (or resume) and record to ``out``. Blocks until done or stopped."""
-    from softarm_cli.record.reader import open_recording
+              say=print, at_step: int | None = None, rest_s: float = 0.0) -> TrainRun:
+    """Train (or resume) and record to ``out``. Blocks until done or stopped. A resumed
+    run starts from the last snapshot of ``resume`` (or the one before step ``at_step``)
+    on an arm brought to the state it had there, after ``rest_s`` s of rest."""
     from softarm_cli.record.writer import McapRecorder
 
     first_step = 0
     net: NeuralMap | None = None
     rng = np.random.default_rng(cfg.run.seed)
     if resume is not None:
-        rec = open_recording(resume)
-        cfg = config_from_toml(rec.config_toml, f"{resume} (recorded config)")
-        snap = rec.load_snapshot("last")
-        net = NeuralMap.from_arrays(cfg.network, snap.arrays)
-        if "session_rng_state" not in snap.arrays:
-            raise RecordingError(f"{resume}: its network snapshot has no session state to resume")
-        rng = rng_from_snapshot(snap.arrays)
-        first_step = int(snap.arrays["session_next_step"])
+        point = resume_point(resume, at_step)
+        cfg, net, rng, first_step = point.cfg, point.net, point.rng, point.step
     last_step = steps if steps is not None else cfg.run.steps
     if resume is not None and steps is None and last_step <= first_step:
         last_step = first_step + cfg.run.steps
@@ -137,8 +197,10 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     out = _fresh_path(out if out is not None else default_out(cfg, "train"))
     info = run_info("train", argv, cfg.run.seed)
     if resume is not None:
-        info["resumed_from"] = str(resume)
+        info["resumed_from"] = str(resume.resolve())
         info["resumed_at_step"] = str(first_step)
+        info["resumed_at_move"] = str(point.move)
+        info["rest_s"] = str(float(rest_s))
     fresh = net is None
     if fresh:
         net = initial_network(cfg, rng)
@@ -154,7 +216,11 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
             if fresh and cfg.network.init_targets > 0:
                 session.net = initial_network(cfg, rng,
                                               session.observe_targets(cfg.network.init_targets))
-            if progress_factory is not None:
+            if resume is not None and not resume_at(session.observer, point.history,
+                                                    first_step, point.move, rest_s,
+                                                    str(resume), stop):
+                outcome = TrainOutcome(first_step, first_step, [], True, 0)
+            elif progress_factory is not None:
                 with progress_factory(last_step, first_step) as bar:
                     outcome = train(session, first_step, last_step, on_step=bar.update)
             else:
@@ -194,7 +260,7 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
     try:
         with stop_on_signals() as stop:
             session = PositionSession(arm, net, cfg, sink, np.random.default_rng(seed),
-                                      learn=False, start=start, stop=stop)
+                                      learn=False, start=start, stop=stop, targets_seed=seed)
             if progress_factory is None:
                 result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
             else:

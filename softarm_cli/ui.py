@@ -43,12 +43,15 @@ class StepProgress:
 
 def windows_table(rows: list[dict], title: str) -> Table:
     table = Table(title=title)
-    for col in ("steps", "mean fine", "max fine", "median final px", "median coarse px"):
-        table.add_column(col, justify="right")
+    for col in ("steps", "mean fine", "max fine", "median final px", "median coarse px",
+                "lost targets", "lost moves"):
+        table.add_column(col, justify="right", no_wrap=col == "steps")
     for w in rows:
         table.add_row(f"{w['start']}-{w['end']}", f"{w['mean_fine_moves']:.2f}",
                       str(w["max_fine_moves"]), f"{w['median_final_error_px']:.2f}",
-                      f"{w['median_coarse_error_px']:.2f}")
+                      f"{w['median_coarse_error_px']:.2f}",
+                      *("-" if w.get(k) is None else str(w[k])
+                        for k in ("lost_targets", "lost_moves")))
     return table
 
 

@@ -258,6 +258,24 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "jacobian_updates": "Jacobian (A) updates made in this step",
         "mean_dw_px": "mean |delta w| over the updated neurons, px",
         "wall_s": "wall-clock time this step took, s",
+        "targets_lost_out_of_frame": (
+            "targets drawn for this step and thrown away because a light was outside a "
+            "camera's image or cut by its edge (ground truth); null in recordings made before lost lights "
+            "were counted (also for the fields below)"),
+        "targets_lost_hidden_or_faint": (
+            "targets thrown away because a light in the image was hidden by the arm or too "
+            "faint to be found (vision: missing)"),
+        "targets_lost_merged": "targets thrown away because the two lights overlapped in a "
+                               "camera (vision: merged)",
+        "targets_lost_extra": "targets thrown away because a camera saw more than two bright "
+                              "regions (vision: extra)",
+        "coarse_lost": (
+            "coarse moves of this step after which the lights were lost; each gave up its "
+            "reach and a new target was drawn for the same step"),
+        "fine_lost": "fine and extra moves of this step after which the lights were lost "
+                     "(each gave up its reach likewise)",
+        "abandoned_fine_moves": "fine and extra moves made by the reaches given up (the "
+                                "lost ones included); not in fine_moves",
     },
     "NeuralMapEvent": {
         "w_px": "neuron positions in visual space, one row (x1, y1, x2, y2) per neuron, px",

@@ -115,6 +115,18 @@ class StepSummary:
     jacobian_updates: int
     mean_dw_px: float  # mean |delta w| over the updated neurons
     wall_s: float  # wall-clock time this step took
+    # Lost lights while this step was run (None: recorded before they were counted).
+    # Targets drawn and thrown away because their lights were not both seen, by cause
+    # (sessions.observe.LOSS_CAUSES):
+    targets_lost_out_of_frame: int | None = None
+    targets_lost_hidden_or_faint: int | None = None
+    targets_lost_merged: int | None = None
+    targets_lost_extra: int | None = None
+    # Reaches given up because the lights were lost after a move (a new target was
+    # drawn for the same step), and the fine and extra moves those reaches made:
+    coarse_lost: int | None = None
+    fine_lost: int | None = None
+    abandoned_fine_moves: int | None = None
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,17 @@ each of these as events stamped with the step and move counters it keeps (``move
 is the index of the next observation). Vision's result is recorded as the event
 vocabulary's ``LightDetection``; vision itself knows nothing of events. Nothing here
 knows which backend it drives. Every call blocks on the arm.
+
+Lost lights are counted here, once for every session: an observation whose lights
+were not both seen in both cameras is put down to one cause (:func:`loss_cause`) under
+its purpose ("target", "coarse", "fine", ...), and a session takes the counts into its
+step summary (:meth:`Observer.take_lost`).
 """
 
 from __future__ import annotations
 
+import math
+from collections import Counter
 from typing import Sequence
 
 import numpy as np
@@ -29,6 +36,36 @@ from softarm_cli.record.events import (
 )
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import FrameDetection, Sighting, locate
+
+# Why the lights of an observation were not both seen in both cameras.
+LOSS_CAUSES = ("out_of_frame", "hidden_or_faint", "merged", "extra")
+
+
+def loss_cause(sighting: Sighting, truth: GroundTruth | None,
+               image_sizes_px: Sequence[tuple[int, int]]) -> str | None:
+    """Why ``sighting`` lacks a light (None: both were seen in both cameras), one of
+    LOSS_CAUSES. The first camera that failed decides: "out_of_frame" when the ground
+    truth puts one of its lights outside that camera's image ((width, height) px) or
+    so near its edge that the light's disc touches it (vision drops a light cut by the
+    edge; the disc's radius is taken from the largest light seen in either camera),
+    else vision's status: "missing" (in the frame yet hidden by the arm, or too faint or
+    too small to be found) -> "hidden_or_faint", "merged", "extra". Without ground truth
+    (a real arm) a light off the frame cannot be told from a hidden one and counts as
+    "hidden_or_faint". Pure."""
+    if sighting.ok:
+        return None
+    areas = [a for d in sighting.detections for a in d.areas_px]
+    edge = math.sqrt(max(areas) / math.pi) + 1.0 if areas else 1.0  # px
+    for det in sighting.detections:
+        if det.status == "ok":
+            continue
+        if truth is not None and len(truth.lights_px) >= 2 * det.camera:
+            w, h = image_sizes_px[det.camera - 1]
+            px = truth.lights_px[2 * (det.camera - 1):2 * det.camera]
+            if not all(edge <= x <= w - edge and edge <= y <= h - edge for x, y in px):
+                return "out_of_frame"
+        return "hidden_or_faint" if det.status == "missing" else det.status
+    return "hidden_or_faint"  # both "ok", yet the lights coincide: one hides the other
 
 
 def _recorded(d: FrameDetection) -> LightDetection:
@@ -53,6 +90,15 @@ class Observer:
         self.move = 0
         self.commanded = tuple(float(p) for p in cfg.arm.home_pressure_psi)
         self.last_truth: GroundTruth | None = None
+        self.lost: Counter[tuple[str, str]] = Counter()  # (purpose, cause) -> observations
+        self._sizes = ((cfg.camera1.width_px, cfg.camera1.height_px),
+                       (cfg.camera2.width_px, cfg.camera2.height_px))
+
+    def take_lost(self) -> Counter[tuple[str, str]]:
+        """The lost-light counts since the last call, (purpose, cause) -> observations;
+        resets them."""
+        lost, self.lost = self.lost, Counter()
+        return lost
 
     def emit(self, event: Event) -> None:
         """Hand one event to the sink (blocks while the sink writes)."""
@@ -120,6 +166,7 @@ class Observer:
             self.note(f"{purpose}: the arm had not settled after {settle.duration_s:.1f} s "
                       f"(fastest joint {settle.residual_speed_deg_s:.2f} deg/s); observed anyway")
         if not sighting.ok:
+            self.lost[purpose, loss_cause(sighting, truth, self._sizes)] += 1
             self.note(f"{purpose}: lights not found ({sighting.reason})")
         self.move += 1
         return sighting

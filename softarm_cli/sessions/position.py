@@ -13,12 +13,25 @@ and ``evaluate`` share the bookkeeping around the steps (lost lights, the stop f
 Sessions get the arm (the protocol only, through an ``Observer``), the network, the
 random generator, a wall clock, a stage timer and an event sink injected; they block
 until done or until ``stop()`` is true, which they check after every move.
+
+Targets are drawn from a generator of their own per step, seeded by (``targets_seed``,
+step) (:func:`target_generator`): the target pressures of step t (and its random start
+posture) are the same in every run with that seed, whatever happened before t. A run
+resumed from a snapshot, with or without a rest, so reaches for the same targets as
+the run it came from, even where the two lost a light at different steps (one
+generator for the whole run, restored from the snapshot, would draw the same sequence
+only up to the first such difference). The session's ``rng`` draws the rest: the
+network's random start and the babbling before learning.
+
+Lost lights (sessions/observe.py counts them by purpose and cause) go into each step's
+summary: the targets thrown away while drawing it and the reaches given up.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -32,7 +45,7 @@ from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
-from softarm_cli.sessions.observe import Observer
+from softarm_cli.sessions.observe import LOSS_CAUSES, Observer
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import Sighting
 
@@ -54,6 +67,12 @@ def draw_pressures(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     lo = np.asarray(cfg.targets.pressure_min_psi)
     hi = np.asarray(cfg.targets.pressure_max_psi)
     return rng.uniform(lo, hi)
+
+
+def target_generator(seed: int, step: int) -> np.random.Generator:
+    """The generator that draws step ``step``'s targets (and random start postures) in a
+    run whose targets seed is ``seed``."""
+    return np.random.default_rng([int(seed), int(step)])
 
 
 def initial_network(cfg: Config, rng: np.random.Generator,
@@ -143,10 +162,22 @@ class PositionSession:
     stop: Callable[[], bool] = lambda: False
     wall: Callable[[], float] = time.perf_counter
     timer: StageTimer = NO_TIMING
+    targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
     observer: Observer = field(init=False)
+    _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
+    _abandoned_fine: int = field(init=False, default=0)  # fine moves of reaches given up
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
+        if self.targets_seed is None:
+            self.targets_seed = self.cfg.run.seed
+
+    def _target_rng(self) -> np.random.Generator:
+        """This step's target generator; every reach of the step draws on from it."""
+        t = self.observer.step
+        if self._draws is None or self._draws[0] != t:
+            self._draws = (t, target_generator(self.targets_seed, t))
+        return self._draws[1]
 
     # ------------------------------------------------------------------ one step
     def _check_stop(self) -> None:
@@ -156,8 +187,9 @@ class PositionSession:
     def acquire_target(self) -> tuple[np.ndarray, Sighting]:
         """Send the arm to random pressures and take its lights as the target (blocks).
         Returns the pressures sent (joints 1-3, psi, quantised) and the sighting there."""
+        rng = self._target_rng()
         for _ in range(MAX_TARGET_ATTEMPTS):
-            sent = self.observer.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self.rng))
+            sent = self.observer.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, rng))
             sighting = self.observer.look("target")
             self._check_stop()
             if sighting.ok:
@@ -175,6 +207,7 @@ class PositionSession:
             s = self.observer.look("babble")  # short: not interrupted by the stop flag
             if s.ok:
                 seen.append(s.u)
+        self.observer.take_lost()  # babbling is no step's: its lost lights are not counted
         return np.asarray(seen, dtype=float)
 
     def draw_target(self) -> DrawnTarget:
@@ -186,7 +219,7 @@ class PositionSession:
         obs.emit(Target(obs.step, obs.move - 1, self.arm.now(), tuple(map(float, p_target)),
                         tuple(map(float, sighting.u)), tuple(sighting.orientation)))
         if self.start == "random":
-            obs.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self.rng))
+            obs.send_joints(POSITION_JOINTS, draw_pressures(self.cfg, self._target_rng()))
             obs.settle()
         return DrawnTarget(np.asarray(sighting.u, dtype=float), truth)
 
@@ -236,6 +269,7 @@ class PositionSession:
         reach = PositionTarget(self.net, target.u, coarse.ranking, tol, self.learn)
         fine = fine_loop(obs, cfg.fine, reach, coarse.seen, self._check_stop)
         if fine.lost:
+            self._abandoned_fine += fine.moves
             return None
         mean_dw = self.learn_position(t, target.u, coarse)
         summary = self._summary(t, tol, target, coarse, fine, mean_dw, self.wall() - wall0)
@@ -252,13 +286,16 @@ class PositionSession:
         if target.truth is not None and truth_final is not None:
             err_mm = float(np.linalg.norm(np.subtract(truth_final.gripper_mm,
                                                       target.truth.gripper_mm)))
+        lost = self.observer.take_lost()
+        abandoned, self._abandoned_fine = self._abandoned_fine, 0
         return StepSummary(
             step=t, move=self.observer.move - 1, t_s=self.arm.now(), tolerance_px=tol,
             coarse_error_px=coarse.error_px, final_error_px=fine.error_px,
             final_error_euclid_px=fine.error_euclid_px, final_error_mm=err_mm,
             fine_moves=fine.moves, extra_moves=fine.extra_moves, capped=fine.capped,
             learning_rate=learning_rate(t, self.cfg.network.gamma) if self.learn else 0.0,
-            jacobian_updates=fine.updates, mean_dw_px=mean_dw, wall_s=wall_s)
+            jacobian_updates=fine.updates, mean_dw_px=mean_dw, wall_s=wall_s,
+            **_lost_fields(lost), abandoned_fine_moves=abandoned)
 
     # ------------------------------------------------------------------ snapshots
     def snapshot(self, t_next: int, final: bool) -> None:
@@ -268,6 +305,14 @@ class PositionSession:
         arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
                                            arrays, final))
+
+
+def _lost_fields(lost: Counter[tuple[str, str]]) -> dict[str, int]:
+    """StepSummary's lost-light fields from the observer's (purpose, cause) counts."""
+    out = {f"targets_lost_{c}": lost["target", c] for c in LOSS_CAUSES}
+    out["coarse_lost"] = sum(n for (purpose, _), n in lost.items() if purpose == "coarse")
+    out["fine_lost"] = sum(n for (purpose, _), n in lost.items() if purpose in ("fine", "extra"))
+    return out
 
 
 def _rng_state_json(rng: np.random.Generator) -> str:

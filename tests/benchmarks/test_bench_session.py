@@ -13,6 +13,7 @@ from softarm_cli.benchmarks.session import bench_observe, bench_train
 from softarm_cli.config import load_config
 from softarm_cli.record.events import Move, Observation, StepSummary
 from softarm_cli.record.reader import open_recording
+from softarm_cli.report import lost_lights, step_table
 
 # the tolerance of a mature step from the start, so the short run makes fine moves
 SHORT = ["tolerance.amplitude_px=0", "fine.max_moves=4"]
@@ -29,8 +30,13 @@ def test_bench_train_counts_what_it_recorded_and_its_stages_add_up(tmp_path):
     assert res["steps"] == 5 == len(summaries)
     # the session it timed is the recorded one: one vision call per recorded observation
     assert res["observations"] == res["calls"]["vision"] == len(observations)
-    assert res["observations"] == sum(2 + s.fine_moves for s in summaries)  # target, coarse
-    assert len(list(rec.events(kinds=(Move,)))) == sum(1 + s.fine_moves for s in summaries)
+    # every target drawn, coarse and fine move was observed once, the lost ones included
+    lost = lost_lights(step_table(summaries))
+    assert res["observations"] == (lost["targets_drawn"] + lost["coarse_moves"]
+                                   + lost["fine_moves"])
+    # a move is recorded when its lights were seen: the given-up reaches' all but the last
+    assert len(list(rec.events(kinds=(Move,)))) == sum(
+        1 + s.fine_moves + s.abandoned_fine_moves for s in summaries)
     assert res["mean_fine_moves"] == pytest.approx(sum(s.fine_moves for s in summaries) / 5)
     assert any(s.fine_moves > 0 for s in summaries)
     assert res["recording_mb"] == pytest.approx(kept.stat().st_size / 1e6)

@@ -121,13 +121,11 @@ def test_resume_continues_step_counter_and_random_state(small_run, tmp_path):
     steps = [e.step for e in rec.events(kinds=(StepSummary,))]
     assert steps == list(range(STEPS, STEPS + 5))
     assert rec.run_info.get("resumed_at_step") == str(STEPS)
-    # the resumed network starts exactly where the first run's final snapshot ended
-    first = open_recording(small_run).load_snapshot("final").arrays
-    # the next target continues the first run's random sequence: compare with a fresh draw
-    from softarm_cli.sessions.position import draw_pressures, rng_from_snapshot
+    # the next target is the one the run's seed gives step STEPS: compare with a fresh draw
+    from softarm_cli.sessions.position import draw_pressures, target_generator
     from softarm_cli.config import config_from_toml
     cfg = config_from_toml(rec.config_toml)
-    expected = draw_pressures(cfg, rng_from_snapshot(first))
+    expected = draw_pressures(cfg, target_generator(cfg.run.seed, STEPS))
     target = next(iter(rec.events(kinds=(Target,))))
     q = cfg.arm.pressure_max_psi / (2 ** cfg.arm.pressure_bits - 1)
     assert np.allclose(target.pressures_psi, expected, atol=q)
