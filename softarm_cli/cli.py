@@ -159,10 +159,12 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     rec = open_recording(_existing(run))
     base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
+    # the comparison first: it refuses two runs without shared steps before any figure
+    comparison = report.compare_runs(rec, base, out_dir) if base is not None else None
     result = report.build_report(rec, out_dir)
-    if base is not None:
-        result["comparison"] = report.compare_runs(rec, base, out_dir)
-        result["figures"].append(result["comparison"]["figure"])
+    if comparison is not None:
+        result["comparison"] = comparison
+        result["figures"].append(comparison["figure"])
     paths = result["figures"]
     for w in rec.warnings + (base.warnings if base is not None else []):
         typer.echo(f"warning: {w}", err=True)
