@@ -17,6 +17,8 @@ from softarm_cli.record.events import (GroundTruthEvent, Move, Note, PressureCom
                                        StepSummary, Target)
 from softarm_cli.record.reader import open_recording
 
+pytestmark = pytest.mark.slow  # four short training runs, one after another
+
 runner = CliRunner()
 STEPS, EVERY, AT = 18, 6, 6
 # fine moves from the first step (a mature tolerance), few of them
