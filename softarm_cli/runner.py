@@ -182,6 +182,8 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     on an arm brought to the state it had there, after ``rest_s`` s of rest."""
     from softarm_cli.record.writer import McapRecorder
 
+    if not 0.0 <= rest_s < float("inf"):
+        raise UsageError(f"--rest-s {rest_s:g}: allowed a finite number of seconds >= 0")
     first_step = 0
     net: NeuralMap | None = None
     rng = np.random.default_rng(cfg.run.seed)

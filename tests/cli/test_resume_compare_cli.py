@@ -42,6 +42,8 @@ def test_resume_options_need_a_recording_and_a_snapshot(runs):
                       str(d / "x.mcap")], "--at-step 3", "2, 4")
     _one_line_exit_2(["train", "--resume", str(first), "--rest-s", "10", "--seed", "3"],
                      "--seed")
+    _one_line_exit_2(["train", "--resume", str(first), "--rest-s", "inf", "--out",
+                      str(d / "x.mcap")], "--rest-s inf")
     assert not (d / "x.mcap").exists()
 
 
