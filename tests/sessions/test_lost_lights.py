@@ -1,5 +1,5 @@
 """Lost lights are counted where they happen and add up in the report: a real run on the
-simulator with camera 1 zoomed in (8 deg field of view) and a wide target box, so that
+simulator with camera 1 zoomed in (13 deg field of view) and a wide target box, so that
 many targets leave its image, read back from its MCAP file; and the cause of a loss
 from vision's result and the ground truth."""
 
@@ -18,7 +18,7 @@ from softarm_cli.sessions.observe import LOSS_CAUSES, loss_cause
 from softarm_cli.vision.lights import FrameDetection, Sighting
 
 STEPS = 10
-ZOOMED = ["camera1.fovy_deg=8", "targets.pressure_min_psi=[10.0, 30.0, 35.0]",
+ZOOMED = ["camera1.fovy_deg=13", "targets.pressure_min_psi=[10.0, 30.0, 35.0]",
           "targets.pressure_max_psi=[50.0, 58.0, 58.0]", "tolerance.amplitude_px=0",
           "fine.max_moves=4"]
 

@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
+from softarm_cli.config import Config
 from softarm_cli.record.events import (GroundTruthEvent, Move, Note, PressureCommandEvent,
                                        StepSummary, Target)
 from softarm_cli.record.reader import open_recording
@@ -23,6 +24,12 @@ runner = CliRunner()
 STEPS, EVERY, AT = 18, 6, 6
 # fine moves from the first step (a mature tolerance), few of them
 SETTINGS = ["tolerance.amplitude_px=0", "fine.max_moves=4", f"run.snapshot_every={EVERY}"]
+# The replay rebuilds the plant, not the cameras' sensor noise: that is drawn per frame
+# and the replay takes none, so with noise the resumed run's frames (and all that
+# follows from them) differ. Off here, where the cameras have it, so that "the same
+# arm" can be checked bit for bit.
+if "ccd" in {f.name for f in dataclasses.fields(Config)}:
+    SETTINGS.append("ccd.enabled=false")
 
 
 def _invoke(*args: str):
