@@ -27,3 +27,8 @@ class ArmError(SoftarmError):
 class ControllerError(SoftarmError):
     """The controller was given a network state it cannot use (a snapshot that is
     incomplete, malformed or made for another configuration)."""
+
+
+class OutputError(SoftarmError):
+    """A file softarm writes cannot be created or written (it exists, the disk is full,
+    the folder is read-only or is not a folder)."""
