@@ -230,16 +230,18 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 # ----------------------------------------------------------------------------- characterize
 @app.command()
 @friendly
-def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation or drift"),
+def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
+                 targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
                  out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
-    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift)."""
+    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
+    measure the target workspace (section III-C) in mm and px."""
     from softarm_cli import runner
 
     cfg = _cfg(config, set_)
-    summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot)
+    summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
     typer.echo(json.dumps(summary))
     typer.echo(f"wrote {out} and {plot}", err=True)
 

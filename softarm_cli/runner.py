@@ -429,19 +429,23 @@ def _write_bytes(path: Path, data: bytes, what: str) -> None:
 
 # ----------------------------------------------------------------------------- characterize
 def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
-                     plot: Path | None) -> tuple[dict, Path, Path]:
-    """Measure hysteresis, relaxation or drift of one joint (Figs. 4-6; blocks on the
-    arm's clock), write the JSON result and the PNG. Returns (summary without the
-    lists, JSON path, PNG path)."""
+                     plot: Path | None, targets: int = 300) -> tuple[dict, Path, Path]:
+    """Measure hysteresis, relaxation or drift of one joint (Figs. 4-6), or the target
+    workspace over ``targets`` targets (section III-C); blocks on the arm's clock. Writes
+    the JSON result and the PNG. Returns (summary without the lists, JSON path, PNG path)."""
     from softarm_cli.sessions import characterize as ch
 
     kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
-             "drift": ch.characterize_drift}
+             "drift": ch.characterize_drift,
+             "workspace": lambda arm, cfg, _joint: ch.characterize_workspace(arm, cfg, targets)}
     if kind not in kinds:
-        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation or drift")
+        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation, drift or workspace")
     if not 1 <= joint <= 5:
         raise UsageError(f"--joint {joint}: allowed 1..5")
-    out = out or Path(cfg.run.out_dir) / f"characterize-{kind}-joint{joint}.json"
+    if kind == "workspace" and targets < 10:
+        raise UsageError(f"--targets {targets}: allowed 10 or more")
+    name = "workspace" if kind == "workspace" else f"{kind}-joint{joint}"
+    out = out or Path(cfg.run.out_dir) / f"characterize-{name}.json"
     plot = plot or out.with_suffix(".png")
     output.prepare_folder(out, "the characterisation result")
     output.prepare_folder(plot, "the characterisation plot")
@@ -452,7 +456,7 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
         arm.close()
     _write_bytes(out, json.dumps(result, indent=1).encode(), "the characterisation result")
     try:
-        ch.plot_characterization(kind, result, plot)
+        ch.plot_characterization(kind, result, plot, cfg)
     except OSError as exc:
         raise OutputError(output.os_error_line(exc, plot, "the characterisation plot")) from None
     return {k: v for k, v in result.items() if not isinstance(v, list)}, out, plot
