@@ -30,10 +30,10 @@ from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
 from softarm_cli.sessions.position import draw_pressures  # the training run's own draw
+from softarm_cli.sessions.observe import LOSS_CAUSES, loss_cause
 from softarm_cli.vision.lights import locate
 
 KINDS = ("hysteresis", "relaxation", "drift", "workspace")
-LOSS_CAUSES = ("out_of_frame", "hidden_or_faint", "merged", "extra")
 
 
 def _check_joint(arm: Arm, joint: int) -> int:
@@ -196,26 +196,6 @@ def characterize_drift(arm: Arm, cfg: Config, joint: int, cycles: int = 40,
     }
 
 
-def _loss_cause(sighting, truth_px, cfg: Config) -> str | None:
-    """Why a target's lights were not both seen in both cameras (None: they were).
-
-    A camera that failed counts as ``out_of_frame`` when the ground-truth projection of
-    a lamp lies outside its image, otherwise by the vision status: ``missing`` (in the
-    frame, yet hidden by the arm or too faint) -> ``hidden_or_faint``, ``merged``,
-    ``extra``. The first failing camera decides."""
-    if sighting.ok:
-        return None
-    for det, cam in zip(sighting.detections, (cfg.camera1, cfg.camera2)):
-        if det.status == "ok":
-            continue
-        px = truth_px[2 * (det.camera - 1):2 * det.camera]
-        inside = all(0.0 <= x <= cam.width_px and 0.0 <= y <= cam.height_px for x, y in px)
-        if not inside:
-            return "out_of_frame"
-        return "hidden_or_faint" if det.status == "missing" else det.status
-    return "hidden_or_faint"
-
-
 def _extent(values: np.ndarray) -> list[float]:
     """2-98 % extent of each column (the issue's measure: robust to a stray posture)."""
     return [float(v) for v in np.percentile(values, 98, axis=0) - np.percentile(values, 2, axis=0)]
@@ -252,6 +232,7 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
     p = [float(x) for x in cfg.arm.home_pressure_psi]
     limits = np.asarray(cfg.plant.joint_range_deg, dtype=float)
     lost = {c: 0 for c in LOSS_CAUSES}
+    sizes = [(c.width_px, c.height_px) for c in (cfg.camera1, cfg.camera2)]
     grippers, us, angles, lost_px, margins = [], [], [], [], []
     axis_xy = None
     for _ in range(targets):
@@ -264,7 +245,7 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
             raise UsageError("characterize workspace needs the simulator's ground truth; "
                              "this arm reports none")
         px = [tuple(q) for q in gt.lights_px]
-        cause = _loss_cause(sighting, px, cfg)
+        cause = loss_cause(sighting, gt, sizes)
         if cause is not None:
             lost[cause] += 1
             lost_px.append([float(v) for q in (np.mean(px[:2], axis=0), np.mean(px[2:], axis=0))
