@@ -40,14 +40,20 @@ from softarm_cli.sessions.position import (
     rng_from_snapshot,
     train,
 )
+from softarm_cli.sessions.resume import Command, Rest, resume_at
 
 Say = Callable[[str], None]
 
-# The longest --rest-s evaluate accepts: a week is far beyond the slowest cooling and
+# The longest --rest-s evaluate and train --resume accept: a week is far beyond the slowest cooling and
 # creep of the default plant (1200 s and 120 s time constants) and keeps the arm clock
 # (float s, integer control periods) exact; longer rests change nothing but the clock.
 MAX_REST_S = 7 * 24 * 3600.0
 
+
+def _check_rest(rest_s: float) -> None:
+    if not 0 <= rest_s <= MAX_REST_S:
+        raise UsageError(f"--rest-s {rest_s:g}: allowed 0 .. {MAX_REST_S:g} s (7 days; "
+                         "longer rests change nothing more in the plant)")
 
 class StopFlag:
     """Set by SIGINT/SIGTERM; a second Ctrl-C interrupts at once."""
@@ -164,7 +170,8 @@ def _recorded_config(rec, path: Path, overrides=()) -> Config:
     return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides)
 
 
-def load_trained(run: Path, which: str = "final", warn: Say | None = None, overrides=()):
+def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
+                 overrides=()):
     """(config, network, snapshot, recording) of a recording's final network (or, with a
     warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
     ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
@@ -211,22 +218,85 @@ class TrainRun:
     removed: bool = False  # stopped before the first step: the empty recording was removed
 
 
+@dataclass
+class ResumePoint:
+    """Where a resumed run starts: the recorded config, the network and random state of
+    the snapshot, its step and move, and the arm's history up to it (sessions/resume.py)."""
+
+    cfg: Config
+    net: NeuralMap
+    rng: np.random.Generator
+    step: int  # the first step the resumed run makes
+    move: int
+    history: list
+
+
+def resume_point(resume: Path, at_step: int | None = None,
+                 warn: Say | None = None) -> ResumePoint:
+    """The snapshot a resumed run starts from: the last one, or the one a run made before
+    step ``at_step`` (refused, naming the steps that have one, when there is none), and
+    the arm's history up to it. Blocks on reading."""
+    from softarm_cli.record.reader import open_recording
+
+    which: str | int = "last"
+    if at_step is not None:
+        # a snapshot taken before step N is stored as the one of step N - 1
+        have = sorted({step + 1 for step, _ in open_recording(resume).snapshots()})
+        if at_step not in have:
+            listed = ", ".join(map(str, have)) or "none"
+            raise UsageError(f"--at-step {at_step}: {resume} has a network snapshot only "
+                             f"before steps {listed} (every run.snapshot_every steps)")
+        which = at_step - 1
+    cfg, net, snap, _ = load_trained(resume, which, warn=warn)
+    if "session_rng_state" not in snap.arrays:
+        raise RecordingError(f"{resume}: its network snapshot has no session state to resume")
+    return ResumePoint(cfg, net, rng_from_snapshot(snap.arrays),
+                       int(snap.arrays["session_next_step"]), snap.move,
+                       arm_history(resume, snap.move))
+
+
+def arm_history(path: Path, move: int) -> list:
+    """What the arm of the run recorded in ``path`` went through before its observation
+    ``move`` (a snapshot's move: every command before a snapshot was followed by an
+    observation before it): the run it was resumed from, up to its resume point, the
+    rest between the two, then its own pressure commands (sessions.resume's Command and
+    Rest). Blocks on reading."""
+    from softarm_cli.record.events import PressureCommandEvent
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(path)
+    info = rec.run_info
+    history: list = []
+    if "resumed_from" in info:
+        parent = Path(info["resumed_from"])
+        if "resumed_at_move" not in info or not parent.exists():
+            raise RecordingError(f"{path} was resumed from {parent}, which is needed to "
+                                 "rebuild the arm's state and is not there (or is older "
+                                 "than this version)")
+        history = arm_history(parent, int(info["resumed_at_move"]))
+        if float(info.get("rest_s", 0.0)) > 0:
+            history.append(Rest(float(info["rest_s"])))
+    history += [Command(e.pressures_psi) for e in rec.events(kinds=(PressureCommandEvent,))
+                if e.move < move]
+    return history
+
+
 def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | None,
               view: str | None, argv: list[str], on_step=None, progress_factory=None,
-              say: Say = print, warn: Say = print, force: bool = False) -> TrainRun:
+              say: Say = print, warn: Say = print, force: bool = False,
+              at_step: int | None = None, rest_s: float = 0.0) -> TrainRun:
     """Train (or resume) and record to ``out``. Blocks until done or stopped.
-    ``force`` lets ``--view save:`` overwrite an existing .rrd (never a recording)."""
+    ``force`` lets ``--view save:`` overwrite an existing .rrd (never a recording). A
+    resumed run starts from the last snapshot of ``resume`` (or the one before step
+    ``at_step``) on an arm brought to the state it had there, after ``rest_s`` s of rest."""
+    _check_rest(rest_s)
     with stop_on_signals() as stop:
         first_step = 0
         net: NeuralMap | None = None
         rng = np.random.default_rng(cfg.run.seed)
         if resume is not None:
-            cfg, net, snap, _ = load_trained(resume, "last", warn=warn)
-            if "session_rng_state" not in snap.arrays:
-                raise RecordingError(f"{resume}: its network snapshot has no session state "
-                                     "to resume")
-            rng = rng_from_snapshot(snap.arrays)
-            first_step = int(snap.arrays["session_next_step"])
+            point = resume_point(resume, at_step, warn=warn)
+            cfg, net, rng, first_step = point.cfg, point.net, point.rng, point.step
         last_step = steps if steps is not None else cfg.run.steps
         if resume is not None and steps is None and last_step <= first_step:
             last_step = first_step + cfg.run.steps
@@ -237,8 +307,10 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
         check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
         info = run_info("train", argv, cfg.run.seed)
         if resume is not None:
-            info["resumed_from"] = str(resume)
+            info["resumed_from"] = str(resume.resolve())
             info["resumed_at_step"] = str(first_step)
+            info["resumed_at_move"] = str(point.move)
+            info["rest_s"] = str(float(rest_s))
         fresh = net is None
         if fresh:
             net = initial_network(cfg, rng)
@@ -256,7 +328,11 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
                 if fresh and cfg.network.init_targets > 0:
                     session.net = initial_network(cfg, rng,
                                                   session.observe_targets(cfg.network.init_targets))
-                if progress_factory is not None:
+                if resume is not None and not resume_at(session.observer, point.history,
+                                                        first_step, point.move, rest_s,
+                                                        str(resume), stop):
+                    outcome = TrainOutcome(first_step, first_step, [], True, 0)
+                elif progress_factory is not None:
                     with progress_factory(last_step, first_step) as bar:
                         outcome = train(session, first_step, last_step, on_step=bar.update)
                 else:
@@ -298,9 +374,7 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
     ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.events import ListSink
 
-    if not 0 <= rest_s <= MAX_REST_S:
-        raise UsageError(f"--rest-s {rest_s:g}: allowed 0 .. {MAX_REST_S:g} s (7 days; "
-                         "longer rests change nothing more in the plant)")
+    _check_rest(rest_s)
     with stop_on_signals() as stop:
         cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
         name = f"{run.stem}-evaluate"
@@ -309,7 +383,7 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
         with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
             sink = FanOut(ListSink(), rig.live)
             session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
-                                      learn=False, start=start, stop=stop)
+                                      learn=False, start=start, stop=stop, targets_seed=seed)
             if progress_factory is None:
                 result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
             else:
