@@ -68,7 +68,6 @@ class SimArm:
         self.pressure_max_psi = float(cfg.arm.pressure_max_psi)
         self._bits = int(cfg.arm.pressure_bits)
         self._levels = 2 ** self._bits - 1
-        self._total = np.asarray(cfg.arm.total_pressure_psi, dtype=float)
         self._home = np.asarray(cfg.arm.home_pressure_psi, dtype=float)
         self._lo, self._hi = pressure_limits(cfg.arm)
         # independent streams: the valves, then one per camera's sensor
