@@ -20,3 +20,22 @@ def softarm_exe() -> str:
     found = shutil.which("softarm")
     assert found, "the softarm console script is not installed"
     return found
+
+
+@pytest.fixture(scope="session")
+def train_run():
+    """``train_run(out, steps, *sets)``: a real `softarm train --steps N --out OUT` (with
+    ``--set`` items) through the CLI runner, in this process; returns ``out`` (blocks)."""
+    from typer.testing import CliRunner
+
+    from softarm_cli.cli import app
+
+    def run(out: Path, steps: int, *sets: str) -> Path:
+        args = ["train", "--steps", str(steps), "--out", str(out)]
+        for s in sets:
+            args += ["--set", s]
+        res = CliRunner().invoke(app, args)
+        assert res.exit_code == 0, res.output + str(res.exception)
+        return out
+
+    return run

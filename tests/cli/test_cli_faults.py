@@ -30,11 +30,8 @@ def _one_error(stderr: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("faults") / "small.mcap"
-    res = runner.invoke(app, ["train", "--steps", "3", "--out", str(out)])
-    assert res.exit_code == 0, res.output
-    return out
+def small_run(tmp_path_factory, train_run):
+    return train_run(tmp_path_factory.mktemp("faults") / "small.mcap", 3)
 
 
 @pytest.mark.slow

@@ -12,12 +12,10 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, train_run):
     d = tmp_path_factory.mktemp("cli-resume")
     first, later = d / "first.mcap", d / "later.mcap"
-    res = runner.invoke(app, ["train", "--steps", "4", "--out", str(first), "--set",
-                              "run.snapshot_every=2"])
-    assert res.exit_code == 0, res.output
+    train_run(first, 4, "run.snapshot_every=2")
     res = runner.invoke(app, ["train", "--resume", str(first), "--steps", "6", "--out",
                               str(later)])
     assert res.exit_code == 0, res.output

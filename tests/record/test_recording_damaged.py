@@ -24,12 +24,9 @@ STEPS = 12
 
 
 @pytest.fixture(scope="module")
-def real_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("damaged") / "base.mcap"
-    res = runner.invoke(app, ["train", "--steps", str(STEPS), "--out", str(out),
-                              "--set", "run.snapshot_every=4"])
-    assert res.exit_code == 0, res.output
-    return out
+def real_run(tmp_path_factory, train_run):
+    return train_run(tmp_path_factory.mktemp("damaged") / "base.mcap", STEPS,
+                     "run.snapshot_every=4")
 
 
 def _summary(path):

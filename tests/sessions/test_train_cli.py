@@ -27,12 +27,8 @@ STEPS = 30
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run") / "small.mcap"
-    res = runner.invoke(app, ["train", "--steps", str(STEPS), "--out", str(out),
-                              "--set", "run.snapshot_every=10"])
-    assert res.exit_code == 0, res.output + str(res.exception)
-    return out
+def small_run(tmp_path_factory, train_run):
+    return train_run(tmp_path_factory.mktemp("run") / "small.mcap", STEPS, "run.snapshot_every=10")
 
 
 def test_train_records_every_step_and_move(small_run):
