@@ -336,6 +336,74 @@ def ports(as_json: bool = typer.Option(False, "--json", help="print one JSON lis
         typer.echo(f"{p['device']}\t{p['description']}\t{p['hwid']}")
 
 
+# ----------------------------------------------------------------------------- sweep
+@app.command(no_args_is_help=True)
+@friendly
+def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
+                                     help="a sweep spec to run, or `report`"),
+          folder: Optional[Path] = typer.Argument(None, metavar="[DIR]",
+                                                  help="with report: the sweep's folder"),
+          out: Optional[Path] = typer.Option(None, "--out", help="folder of the trials' "
+                                             "recordings (default: the spec's out_dir)"),
+          scheduler: Optional[str] = typer.Option(None, "--scheduler", help="a Dask scheduler's "
+                                                  "address, tcp://host:8786 (DIR must be shared "
+                                                  "storage); default: a LocalCluster here"),
+          workers: Optional[int] = typer.Option(None, "--workers", min=1, help="LocalCluster "
+                                                "worker processes (default: one per core)"),
+          as_json: bool = typer.Option(False, "--json", help="report: print one JSON object"),
+          plot: Optional[Path] = typer.Option(None, "--plot", help="report: the figure of fine "
+                                              "moves per step over seeds (.png)")) -> None:
+    """Run every trial (variant x seed) of SPEC.toml on Dask, or, as `sweep report DIR`,
+    give per variant the mean ± sd over seeds read back from DIR's recordings."""
+    if what == "report":
+        if folder is None:
+            raise UsageError("sweep report: give the sweep's folder, DIR")
+        if out is not None or scheduler is not None or workers is not None:
+            raise UsageError("sweep report DIR takes --json and --plot only")
+        _sweep_report(folder, as_json, plot)
+        return
+    if folder is not None or as_json or plot is not None:
+        raise UsageError(f"sweep {what}: DIR, --json and --plot belong to `sweep report DIR`; "
+                         "a spec takes --out, --scheduler and --workers")
+    if scheduler is not None and workers is not None:
+        raise UsageError("--workers sizes the LocalCluster; with --scheduler the cluster "
+                         "has its own workers")
+    from softarm_cli import ui
+    from softarm_cli.sweep import cluster
+    from softarm_cli.sweep.spec import load_spec
+
+    spec = load_spec(_existing(Path(what), "sweep spec"))
+    folder = out if out is not None else spec.out_dir
+    say = lambda line: ui.console.print(line, highlight=False, markup=False)  # noqa: E731
+    with ui.TrialProgress(say) as bar:
+        results = cluster.run_sweep(spec, folder, scheduler, workers, say=say,
+                                    on_plan=bar.start, on_result=bar.update)
+    failed = [r for r in results if r.status == "failed"]
+    ui.console.print(f"{len(results) - len(failed)} of {len(results)} trials complete in "
+                     f"{folder}; `softarm sweep report {folder}` aggregates them", highlight=False)
+    if failed:
+        typer.echo(f"error: {len(failed)} trial(s) failed: "
+                   + "; ".join(f"{r.variant} seed {r.seed}" for r in failed), err=True)
+        raise typer.Exit(1)
+
+
+def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path]) -> None:
+    from softarm_cli import ui
+    from softarm_cli.sweep import report as sr
+
+    result = sr.sweep_report(folder)
+    if plot is not None:
+        result["figure"] = str(sr.draw_fine_moves(result, plot))
+    for w in result["warnings"]:
+        _warn(w)
+    if as_json:
+        typer.echo(json.dumps(result))
+    else:
+        ui.console.print(ui.sweep_table(result))
+        if plot is not None:
+            ui.console.print(f"wrote {plot}")
+
+
 # ----------------------------------------------------------------------------- bench
 @bench_app.command("observe")
 @friendly

@@ -37,6 +37,9 @@ def _f(default: Any, help: str, lo: float | None = None, hi: float | None = None
     return field(default=default, metadata=meta)
 
 
+field_spec = _f  # for other frozen tables checked like the config (a sweep spec's [session])
+
+
 # --------------------------------------------------------------------------- sections
 
 
@@ -341,6 +344,16 @@ class ViewConfig:
 
 
 @dataclass(frozen=True)
+class RecordConfig:
+    """What a recording keeps besides the events every report reads."""
+
+    camera_frames: bool = _f(True, "store both camera frames of every observation (PNG; most of "
+                             "a recording's size: ~0.8 GB for 1500 steps). false: the lights "
+                             "found, the moves and every other event are kept, the images not "
+                             "(report, evaluate and resume still work; replay shows no frames)")
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """`softarm emulate`: the simulated arm behind a pseudo-terminal and MJPEG cameras."""
 
@@ -381,6 +394,7 @@ class Config:
     fine: FineMoveConfig = field(default_factory=FineMoveConfig)
     targets: TargetsConfig = field(default_factory=TargetsConfig)
     view: ViewConfig = field(default_factory=ViewConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
 
 
@@ -466,6 +480,13 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
         else:
             kwargs[name] = _coerce(value, f, where)
     return cls(**kwargs)
+
+
+def build_table(cls: type, data: dict, prefix: str, source: str) -> Any:
+    """One frozen dataclass whose fields are made with ``_f`` (e.g. a sweep spec's
+    ``[session]``) from TOML-shaped ``data``, checked as every config key is: unknown
+    keys, types and ranges raise ConfigError with one line naming ``source`` and the key."""
+    return _build(cls, data, prefix, source)
 
 
 def _as_dict(obj: Any) -> dict:
@@ -554,32 +575,41 @@ def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] 
     Raises ConfigError with one line naming the file and key.
     """
     source = str(path) if path is not None else "<defaults>"
-    data: dict = {}
-    if path is not None:
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-            raise ConfigError(f"{source}: cannot read config file ({reason})") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    data = read_toml(path, "config file") if path is not None else {}
     _apply_overrides(data, overrides)
     return config_from_dict(data, source + (" with --set" if overrides else ""))
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """The TOML-shaped data of a file (blocks on reading). ConfigError with one line
+    naming the file when it cannot be read or is not TOML."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ConfigError(f"{path}: cannot read {what} ({reason})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def set_key(data: dict, keys: typing.Sequence[str], value: Any, where: str) -> None:
+    """Put one ``section.key`` value into TOML-shaped ``data`` (in place); ``where``
+    names the override in the error when a part of the path is not a section."""
+    node = data
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{where}: '{k}' is not a section")
+    node[keys[-1]] = value
 
 
 def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
     """Put ``--set section.key=value`` items into TOML-shaped ``data`` (in place)."""
     for item in overrides:
         keys, value = _parse_override(item)
-        node = data
-        for k in keys[:-1]:
-            node = node.setdefault(k, {})
-            if not isinstance(node, dict):
-                raise ConfigError(f"--set {item!r}: '{k}' is not a section")
-        node[keys[-1]] = value
+        set_key(data, keys, value, f"--set {item!r}")
 
 
 def config_from_toml(text: str, source: str = "<recorded config>",

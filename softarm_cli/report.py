@@ -131,6 +131,7 @@ def headline(table: dict[str, np.ndarray]) -> dict:
             "mean_fine_moves": float(fine[late].mean()),
             "max_final_error_px": float(err[late].max()),
             "median_final_error_px": float(np.median(err[late])),
+            "median_coarse_error_px": float(np.median(table["coarse_error_px"][late])),
             "median_final_error_mm": float(np.nanmedian(table["final_error_mm"][late]))
             if np.isfinite(table["final_error_mm"][late]).any() else None,
         }
@@ -158,6 +159,9 @@ def _save(fig, path: Path) -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+save_figure = _save  # for the figures of other reports (a sweep's)
 
 
 def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> list[Path]:
@@ -283,7 +287,8 @@ class MapUse:
                 self.winners[e.step] = int(np.argmin(d2))
         elif isinstance(e, NeuralMapEvent):
             self.last_map = e
-        elif isinstance(e, Observation) and e.purpose == "target" and e.u is not None:
+        elif (isinstance(e, Observation) and e.purpose == "target" and e.u is not None
+              and e.frames):  # a recording without camera frames has none to draw beneath
             self.frames_png = e.frames
 
     def active(self, window: int = ACTIVE_WINDOW) -> dict:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import signal
 import sys
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,8 +69,13 @@ class StopFlag:
 
 @contextmanager
 def stop_on_signals() -> Iterator[StopFlag]:
-    """SIGINT and SIGTERM set the flag (and say so once) instead of killing the process."""
+    """SIGINT and SIGTERM set the flag (and say so once) instead of killing the process.
+    Off the main thread (a Dask worker's task) signals cannot be caught: the flag then
+    stays unset and the process's owner stops it."""
     flag = StopFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
 
     def handler(signum, frame):  # noqa: ARG001
         if flag.set and signum == signal.SIGINT:
@@ -191,12 +197,13 @@ def _create_recording(cfg: Config, out: Path | None, info: dict):
     from softarm_cli.record.writer import McapRecorder
 
     toml = dump_toml(cfg)
+    frames = cfg.record.camera_frames
     if out is not None:
-        return McapRecorder(out, toml, info)
+        return McapRecorder(out, toml, info, camera_frames=frames)
     folder = Path(cfg.run.out_dir)
     output.prepare_folder(folder / "x.mcap", "the recording")
     path, f = output.create_unique(folder, "train", ".mcap", "recording")
-    return McapRecorder(path, toml, info, file=f)
+    return McapRecorder(path, toml, info, file=f, camera_frames=frames)
 
 
 def _check_out(out: Path | None, cfg: Config) -> None:
@@ -284,11 +291,13 @@ def arm_history(path: Path, move: int) -> list:
 def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | None,
               view: str | None, argv: list[str], on_step=None, progress_factory=None,
               say: Say = print, warn: Say = print, force: bool = False,
-              at_step: int | None = None, rest_s: float = 0.0) -> TrainRun:
+              at_step: int | None = None, rest_s: float = 0.0,
+              info: dict | None = None) -> TrainRun:
     """Train (or resume) and record to ``out``. Blocks until done or stopped.
     ``force`` lets ``--view save:`` overwrite an existing .rrd (never a recording). A
     resumed run starts from the last snapshot of ``resume`` (or the one before step
-    ``at_step``) on an arm brought to the state it had there, after ``rest_s`` s of rest."""
+    ``at_step``) on an arm brought to the state it had there, after ``rest_s`` s of rest.
+    ``info`` is added to the recording's run information (e.g. a sweep's trial)."""
     _check_rest(rest_s)
     with stop_on_signals() as stop:
         first_step = 0
@@ -305,7 +314,7 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
                              f"give a larger total")
         _check_out(out, cfg)
         check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
-        info = run_info("train", argv, cfg.run.seed)
+        info = {**run_info("train", argv, cfg.run.seed), **(info or {})}
         if resume is not None:
             info["resumed_from"] = str(resume.resolve())
             info["resumed_at_step"] = str(first_step)
@@ -369,9 +378,11 @@ def _remove_empty(recorder, rrd: list[Path]) -> bool:
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
                  progress_factory=None, say: Say = print, warm_up: int = 0,
                  rest_s: float = 0.0, warn: Say = print, force: bool = False,
-                 overrides=()) -> list:
+                 overrides=(), out: Path | None = None, info: dict | None = None) -> list:
     """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
-    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm. ``out``:
+    also record the evaluation there (.mcap, created exclusively; its run information
+    says which run was evaluated, how, plus ``info``)."""
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
@@ -380,18 +391,35 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
         name = f"{run.stem}-evaluate"
         fallback = run.with_name(name + ".rrd")
         check_view(view, cfg, fallback, force)
-        with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
-            sink = FanOut(ListSink(), rig.live)
-            session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
-                                      learn=False, start=start, stop=stop, targets_seed=seed)
-            if progress_factory is None:
-                result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
-            else:
-                with progress_factory(warm_up + targets, 0) as bar:
-                    result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
-                                      rest_s=rest_s)
-            _hold(rig.live, stop, say)
-            return result
+        if out is not None:
+            _check_out(out, cfg)
+            recorder = _create_recording(cfg, out, {
+                **run_info("evaluate", sys.argv, seed), "evaluated": str(run.resolve()),
+                "targets": str(targets), "start": start, "warm_up": str(warm_up),
+                "rest_s": str(float(rest_s)), **(info or {})})
+        else:
+            recorder = None
+        try:
+            with arm_and_view(cfg, view, name, fallback, seed=seed, say=say,
+                              force=force) as rig:
+                sink = FanOut(ListSink(), recorder, rig.live)
+                session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
+                                          learn=False, start=start, stop=stop,
+                                          targets_seed=seed)
+                if progress_factory is None:
+                    result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
+                else:
+                    with progress_factory(warm_up + targets, 0) as bar:
+                        result = evaluate(session, targets, on_step=bar.update,
+                                          warm_up=warm_up, rest_s=rest_s)
+                if recorder is not None:
+                    recorder.close()  # complete before anyone waits on the viewer
+                _hold(rig.live, stop, say)
+                return result
+        except BaseException:
+            if recorder is not None:
+                _abandon(recorder, [])
+            raise
 
 
 # ----------------------------------------------------------------------------- arm pose

@@ -69,3 +69,83 @@ def dict_table(data: dict, title: str) -> Table:
 
     walk("", data)
     return table
+
+
+def _num(v, fmt: str = ".2f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+class TrialProgress:
+    """A progress bar over a sweep's trials, shown from ``start`` (when it is known how
+    many will run); each trial's outcome is printed (``say``) as it ends."""
+
+    def __init__(self, say) -> None:
+        self._say = say
+        self._progress = Progress(TextColumn("[bold]sweep[/]"), BarColumn(),
+                                  MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+        self._task = None
+
+    def __enter__(self) -> "TrialProgress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._task is not None:
+            self._progress.__exit__(*exc)
+
+    def start(self, total: int, settled: list) -> None:
+        for r in settled:
+            self._say(trial_line(r))
+        if total:
+            self._progress.__enter__()
+            self._task = self._progress.add_task("sweep", total=total)
+
+    def update(self, r) -> None:
+        self._say(trial_line(r))
+        self._progress.update(self._task, advance=1)
+
+
+def trial_line(r) -> str:
+    """One line for a trial's result (sweep.trial.TrialResult)."""
+    head = f"{r.variant} seed {r.seed}: {r.status}"
+    if r.status == "failed":
+        return f"{head}: {r.cause}"
+    m = r.measures
+    fine = m.get("mean_fine_moves_after_250")
+    which = "t>250" if fine is not None else "last 50 steps"
+    if fine is None:
+        fine = m.get("last_window_mean_fine_moves")
+    err = (m.get("median_final_error_px_after_250") if m.get("median_final_error_px_after_250")
+           is not None else m.get("last_window_median_final_error_px"))
+    line = (f"{head}: fine moves {_num(fine)} ({which}), final error {_num(err)} px, "
+            f"{_num(m.get('steps_per_s'), '.1f')} steps/s")
+    if m.get("eval_targets"):
+        line += f", evaluate fine moves {_num(m.get('eval_mean_fine_moves'))}"
+    if m.get("pause_ratio") is not None:
+        line += f", after the pause x{m['pause_ratio']:.2f}"
+    if r.wall_s:
+        line += f" ({r.wall_s:.0f} s on {r.worker})"
+    return line
+
+
+def sweep_table(result: dict) -> Table:
+    """The sweep report: one row per measure any trial has, one column per variant, each
+    cell the mean ± sd over its seeds."""
+    variants = result["variants"]
+    table = Table(title=f"sweep {result['folder']}: mean ± sd over seeds")
+    table.add_column("measure")
+    for name, v in variants.items():
+        table.add_column(f"{name} ({len(v['seeds'])})", justify="right")
+    measures = next(iter(variants.values()))["measures"]
+    for key in measures:
+        cells = [variants[n]["measures"][key] for n in variants]
+        if all(c["mean"] is None for c in cells):
+            continue
+        table.add_row(key, *("-" if c["mean"] is None else _short(c["mean"])
+                             + ("" if c["sd"] is None else f" ± {_short(c['sd'])}")
+                             for c in cells))
+    return table
+
+
+def _short(x: float) -> str:
+    """A number to about three significant digits, never in e-notation."""
+    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}" if abs(x) >= 10 else f"{x:.2f}"

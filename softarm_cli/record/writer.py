@@ -125,11 +125,16 @@ class McapRecorder:
     Blocks while it creates the file and writes the header and metadata.
     ``run_info``: command line, seed, ... (any values; stored as strings).
     ``chunk_size``: bytes of uncompressed messages before a chunk is closed early.
+    ``camera_frames``: False leaves the camera images out (``record.camera_frames``): an
+    observation keeps its lights, u and settling, with an empty ``frame_sequence``, and
+    reads back with no frames; the images are ~97 % of a default recording's size.
     """
 
     def __init__(self, path, config_toml: str, run_info: dict | None = None, *,
-                 file: BinaryIO | None = None, chunk_size: int = 1024 * 1024) -> None:
+                 file: BinaryIO | None = None, chunk_size: int = 1024 * 1024,
+                 camera_frames: bool = True) -> None:
         self.path = Path(path)
+        self.camera_frames = camera_frames
         if file is None:
             output.prepare_folder(self.path, "the recording")
             file = output.create_exclusive(
@@ -273,7 +278,7 @@ class McapRecorder:
         log_time = _log_time(obs.t_s)
         # Encode (and validate) everything before writing anything.
         lights = codec.event_json(obs)
-        pngs = [codec.encode_png(f) for f in obs.frames]
+        pngs = [codec.encode_png(f) for f in obs.frames] if self.camera_frames else []
         stamp = Timestamp(seconds=log_time // 1_000_000_000, nanos=log_time % 1_000_000_000)
         seqs = []
         for i, png in enumerate(pngs):

@@ -1,0 +1,143 @@
+"""Run a sweep's trials on Dask distributed and hand back their results as they finish.
+
+Without a scheduler address a ``distributed.LocalCluster`` is started with one worker
+process per core (or ``workers``), one thread each: MuJoCo's simulator and its GL
+context belong to one thread, and processes keep the trials' memory apart. With an
+address (``tcp://host:8786``) the trials go to that cluster's workers, which need
+softarm installed and the sweep folder at the same path (shared storage: every
+recording is written there by a worker and read by this process).
+
+Dask does the scheduling, and the recovery: a worker that dies mid-trial (killed, out
+of memory) has its trial run again elsewhere (the scheduler's
+``distributed.scheduler.allowed-failures``, 3 by default), and a trial whose task
+raises an unexpected exception is run again ``spec.retries`` times (``submit(...,
+retries=)``). A trial that fails for a known reason (a SoftarmError: bad arm, full
+disk) is not retried: its result says why, and the others go on.
+
+Trials whose recordings are all complete are not submitted (``trial.pending_stages``):
+their results are read back here, so an interrupted sweep resumes. Blocks until every
+trial is done.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+from typing import Callable
+
+from softarm_cli import output
+from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.sweep.spec import SweepSpec, Trial
+from softarm_cli.sweep.trial import INCOMPLETE, TrialResult, pending_stages, run_trial
+
+CONNECT_TIMEOUT = "10s"  # how long to try a --scheduler address before giving up
+
+
+def cores() -> int:
+    """The cores this process may run on (the default number of local workers)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _done_result(trial: Trial, folder: Path) -> TrialResult:
+    """The result of a trial found complete: its measures read back (blocks)."""
+    from softarm_cli.sweep.report import trial_measures
+
+    recs = {st: trial.recording(folder, st) for st in trial.stages()}
+    result = TrialResult(trial.variant, trial.seed, "skipped",
+                         recordings={k: str(v) for k, v in recs.items()})
+    try:
+        result.measures = trial_measures(recs, trial.session)
+    except SoftarmError as exc:
+        result.status, result.cause = "failed", f"{type(exc).__name__}: {exc}"
+    return result
+
+
+def plan(spec: SweepSpec, folder: Path) -> tuple[list[Trial], list[TrialResult]]:
+    """(trials still to run, results of those that need not or cannot run): a complete
+    trial is "skipped", one whose name is taken by another recording "failed"."""
+    todo, settled = [], []
+    for trial in spec.trials():
+        try:
+            pending = pending_stages(trial, folder)
+        except SoftarmError as exc:
+            settled.append(TrialResult(trial.variant, trial.seed, "failed",
+                                       f"{type(exc).__name__}: {exc}"))
+            continue
+        if pending:
+            todo.append(trial)
+        else:
+            settled.append(_done_result(trial, folder))
+    return todo, settled
+
+
+def start_client(scheduler: str | None, workers: int | None,
+                 dashboard_address: str = ":8787"):
+    """A ``distributed.Client``: of the scheduler at ``scheduler``, or of a new
+    LocalCluster of ``workers`` (default: one per core) single-threaded worker processes.
+    UsageError with one line when the address does not answer."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
+                             f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''});"
+                             " start one with `dask scheduler`") from None
+    cluster = LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
+                           dashboard_address=dashboard_address)
+    return Client(cluster)
+
+
+def close_client(client) -> None:
+    """Close the client, and the LocalCluster it started (a remote cluster stays up)."""
+    cluster = client.cluster
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
+              workers: int | None = None, client=None,
+              say: Callable[[str], None] = lambda line: None,
+              on_plan: Callable[[int, list[TrialResult]], None] = lambda n, done: None,
+              on_result: Callable[[TrialResult], None] = lambda r: None) -> list[TrialResult]:
+    """Run the trials of ``spec`` that are not complete in ``folder`` (blocks until all
+    are over) on ``client``'s cluster, or on one :func:`start_client` connects to (only
+    when there is a trial to run; closed at the end), saying its dashboard's address.
+    ``on_plan(to_run, settled)`` is called once before anything is submitted;
+    ``on_result`` with each trial's result as it finishes (settled ones are not
+    repeated). Returns every trial's result, in the spec's order."""
+    from distributed import as_completed
+
+    folder = Path(os.path.abspath(folder))
+    output.prepare_folder(folder / INCOMPLETE / "x.mcap", "the sweep's recordings")
+    todo, settled = plan(spec, folder)
+    results = {(r.variant, r.seed): r for r in settled}
+    own = client is None and bool(todo)
+    if own:
+        client = start_client(scheduler, workers)
+        say(f"dask dashboard: {client.dashboard_link}")
+    try:
+        on_plan(len(todo), settled)
+        token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
+        futures = {client.submit(run_trial, t, str(folder), key=f"{t.name}-{token}",
+                                 retries=spec.retries, pure=False): t for t in todo}
+        for fut in (as_completed(futures) if futures else ()):
+            t = futures[fut]
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker or an unexpected error
+                first = str(exc).splitlines()[0] if str(exc) else ""
+                result = TrialResult(t.variant, t.seed, "failed",
+                                     f"{type(exc).__name__}: {first}")
+            results[(t.variant, t.seed)] = result
+            on_result(result)
+    finally:
+        if own:
+            close_client(client)
+    return [results[(t.variant, t.seed)] for t in spec.trials()]

@@ -1,0 +1,221 @@
+"""A sweep's numbers over seeds, read back from its recordings alone.
+
+Each trial's measures come from softarm_cli/report.py's per-run rules (``step_table``,
+``headline``, ``windows``, ``lost_lights``, ``evaluation_stats``), so a sweep and
+``softarm report`` never disagree about one run; only the steps per second (learning
+steps over the wall time the steps took, s) are defined here. ``sweep_report`` finds
+the recordings of a folder by their run information (``sweep_variant``, ``sweep_seed``,
+``sweep_stage``, written by the trial), measures every trial and gives per variant the
+mean and the sample standard deviation over its seeds of each measure (None where no
+trial has it, sd None for one seed); ``draw_fine_moves`` is the figure. Errors are
+image pixels (max-norm), distances mm. Every call blocks on reading.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from softarm_cli import report
+from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.record.events import StepSummary
+
+PAUSE_WINDOW = report.WINDOW  # the pause is judged over the 50 steps either side of it
+SMOOTH = report.WINDOW  # the figure's running mean, steps
+
+# The measures of one trial, in the order the report lists them.
+MEASURES = (
+    "steps", "steps_per_s",
+    "mean_fine_moves_after_250", "max_fine_moves_485_1484",
+    "median_final_error_px_after_250", "median_final_error_mm_after_250",
+    "median_coarse_error_px_after_250",
+    "last_window_mean_fine_moves", "last_window_median_final_error_px",
+    "last_window_median_coarse_error_px",
+    "lost_targets_fraction", "lost_moves_fraction",
+    "eval_targets", "eval_mean_fine_moves", "eval_median_final_error_px",
+    "eval_median_coarse_error_px", "eval_final_error_mm_median", "eval_failures",
+    "pause_before_mean_fine_moves", "pause_after_mean_fine_moves", "pause_ratio",
+    "no_pause_after_mean_fine_moves",
+)
+
+
+def _summaries(path: Path) -> tuple[list[StepSummary], dict]:
+    from softarm_cli.record.reader import open_recording
+
+    rec = open_recording(path)
+    return list(rec.events(kinds=(StepSummary,))), rec.run_info
+
+
+def _window(table: dict, start: int) -> dict | None:
+    return next((w for w in report.windows(table, PAUSE_WINDOW) if w["start"] == start), None)
+
+
+def _train_measures(summaries: list[StepSummary]) -> dict:
+    table = report.step_table(summaries)
+    head = report.headline(table)
+    late = head.get("after_250", {})
+    mature = head.get("mature_485_1484", {})
+    last = report.windows(table)[-1] if table["step"].size else {}
+    lost = report.lost_lights(table)
+    wall = sum(s.wall_s for s in summaries)
+    return {
+        "steps": head["steps"],
+        "steps_per_s": len(summaries) / wall if wall > 0 else None,
+        "mean_fine_moves_after_250": late.get("mean_fine_moves"),
+        "max_fine_moves_485_1484": mature.get("max_fine_moves"),
+        "median_final_error_px_after_250": late.get("median_final_error_px"),
+        "median_final_error_mm_after_250": late.get("median_final_error_mm"),
+        "median_coarse_error_px_after_250": late.get("median_coarse_error_px"),
+        "last_window_mean_fine_moves": last.get("mean_fine_moves"),
+        "last_window_median_final_error_px": last.get("median_final_error_px"),
+        "last_window_median_coarse_error_px": last.get("median_coarse_error_px"),
+        "lost_targets_fraction": lost["targets_lost_fraction"]["total"] if lost else None,
+        "lost_moves_fraction": lost["moves_lost_fraction"] if lost else None,
+    }
+
+
+def _evaluate_measures(summaries: list[StepSummary], warm_up: int) -> dict:
+    measured = sorted(summaries, key=lambda s: s.step)[warm_up:]
+    stats = report.evaluation_stats(measured)
+    return {"eval_targets": stats["targets"],
+            "eval_mean_fine_moves": stats["fine_moves"]["mean"],
+            "eval_median_final_error_px": stats["final_error_px"]["median"],
+            "eval_median_coarse_error_px": stats["coarse_error_px"]["median"],
+            "eval_final_error_mm_median": stats["final_error_mm"]["median"],
+            "eval_failures": stats["failures"]}
+
+
+def _pause_measures(train: list[StepSummary], paused: list[StepSummary], at: int) -> dict:
+    """The mean fine moves over the 50 steps before the pause (the original run), over
+    the 50 after it (the paused run), their ratio, and the original run's same 50 steps."""
+    before = _window(report.step_table(train), at - PAUSE_WINDOW)
+    after = _window(report.step_table(paused), at)
+    same = _window(report.step_table(train), at)
+    b = before["mean_fine_moves"] if before else None
+    a = after["mean_fine_moves"] if after else None
+    return {"pause_before_mean_fine_moves": b, "pause_after_mean_fine_moves": a,
+            "pause_ratio": a / b if a is not None and b else None,
+            "no_pause_after_mean_fine_moves": same["mean_fine_moves"] if same else None}
+
+
+def trial_measures(recordings: dict[str, Path], session=None) -> dict:
+    """The measures (MEASURES) of one trial from its recordings, stage -> path ("train",
+    and "evaluate", "pause" where run). Keys a trial does not have are None."""
+    out = dict.fromkeys(MEASURES)
+    train, _ = _summaries(recordings["train"])
+    out.update(_train_measures(train))
+    if "evaluate" in recordings:
+        ev, info = _summaries(recordings["evaluate"])
+        out.update(_evaluate_measures(ev, int(info.get("warm_up", "0"))))
+    if "pause" in recordings:
+        paused, info = _summaries(recordings["pause"])
+        out.update(_pause_measures(train, paused, int(info["resumed_at_step"])))
+    return out
+
+
+def _mean_sd(values: list) -> dict:
+    got = [float(v) for v in values if v is not None and not
+           (isinstance(v, float) and math.isnan(v))]
+    if not got:
+        return {"mean": None, "sd": None, "n": 0}
+    return {"mean": float(np.mean(got)),
+            "sd": float(np.std(got, ddof=1)) if len(got) > 1 else None, "n": len(got)}
+
+
+def find_trials(folder: Path) -> tuple[dict, list[str]]:
+    """{(variant, seed): {stage: path}} of the sweep recordings in ``folder`` (not in
+    .incomplete/), and one warning line per .mcap that is not one or does not read."""
+    from softarm_cli.record.reader import open_recording
+
+    trials: dict = {}
+    warnings = []
+    for path in sorted(folder.glob("*.mcap")):
+        try:
+            info = open_recording(path).run_info
+        except SoftarmError as exc:
+            warnings.append(f"skipped {path}: {exc}")
+            continue
+        if "sweep_variant" not in info:
+            warnings.append(f"skipped {path}: not a sweep trial's recording")
+            continue
+        key = (info["sweep_variant"], int(info["sweep_seed"]))
+        trials.setdefault(key, {})[info.get("sweep_stage", "train")] = path
+    return trials, warnings
+
+
+def sweep_report(folder: Path) -> dict:
+    """Per variant the mean ± sd over seeds of every measure, and every trial's measures
+    (the JSON of `softarm sweep report`). UsageError when the folder has no trial."""
+    if not folder.is_dir():
+        raise UsageError(f"{folder}: no such sweep folder")
+    found, warnings = find_trials(folder)
+    trials = []
+    for (variant, seed), stages in sorted(found.items()):
+        if "train" not in stages:
+            warnings.append(f"skipped {variant} seed {seed}: no train recording")
+            continue
+        try:
+            measures = trial_measures(stages)
+        except SoftarmError as exc:
+            warnings.append(f"skipped {variant} seed {seed}: {exc}")
+            continue
+        trials.append({"variant": variant, "seed": seed,
+                       "recordings": {k: str(v) for k, v in stages.items()},
+                       "measures": measures})
+    if not trials:
+        raise UsageError(f"{folder}: holds no recording of a sweep trial (softarm sweep "
+                         "SPEC --out DIR writes them)")
+    variants: dict = {}
+    for t in trials:  # in name order; first seen first
+        variants.setdefault(t["variant"], []).append(t)
+    return {"folder": str(folder), "warnings": warnings, "trials": trials,
+            "variants": {name: {"seeds": [t["seed"] for t in ts],
+                                "measures": {m: _mean_sd([t["measures"][m] for t in ts])
+                                             for m in MEASURES}}
+                         for name, ts in variants.items()}}
+
+
+def fine_moves_by_step(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+    """(steps all runs share, fine moves per step with one row per run)."""
+    tables = [report.step_table(_summaries(p)[0]) for p in paths]
+    shared = tables[0]["step"]
+    for t in tables[1:]:
+        shared = np.intersect1d(shared, t["step"])
+    rows = [t["fine_moves"][np.isin(t["step"], shared)] for t in tables]
+    return shared, np.array(rows, dtype=float)
+
+
+def draw_fine_moves(result: dict, path: Path) -> Path:
+    """Fine moves per step, a running mean over SMOOTH steps: one line per variant (the
+    mean over its seeds) with a band of ± one sd over seeds. Writes the PNG (blocks)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from softarm_cli import output
+
+    output.prepare_folder(path, "the sweep figure")
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    by_variant: dict = {}
+    for t in result["trials"]:
+        by_variant.setdefault(t["variant"], []).append(Path(t["recordings"]["train"]))
+    for name, paths in by_variant.items():
+        steps, rows = fine_moves_by_step(paths)
+        if not steps.size:
+            continue
+        k = max(1, min(SMOOTH, steps.size // 4))
+        smooth = np.array([np.convolve(r, np.ones(k) / k, mode="valid") for r in rows])
+        x = steps[k - 1:]
+        mean = smooth.mean(axis=0)
+        line, = ax.plot(x, mean, label=f"{name} ({len(paths)} seeds)")
+        if len(paths) > 1:
+            sd = smooth.std(axis=0, ddof=1)
+            ax.fill_between(x, mean - sd, mean + sd, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("learning step t")
+    ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)")
+    ax.set_title(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    return report.save_figure(fig, path)

@@ -1,0 +1,160 @@
+"""One trial of a sweep, run inside a Dask worker process: its recordings and its measures.
+
+A trial trains (``runner.run_train``), then, as the spec says, evaluates its final
+network (``runner.run_evaluate``, recorded) and makes the paper's pause (``run_train``
+resumed at a step after a rest). Each stage is written under ``<DIR>/.incomplete/``
+with a name of its own and linked to its final name, ``<variant>-seed<seed>[-stage].mcap``,
+only once it is complete: a final name always holds a complete recording, so a trial
+whose recordings are all there is done (:func:`pending_stages`), and a sweep that was
+stopped resumes with the stages that are not. A stage that fails leaves its partial
+file in ``.incomplete/`` (nothing recorded is deleted) and the trial stops there.
+
+The worker's process builds the simulator, which sets ``MUJOCO_GL=egl`` when it is
+unset (softarm_cli.arm.sim), exactly as ``softarm train`` does; the trial reports the
+value it ran with. Every call blocks until the trial is over.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from softarm_cli import output
+from softarm_cli.config import config_from_toml
+from softarm_cli.errors import RecordingError, SoftarmError
+from softarm_cli.record import topics
+from softarm_cli.sweep.spec import Trial
+
+INCOMPLETE = ".incomplete"
+
+
+@dataclass
+class TrialResult:
+    """What a trial did: ``status`` "done", "skipped" (already complete) or "failed"
+    (``cause``: one line); its recordings; its measures (sweep.report.trial_measures)."""
+
+    variant: str
+    seed: int
+    status: str
+    cause: str = ""
+    recordings: dict = field(default_factory=dict)  # stage -> path
+    measures: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    worker: str = ""  # host:pid
+    mujoco_gl: str | None = None
+    peak_rss_mb: float | None = None  # of the worker process, so far
+    warnings: list = field(default_factory=list)
+
+
+def _stage_complete(path: Path, trial: Trial, stage: str) -> bool:
+    """True when ``path`` is a recording of this stage of this trial, closed, with all
+    its steps. RecordingError when it is there but was made by another config (the spec
+    changed: the name is taken, and a recording is never overwritten)."""
+    from softarm_cli.record.reader import open_recording
+
+    if not path.exists():
+        return False
+    rec = open_recording(path)
+    info = rec.run_info
+    if stage == "train" and rec.config_toml != trial.config_toml:
+        raise RecordingError(f"{path} holds this trial's name but another config (the spec "
+                             "changed?); move it away or sweep into another --out")
+    s = trial.session
+    want = {"train": s.steps, "evaluate": s.evaluate_warm_up + s.evaluate_targets,
+            "pause": s.pause_steps}[stage]
+    steps = rec.message_counts.get(topics.STEP, 0)
+    if rec.truncated or info.get("sweep_stage") != stage or steps < want:
+        raise RecordingError(f"{path} is not a complete {stage} recording of trial "
+                             f"{trial.name} ({steps} of {want} steps); move it away")
+    return True
+
+
+def pending_stages(trial: Trial, folder: Path) -> list[str]:
+    """The stages of ``trial`` without a complete recording in ``folder`` (blocks on
+    reading their indexes). RecordingError when a name is taken by something else."""
+    return [st for st in trial.stages()
+            if not _stage_complete(trial.recording(folder, st), trial, st)]
+
+
+def _partial(folder: Path, final: Path) -> Path:
+    # a name of its own per attempt: Dask may run a trial again after losing its worker
+    return folder / INCOMPLETE / f"{final.stem}-{uuid.uuid4().hex[:8]}.mcap"
+
+
+def _publish(partial: Path, final: Path) -> None:
+    """Give the complete ``partial`` its final name; a link fails if the name exists (so
+    nothing is overwritten, also on shared storage), then the partial name goes."""
+    try:
+        os.link(partial, final)
+    except FileExistsError:
+        raise RecordingError(f"{final} appeared while this trial ran (another attempt "
+                             f"finished first); this attempt's recording is {partial}") from None
+    except OSError as exc:
+        raise RecordingError(output.os_error_line(exc, final, "the trial's recording")) from None
+    output.remove_quietly(partial)
+
+
+def _run_stage(trial: Trial, stage: str, folder: Path, warnings: list) -> None:
+    from softarm_cli import runner
+
+    s = trial.session
+    final = trial.recording(folder, stage)
+    partial = _partial(folder, final)
+    info = {"sweep_spec": trial.spec, "sweep_variant": trial.variant,
+            "sweep_seed": str(trial.seed), "sweep_stage": stage}
+    argv = ["softarm", "sweep", trial.spec, f"# trial {trial.name} {stage}"]
+    quiet = lambda _line: None  # noqa: E731 - a worker has no terminal to talk to
+    cfg = config_from_toml(trial.config_toml, f"trial {trial.name}")
+    if stage == "train":
+        run = runner.run_train(cfg, partial, None, s.steps, None, argv, say=quiet,
+                               warn=warnings.append, info=info)
+        _check_train(run, stage, s.steps)
+    elif stage == "evaluate":
+        runner.run_evaluate(trial.recording(folder), s.evaluate_targets, s.evaluate_seed,
+                            s.evaluate_start, None, say=quiet, warm_up=s.evaluate_warm_up,
+                            warn=warnings.append, out=partial, info=info)
+    else:
+        # the resumed run takes the recorded config; cfg only seeds what it replaces
+        run = runner.run_train(cfg, partial, trial.recording(folder),
+                               s.pause_at_step + s.pause_steps, None, argv, say=quiet,
+                               warn=warnings.append, at_step=s.pause_at_step,
+                               rest_s=s.pause_rest_s, info=info)
+        _check_train(run, stage, s.pause_at_step + s.pause_steps)
+    _publish(partial, final)
+
+
+def _check_train(run, stage: str, last_step: int) -> None:
+    if run.removed or run.outcome.interrupted or run.outcome.next_step < last_step:
+        raise RecordingError(f"the {stage} run stopped at step {run.outcome.next_step} of "
+                             f"{last_step}; its recording {run.out} is incomplete")
+
+
+def run_trial(trial: Trial, folder: str) -> TrialResult:
+    """Run the stages of ``trial`` that have no complete recording in ``folder``, then
+    measure it from its recordings (blocks). A SoftarmError (bad arm, full disk, ...)
+    makes a "failed" result with its line; anything else raises, for Dask to retry."""
+    from softarm_cli.sweep.report import trial_measures
+
+    folder = Path(folder)
+    t0 = time.perf_counter()
+    result = TrialResult(trial.variant, trial.seed, "done",
+                         worker=f"{os.uname().nodename}:{os.getpid()}")
+    try:
+        pending = pending_stages(trial, folder)
+        if not pending:
+            result.status = "skipped"
+        for stage in pending:
+            _run_stage(trial, stage, folder, result.warnings)
+        result.recordings = {st: str(trial.recording(folder, st)) for st in trial.stages()}
+        result.measures = trial_measures({st: Path(p) for st, p in result.recordings.items()},
+                                         trial.session)
+    except SoftarmError as exc:
+        result.status, result.cause = "failed", f"{type(exc).__name__}: {exc}"
+    result.wall_s = time.perf_counter() - t0
+    result.mujoco_gl = os.environ.get("MUJOCO_GL")
+    result.peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return result
