@@ -19,6 +19,7 @@ from pathlib import Path
 from softarm_cli.config import Config, ViewConfig, config_from_toml
 from softarm_cli.errors import ConfigError, RecordingError
 from softarm_cli.record import events as ev
+from softarm_cli.record import topics
 from softarm_cli.record.reader import ALL_EVENT_TYPES, Recording, open_recording
 from softarm_cli.viz.view import RerunView, default_replay_mode, parse_mode
 
@@ -97,6 +98,9 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
         # the reader's findings (cut off, damaged chunk, incomplete observations), as it
         # words them, then where the replay got to
         warnings = list(rec.warnings)
+        if events and rv.frames_logged == 0 and rec.message_counts.get(topics.LIGHTS):
+            warnings.append(f"{p} holds no camera frames (recorded with record.camera_frames "
+                            "= false): the views show the lights, moves and map only")
         if rec.truncated:
             where = f"step {last.step}, move {last.move}" if last is not None else "the start"
             warn = f"{p} is truncated; replayed what is readable, up to {where}"

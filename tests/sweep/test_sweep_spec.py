@@ -1,0 +1,146 @@
+"""Sweep specs are checked whole before anything runs: the shipped specs load, every
+mistake is one line on stderr with exit code 2, and nothing is written."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli.cli import app
+from softarm_cli.config import Config, config_from_toml
+from softarm_cli.errors import ConfigError
+from softarm_cli.sweep.spec import load_spec
+
+REPO = Path(__file__).resolve().parents[2]
+runner = CliRunner()
+
+GOOD = """
+seeds = [3, 4]
+[session]
+steps = 12
+evaluate_targets = 2
+[overrides]
+"record.camera_frames" = false
+[variants.paper]
+[variants.small]
+network.neurons = 20
+[variants."wide+"]
+"network.sigma" = 8.0
+"""
+
+
+def _spec(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_trials_are_variants_times_seeds_with_their_configs(tmp_path):
+    spec = load_spec(_spec(tmp_path, GOOD))
+    trials = spec.trials()
+    assert [t.name for t in trials] == ["paper-seed3", "paper-seed4", "small-seed3",
+                                        "small-seed4", "wide+-seed3", "wide+-seed4"]
+    cfgs = [config_from_toml(t.config_toml) for t in trials]
+    assert [c.run.seed for c in cfgs] == [3, 4] * 3
+    assert all(c.run.steps == 12 and not c.record.camera_frames for c in cfgs)
+    assert [c.network.neurons for c in cfgs] == [200, 200, 20, 20, 200, 200]
+    assert cfgs[4].network.sigma == 8.0
+    assert trials[0].stages() == ("train", "evaluate")
+    assert trials[0].recording(tmp_path, "evaluate") == tmp_path / "paper-seed3-evaluate.mcap"
+    assert spec.out_dir == Path("recordings/sweep-s")
+
+
+def test_shipped_smoke_spec_loads():
+    spec = load_spec(REPO / "configs" / "sweep-smoke.toml")
+    trials = spec.trials()
+    assert len(spec.variants) == 2 and len(spec.seeds) == 2 and len(trials) == 4
+    assert spec.session.steps == 40
+    assert all(not config_from_toml(t.config_toml).record.camera_frames for t in trials)
+
+
+@pytest.mark.skipif("controller" not in {f.name for f in dataclasses.fields(Config)},
+                    reason="controller.kind (issue 11 item 3) is not merged yet")
+def test_shipped_controllers_spec_loads():
+    spec = load_spec(REPO / "configs" / "sweep-controllers.toml")
+    kinds = {config_from_toml(t.config_toml).controller.kind for t in spec.trials()}
+    assert kinds == {"neural-map", "neural-map+", "broyden", "table"}
+    assert len(spec.seeds) >= 5
+    assert spec.session.steps == 1500 and spec.session.evaluate_targets > 0
+    assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
+
+
+@pytest.mark.parametrize("text, needles", [
+    ("colour = 1\n" + GOOD, ["unknown key 'colour'", "allowed"]),
+    (GOOD.replace("seeds = [3, 4]", "seeds = []"), ["seeds", "one or more"]),
+    (GOOD.replace("seeds = [3, 4]", "seeds = [3, 3]"), ["repeats a seed"]),
+    (GOOD.replace("seeds = [3, 4]", "seeds = [1.5]"), ["seeds", "integers"]),
+    (GOOD + "[variants.\"bad name\"]\n", ["variant name 'bad name'", "allowed"]),
+    (GOOD + "[variants.x]\n\"network.neuronz\" = 3\n",
+     ["variant 'x'", "unknown key 'network.neuronz'"]),
+    (GOOD + "[variants.x]\n\"network.neurons\" = \"many\"\n",
+     ["variant 'x'", "network.neurons", "integer"]),
+    (GOOD + "[variants.x]\n\"arm.pressure_max_psi\" = 500\n",
+     ["variant 'x'", "arm.pressure_max_psi", "out of range"]),
+    (GOOD + "[variants.x]\n\"run.seed\" = 9\n", ["run.seed is set by the sweep"]),
+    (GOOD + "[variants.x]\nneurons = 9\n", ["'neurons' is not a config key"]),
+    (GOOD.replace("steps = 12", "steps = 0"), ["session.steps", "out of range"]),
+    (GOOD.replace("steps = 12", "steps = 12\nevaluate_start = \"left\""),
+     ["session.evaluate_start", "target, random"]),
+    (GOOD.replace("steps = 12", "steps = 12\npause_at_step = 5"),
+     ["pause_at_step = 5", "multiple of run.snapshot_every"]),
+    ("retries = -1\n" + GOOD, ["retries"]),
+    ("base = \"nowhere.toml\"\n" + GOOD, ["nowhere.toml is not a file"]),
+    (GOOD.replace("[variants.paper]\n[variants.small]\nnetwork.neurons = 20\n"
+                  "[variants.\"wide+\"]\n\"network.sigma\" = 8.0\n", ""), ["no variants"]),
+    ("seeds = [1\n", ["not valid TOML"]),
+])
+def test_bad_spec_is_one_line_and_writes_nothing(tmp_path, text, needles):
+    spec = _spec(tmp_path, text)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in res.output
+    assert str(spec) in err
+    for n in needles:
+        assert n in err, err
+    assert not out.exists()
+
+
+def test_bad_base_config_names_the_base(tmp_path):
+    _spec(tmp_path, "[network]\nneurons = 1\n", "base.toml")
+    spec = _spec(tmp_path, "base = \"base.toml\"\n" + GOOD)
+    with pytest.raises(ConfigError, match="network.neurons: 1 is out of range"):
+        load_spec(spec)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["sweep", "{missing}"], "no such sweep spec"),
+    (["sweep", "report"], "give the sweep's folder"),
+    (["sweep", "report", "{tmp}", "--workers", "2"], "takes --json and --plot only"),
+    (["sweep", "{spec}", "--json"], "belong to `sweep report DIR`"),
+    (["sweep", "{spec}", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"],
+     "--workers sizes the LocalCluster"),
+    (["sweep", "report", "{tmp}"], "holds no recording of a sweep trial"),
+    (["sweep", "report", "{missing}"], "no such sweep folder"),
+])
+def test_bad_command_line_is_one_line(tmp_path, args, needle):
+    spec = _spec(tmp_path, GOOD)
+    subs = {"{spec}": str(spec), "{tmp}": str(tmp_path), "{missing}": str(tmp_path / "nope")}
+    res = runner.invoke(app, [subs.get(a, a) for a in args])
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path):
+    spec = _spec(tmp_path, GOOD)
+    res = runner.invoke(app, ["sweep", str(spec), "--out", str(tmp_path / "o"),
+                              "--scheduler", "tcp://127.0.0.1:9"])
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and "cannot reach a Dask scheduler" in err, err
