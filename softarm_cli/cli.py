@@ -425,6 +425,25 @@ def bench_train(steps: int = typer.Option(100, "--steps", min=1),
     typer.echo(json.dumps(bench.bench_train(_cfg(config, set_), steps), indent=1))
 
 
+@bench_app.command("sweep")
+@friendly
+def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
+                steps: int = typer.Option(200, "--steps", min=1),
+                workers: str = typer.Option("1,2", "--workers", help="LocalCluster sizes to "
+                                            "compare, joined by commas (the first is the base)"),
+                config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """The same sweep on 1 and on 2 worker processes: wall time, speedup, peak RSS per worker."""
+    from softarm_cli.benchmarks.sweep import bench_sweep as bs
+
+    try:
+        counts = tuple(int(x) for x in workers.split(","))
+    except ValueError:
+        counts = ()
+    if not counts or min(counts) < 1:
+        raise UsageError(f"--workers {workers!r}: expected worker counts >= 1 joined by commas")
+    typer.echo(json.dumps(bs(_cfg(config, set_), trials, steps, counts), indent=1))
+
+
 @bench_app.command("replay")
 @friendly
 def bench_replay(run: Path = typer.Argument(...)) -> None:

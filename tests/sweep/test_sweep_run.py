@@ -1,0 +1,182 @@
+"""Sweeps of tiny real trials on a real two-worker Dask LocalCluster: every trial
+recorded (no frames), the report's numbers are report.py's on the recordings, finished
+trials are skipped, a failed trial is reported and the others go on."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli import report
+from softarm_cli.cli import app
+from softarm_cli.record import topics
+from softarm_cli.record.events import StepSummary
+from softarm_cli.record.reader import open_recording
+from softarm_cli.sweep.cluster import plan, run_sweep
+from softarm_cli.sweep.spec import load_spec
+
+pytestmark = pytest.mark.slow
+runner = CliRunner()
+STEPS, EVAL = 6, 2
+
+SPEC = f"""
+seeds = [1, 2]
+[session]
+steps = {STEPS}
+evaluate_targets = {EVAL}
+[overrides]
+"record.camera_frames" = false
+[variants.paper]
+[variants.small]
+"network.neurons" = 30
+"""
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=":0")
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory, client):
+    """The spec swept once into a folder: (spec, folder, results)."""
+    tmp = tmp_path_factory.mktemp("sweep")
+    (tmp / "spec.toml").write_text(SPEC)
+    spec = load_spec(tmp / "spec.toml")
+    folder = tmp / "out"
+    return spec, folder, run_sweep(spec, folder, client=client)
+
+
+def _summaries(path) -> list:
+    return list(open_recording(path).events(kinds=(StepSummary,)))
+
+
+def test_every_trial_runs_on_the_workers_and_records_without_frames(swept):
+    spec, folder, results = swept
+    assert [(r.variant, r.seed, r.status) for r in results] == [
+        ("paper", 1, "done"), ("paper", 2, "done"), ("small", 1, "done"), ("small", 2, "done")]
+    assert len({r.worker for r in results}) == 2  # both workers took trials
+    assert {r.worker.split(":")[1] for r in results}.isdisjoint({str(os.getpid())})
+    # the simulator chose the rendering backend in each worker process, as in softarm train
+    assert {r.mujoco_gl for r in results} == {os.environ.get("MUJOCO_GL", "egl")}
+    assert all(0 < r.peak_rss_mb < 2000 for r in results)
+    for name in ("paper-seed1", "paper-seed2", "small-seed1", "small-seed2"):
+        train = open_recording(folder / f"{name}.mcap")
+        assert not train.truncated
+        assert train.message_counts[topics.STEP] == STEPS
+        assert all(train.message_counts.get(t, 0) == 0 for t in topics.CAMERA_TOPICS)
+        assert train.message_counts[topics.LIGHTS] > STEPS  # the observations are kept
+        assert train.run_info["sweep_stage"] == "train"
+        evaluation = open_recording(folder / f"{name}-evaluate.mcap")
+        assert evaluation.message_counts[topics.STEP] == EVAL
+        assert evaluation.run_info["evaluated"] == str(folder / f"{name}.mcap")
+    assert list((folder / ".incomplete").iterdir()) == []
+
+
+def test_report_numbers_are_report_py_on_the_recordings(swept, tmp_path):
+    _spec, folder, _ = swept
+    plot = tmp_path / "fine.png"
+    res = runner.invoke(app, ["sweep", "report", str(folder), "--json", "--plot", str(plot)])
+    assert res.exit_code == 0, res.output
+    got = json.loads(res.stdout)
+    assert plot.stat().st_size > 10_000
+    assert set(got["variants"]) == {"paper", "small"}
+    for variant in ("paper", "small"):
+        per_seed = {"last_window_mean_fine_moves": [], "last_window_median_final_error_px": [],
+                    "last_window_median_coarse_error_px": [], "lost_targets_fraction": [],
+                    "steps_per_s": [], "eval_mean_fine_moves": [],
+                    "eval_median_final_error_px": [], "eval_failures": []}
+        for seed in (1, 2):
+            train = _summaries(folder / f"{variant}-seed{seed}.mcap")
+            table = report.step_table(train)
+            last = report.windows(table)[-1]
+            ev = report.evaluation_stats(_summaries(folder / f"{variant}-seed{seed}-evaluate.mcap"))
+            per_seed["last_window_mean_fine_moves"].append(last["mean_fine_moves"])
+            per_seed["last_window_median_final_error_px"].append(last["median_final_error_px"])
+            per_seed["last_window_median_coarse_error_px"].append(last["median_coarse_error_px"])
+            per_seed["lost_targets_fraction"].append(
+                report.lost_lights(table)["targets_lost_fraction"]["total"])
+            per_seed["steps_per_s"].append(len(train) / sum(s.wall_s for s in train))
+            per_seed["eval_mean_fine_moves"].append(ev["fine_moves"]["mean"])
+            per_seed["eval_median_final_error_px"].append(ev["final_error_px"]["median"])
+            per_seed["eval_failures"].append(ev["failures"])
+        m = got["variants"][variant]["measures"]
+        assert got["variants"][variant]["seeds"] == [1, 2]
+        for key, values in per_seed.items():
+            assert m[key]["n"] == 2
+            assert m[key]["mean"] == pytest.approx(np.mean(values), rel=1e-12, abs=1e-12), key
+            assert m[key]["sd"] == pytest.approx(np.std(values, ddof=1), rel=1e-9, abs=1e-12), key
+        # a 6-step run has no steps after 250: those measures are absent, not made up
+        assert m["mean_fine_moves_after_250"] == {"mean": None, "sd": None, "n": 0}
+    # two seeds of one variant are two different runs
+    assert got["variants"]["paper"]["measures"]["last_window_median_final_error_px"]["sd"] > 0
+
+
+def test_finished_trials_are_skipped_and_a_missing_stage_is_redone(swept, client):
+    spec, folder, first = swept
+    stamp = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in folder.glob("*.mcap")}
+    todo, settled = plan(spec, folder)
+    assert todo == [] and [r.status for r in settled] == ["skipped"] * 4
+    again = run_sweep(spec, folder, client=client)
+    assert [r.status for r in again] == ["skipped"] * 4
+    assert [r.measures for r in again] == [r.measures for r in first]
+    assert {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in folder.glob("*.mcap")} == stamp
+    # a sweep stopped between a trial's training and its evaluation resumes there
+    (folder / "small-seed2-evaluate.mcap").unlink()
+    seen = []
+    third = run_sweep(spec, folder, client=client, on_plan=lambda n, s: seen.append(n))
+    assert seen == [1]
+    assert [r.status for r in third] == ["skipped", "skipped", "skipped", "done"]
+    after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in folder.glob("*.mcap")}
+    assert after["small-seed2.mcap"] == stamp["small-seed2.mcap"]  # training not redone
+    assert open_recording(folder / "small-seed2-evaluate.mcap").message_counts[topics.STEP] == EVAL
+
+
+def test_a_failed_trial_is_reported_and_the_sweep_goes_on(tmp_path, client, swept):
+    (tmp_path / "spec.toml").write_text(SPEC.split("[variants.small]")[0] + """
+[variants.broken]  # valid config, but no arm answers on this port
+"arm.backend" = "serial"
+"arm.port" = "/dev/softarm-no-such-port"
+""")
+    spec = load_spec(tmp_path / "spec.toml")
+    folder = tmp_path / "out"
+    folder.mkdir()
+    # a name taken by a recording of another config is never overwritten: that trial fails
+    _, done, _ = swept
+    (folder / "paper-seed1.mcap").write_bytes((done / "small-seed1.mcap").read_bytes())
+    results = run_sweep(spec, folder, client=client)
+    status = {(r.variant, r.seed): r for r in results}
+    assert [k for k, r in status.items() if r.status == "done"] == [("paper", 2)]
+    taken = status[("paper", 1)]
+    assert taken.status == "failed" and "another config" in taken.cause
+    for seed in (1, 2):
+        broken = status[("broken", seed)]
+        assert broken.status == "failed"
+        assert "/dev/softarm-no-such-port" in broken.cause and "\n" not in broken.cause
+        assert not (folder / f"broken-seed{seed}.mcap").exists()
+
+
+def test_cli_sweeps_on_a_scheduler_and_reports(tmp_path, client):
+    (tmp_path / "spec.toml").write_text(SPEC.replace("seeds = [1, 2]", "seeds = [5]")
+                                        .replace(f"evaluate_targets = {EVAL}", "") )
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["sweep", str(tmp_path / "spec.toml"), "--out", str(out),
+                              "--scheduler", client.scheduler.address])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    assert "paper seed 5: done" in res.stderr and "small seed 5: done" in res.stderr
+    assert "dask dashboard:" in res.stderr
+    assert sorted(p.name for p in out.glob("*.mcap")) == ["paper-seed5.mcap", "small-seed5.mcap"]
+    res = runner.invoke(app, ["sweep", "report", str(out)])
+    assert res.exit_code == 0 and "last_window_mean_fine_moves" in res.stderr
