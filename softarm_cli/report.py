@@ -382,7 +382,8 @@ def _run_steps(rec) -> tuple[dict[str, np.ndarray], dict[int, tuple[float, ...]]
     return step_table(summaries), targets
 
 
-def _moves_stats(table: dict[str, np.ndarray], m: np.ndarray) -> dict:
+def moves_stats(table: dict[str, np.ndarray], m: np.ndarray) -> dict:
+    """Fine moves (mean, most) and median coarse and final errors over the steps ``m``."""
     return {"mean_fine_moves": float(table["fine_moves"][m].mean()),
             "max_fine_moves": int(table["fine_moves"][m].max()),
             "median_coarse_error_px": float(np.median(table["coarse_error_px"][m])),
@@ -410,7 +411,7 @@ def compare_runs(rec, base, out_dir: Path, steps: int = COMPARE_STEPS) -> dict:
                          "with the run it was resumed from")
     first = shared[:steps]
     mine, theirs = np.isin(table["step"], first), np.isin(btable["step"], first)
-    a, b = _moves_stats(table, mine), _moves_stats(btable, theirs)
+    a, b = moves_stats(table, mine), moves_stats(btable, theirs)
     same = [t for t in shared
             if np.allclose(targets.get(int(t), ()), btargets.get(int(t), (np.nan,)), atol=1e-9)]
     result = {

@@ -48,8 +48,10 @@ def _summaries(path: Path) -> tuple[list[StepSummary], dict]:
     return list(rec.events(kinds=(StepSummary,))), rec.run_info
 
 
-def _window(table: dict, start: int) -> dict | None:
-    return next((w for w in report.windows(table, PAUSE_WINDOW) if w["start"] == start), None)
+def _mean_fine(table: dict, lo: int, hi: int) -> float | None:
+    """report.moves_stats' mean fine moves over steps lo .. hi - 1 (None: no such step)."""
+    m = (table["step"] >= lo) & (table["step"] < hi)
+    return report.moves_stats(table, m)["mean_fine_moves"] if m.any() else None
 
 
 def _train_measures(summaries: list[StepSummary]) -> dict:
@@ -90,14 +92,12 @@ def _evaluate_measures(summaries: list[StepSummary], warm_up: int) -> dict:
 def _pause_measures(train: list[StepSummary], paused: list[StepSummary], at: int) -> dict:
     """The mean fine moves over the 50 steps before the pause (the original run), over
     the 50 after it (the paused run), their ratio, and the original run's same 50 steps."""
-    before = _window(report.step_table(train), at - PAUSE_WINDOW)
-    after = _window(report.step_table(paused), at)
-    same = _window(report.step_table(train), at)
-    b = before["mean_fine_moves"] if before else None
-    a = after["mean_fine_moves"] if after else None
+    table, ptable = report.step_table(train), report.step_table(paused)
+    b = _mean_fine(table, at - PAUSE_WINDOW, at)
+    a = _mean_fine(ptable, at, at + PAUSE_WINDOW)
     return {"pause_before_mean_fine_moves": b, "pause_after_mean_fine_moves": a,
             "pause_ratio": a / b if a is not None and b else None,
-            "no_pause_after_mean_fine_moves": same["mean_fine_moves"] if same else None}
+            "no_pause_after_mean_fine_moves": _mean_fine(table, at, at + PAUSE_WINDOW)}
 
 
 def trial_measures(recordings: dict[str, Path], session=None) -> dict:

@@ -180,3 +180,35 @@ def test_cli_sweeps_on_a_scheduler_and_reports(tmp_path, client):
     assert sorted(p.name for p in out.glob("*.mcap")) == ["paper-seed5.mcap", "small-seed5.mcap"]
     res = runner.invoke(app, ["sweep", "report", str(out)])
     assert res.exit_code == 0 and "last_window_mean_fine_moves" in res.stderr
+
+
+def test_the_pause_stage_resumes_the_trial_after_a_rest(tmp_path, client):
+    (tmp_path / "spec.toml").write_text("""
+seeds = [3]
+[session]
+steps = 16
+pause_at_step = 8
+pause_rest_s = 600.0
+pause_steps = 6
+[overrides]
+"record.camera_frames" = false
+"run.snapshot_every" = 4
+"tolerance.amplitude_px" = 0.0  # the mature tolerance from step 0: fine moves to count
+"fine.max_moves" = 3
+[variants.paper]
+""")
+    folder = tmp_path / "out"
+    [result] = run_sweep(load_spec(tmp_path / "spec.toml"), folder, client=client)
+    assert result.status == "done", result.cause
+    paused = open_recording(folder / "paper-seed3-pause.mcap")
+    info = paused.run_info
+    assert info["sweep_stage"] == "pause" and float(info["rest_s"]) == 600.0
+    assert info["resumed_from"] == str(folder / "paper-seed3.mcap")
+    ptable = report.step_table(_summaries(folder / "paper-seed3-pause.mcap"))
+    table = report.step_table(_summaries(folder / "paper-seed3.mcap"))
+    assert list(ptable["step"]) == list(range(8, 14))
+    m = result.measures
+    assert table["fine_moves"].sum() > 0
+    assert m["pause_before_mean_fine_moves"] == pytest.approx(table["fine_moves"][:8].mean())
+    assert m["pause_after_mean_fine_moves"] == pytest.approx(ptable["fine_moves"].mean())
+    assert m["no_pause_after_mean_fine_moves"] == pytest.approx(table["fine_moves"][8:].mean())
