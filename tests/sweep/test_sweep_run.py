@@ -212,3 +212,36 @@ pause_steps = 6
     assert m["pause_before_mean_fine_moves"] == pytest.approx(table["fine_moves"][:8].mean())
     assert m["pause_after_mean_fine_moves"] == pytest.approx(ptable["fine_moves"].mean())
     assert m["no_pause_after_mean_fine_moves"] == pytest.approx(table["fine_moves"][8:].mean())
+
+
+def test_a_worker_killed_mid_trial_has_its_trial_run_again(tmp_path, client):
+    """Dask's own recovery: the nanny restarts the killed worker process, the scheduler
+    gives the trial to a worker again; the killed attempt's partial file is kept."""
+    import signal
+    import threading
+    import time
+
+    (tmp_path / "spec.toml").write_text(SPEC.split("[variants.small]")[0]
+                                        .replace("seeds = [1, 2]", "seeds = [9]"))
+    folder = tmp_path / "out"
+    pids = set(client.run(os.getpid).values())
+    killed = []
+
+    def kill_when_it_starts() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            if list((folder / ".incomplete").glob("*.mcap")):
+                for pid in pids:
+                    os.kill(pid, signal.SIGKILL)
+                killed.append(True)
+            time.sleep(0.02)
+
+    watcher = threading.Thread(target=kill_when_it_starts)
+    watcher.start()
+    [result] = run_sweep(load_spec(tmp_path / "spec.toml"), folder, client=client)
+    watcher.join()
+    assert killed
+    assert result.status == "done", result.cause
+    assert int(result.worker.split(":")[1]) not in pids  # a restarted worker finished it
+    assert open_recording(folder / "paper-seed9.mcap").message_counts[topics.STEP] == STEPS
+    assert len(list((folder / ".incomplete").glob("paper-seed9-*.mcap"))) == 1
