@@ -60,10 +60,15 @@ def _stage_complete(path: Path, trial: Trial, stage: str) -> bool:
         return False
     rec = open_recording(path)
     info = rec.run_info
-    if stage == "train" and rec.config_toml != trial.config_toml:
-        raise RecordingError(f"{path} holds this trial's name but another config (the spec "
-                             "changed?); move it away or sweep into another --out")
     s = trial.session
+    # what the spec asks of the stage, as its recording's run information says it
+    asked = {"evaluate": {"targets": str(s.evaluate_targets), "seed": str(s.evaluate_seed),
+                          "start": s.evaluate_start, "warm_up": str(s.evaluate_warm_up)},
+             "pause": {"resumed_at_step": str(s.pause_at_step),
+                       "rest_s": str(float(s.pause_rest_s))}}.get(stage, {})
+    if rec.config_toml != trial.config_toml or any(info.get(k) != v for k, v in asked.items()):
+        raise RecordingError(f"{path} holds this trial's name but another config or session "
+                             "(the spec changed?); move it away or sweep into another --out")
     want = {"train": s.steps, "evaluate": s.evaluate_warm_up + s.evaluate_targets,
             "pause": s.pause_steps}[stage]
     steps = rec.message_counts.get(topics.STEP, 0)
