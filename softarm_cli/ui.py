@@ -148,4 +148,5 @@ def sweep_table(result: dict) -> Table:
 
 def _short(x: float) -> str:
     """A number to about three significant digits, never in e-notation."""
-    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}" if abs(x) >= 10 else f"{x:.2f}"
+    digits = 0 if abs(x) >= 100 else 1 if abs(x) >= 10 else 2 if abs(x) >= 1 else 3
+    return f"{x:.{digits}f}"
