@@ -209,7 +209,7 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
         smooth = np.array([np.convolve(r, np.ones(k) / k, mode="valid") for r in rows])
         x = steps[k - 1:]
         mean = smooth.mean(axis=0)
-        line, = ax.plot(x, mean, label=f"{name} ({len(paths)} seeds)")
+        line, = ax.plot(x, mean, label=f"{name} ({len(paths)} seed{'s' if len(paths) > 1 else ''})")
         if len(paths) > 1:
             sd = smooth.std(axis=0, ddof=1)
             ax.fill_between(x, mean - sd, mean + sd, color=line.get_color(), alpha=0.2)
