@@ -119,9 +119,14 @@ def _run_stage(trial: Trial, stage: str, folder: Path, warnings: list) -> None:
                                warn=warnings.append, info=info)
         _check_train(run, stage, s.steps)
     elif stage == "evaluate":
-        runner.run_evaluate(trial.recording(folder), s.evaluate_targets, s.evaluate_seed,
-                            s.evaluate_start, None, say=quiet, warm_up=s.evaluate_warm_up,
-                            warn=warnings.append, out=partial, info=info)
+        reached = runner.run_evaluate(trial.recording(folder), s.evaluate_targets,
+                                      s.evaluate_seed, s.evaluate_start, None, say=quiet,
+                                      warm_up=s.evaluate_warm_up, warn=warnings.append,
+                                      out=partial, info=info)
+        if len(reached) < s.evaluate_targets:
+            raise RecordingError(f"the evaluation stopped after {len(reached)} of "
+                                 f"{s.evaluate_targets} targets; its recording {partial} "
+                                 "is incomplete")
     else:
         # the resumed run takes the recorded config; cfg only seeds what it replaces
         run = runner.run_train(cfg, partial, trial.recording(folder),
