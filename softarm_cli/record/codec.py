@@ -400,13 +400,20 @@ if hasattr(cv2, "IMWRITE_PNG_FILTER"):
     _PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 
-def encode_png(frame: np.ndarray) -> bytes:
-    """Lossless PNG of a uint8 (H, W) or (H, W, 3) frame. Blocks ~0.3 ms for 565x350."""
+def check_frame(frame: np.ndarray) -> np.ndarray:
+    """``frame`` as a contiguous uint8 (H, W) or (H, W, 3) array; RecordingError otherwise."""
     frame = np.asarray(frame)
     if frame.dtype != np.uint8 or frame.ndim not in (2, 3):
         raise RecordingError(f"camera frames must be uint8 (H, W) or (H, W, 3); got "
                              f"{frame.dtype} {frame.shape}")
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(frame), _PNG_PARAMS)
+    return np.ascontiguousarray(frame)
+
+
+def encode_png(frame: np.ndarray) -> bytes:
+    """Lossless PNG of a uint8 (H, W) or (H, W, 3) frame. Blocks ~0.4 ms for 565x350
+    (OpenCV releases the GIL meanwhile)."""
+    frame = check_frame(frame)
+    ok, buf = cv2.imencode(".png", frame, _PNG_PARAMS)
     if not ok:
         raise RecordingError(f"OpenCV could not PNG-encode a {frame.shape} frame")
     return buf.tobytes()

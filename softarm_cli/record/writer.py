@@ -6,29 +6,47 @@ with a JSON Schema; the config and run information as metadata records; network
 snapshots as npz attachments. Chunked and zstd-compressed; every message's log_time
 and publish_time are the arm's clock (``int(t_s * 1e9)`` ns).
 
+Writer thread: ``emit`` checks an event and encodes its JSON at once (so an event that
+cannot be recorded is refused on the caller's thread, and the recorder stays usable),
+then hands it to the recorder's own thread, which PNG-encodes the frames, adds the
+messages and compresses and writes the chunks (OpenCV, zstd and the file write release
+the GIL, so this runs beside the session's physics on the second core). One FIFO
+queue in emit order, and the sequence numbers are given at emit: the file is the same
+as if it had been written on the caller's thread. The queue holds at most
+``queue_events`` events; ``emit`` blocks while it is full, so a writer slower than
+the session slows the session down instead of filling memory.
+
 Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in progress
-and flushes the file object) after every StepSummary, so a process that is killed
-loses at most the learning step in progress; ``open_recording`` reads such a file
-back through its non-seeking fallback. It does not fsync: a killed process keeps what
-reached the OS, only a power cut can lose more. A write that fails (the disk is full)
-raises one RecordingError saying up to which step the file is readable, and the
-recorder writes nothing more: the file ends with the last complete chunk (plus perhaps
-a partial record the reader drops), which is what a killed process leaves too.
+and flushes the file object) after every StepSummary, and ``emit(StepSummary)``
+returns only when that flush is done, so a process that is killed loses at most the
+learning step in progress; ``open_recording`` reads such a file back through its
+non-seeking fallback. ``flush()`` and snapshots wait the same way; ``close()`` writes
+everything still queued, then the summary. It does not fsync: a killed process keeps
+what reached the OS, only a power cut can lose more. A write that fails (the disk is
+full) makes one RecordingError saying up to which step the file is readable; it is
+raised on the caller's thread by the next ``emit``, ``flush`` or ``close`` (at the
+latest by the step's StepSummary), and the recorder writes nothing more: the file ends
+with the last complete chunk (plus perhaps a partial record the reader drops), which
+is what a killed process leaves too.
 
 The file is created with O_EXCL (``softarm_cli.output``): a recording is never
 overwritten, and of two processes given the same name only one can write it.
 
-Every call blocks until its data is in the chunk buffer (or on disk, for flushes,
-metadata and attachments). Not thread-safe: one session emits from one thread.
+Events are kept by reference until written: a caller must not change an emitted
+event's frames in place (the arms and cameras hand out a new array per frame). Not
+thread-safe for callers: one session emits from one thread.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import importlib.metadata
 import platform
+import queue
 import shlex
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -108,6 +126,9 @@ def run_metadata(run_info: dict | None) -> dict[str, str]:
     return {str(k): _meta_str(v) for k, v in info.items()}
 
 
+_CLOSE = object()  # the writer thread's last job: finish the file
+
+
 def _log_time(t_s: float) -> int:
     ns = int(float(t_s) * 1e9)
     if ns < 0:
@@ -125,10 +146,14 @@ class McapRecorder:
     Blocks while it creates the file and writes the header and metadata.
     ``run_info``: command line, seed, ... (any values; stored as strings).
     ``chunk_size``: bytes of uncompressed messages before a chunk is closed early.
+    ``queue_events``: events accepted but not yet written, at most (>= 1).
     """
 
     def __init__(self, path, config_toml: str, run_info: dict | None = None, *,
-                 file: BinaryIO | None = None, chunk_size: int = 1024 * 1024) -> None:
+                 file: BinaryIO | None = None, chunk_size: int = 1024 * 1024,
+                 queue_events: int = 32) -> None:
+        if int(queue_events) < 1:
+            raise ValueError(f"queue_events must be >= 1, got {queue_events!r}")
         self.path = Path(path)
         if file is None:
             output.prepare_folder(self.path, "the recording")
@@ -137,12 +162,23 @@ class McapRecorder:
                 hint="recordings are never overwritten; choose another name (--out)")
         self._file = file
         self._closed = False
-        self._failed: RecordingError | None = None
+        self._failed: RecordingError | None = None  # set by whichever thread hit it
+        self._reported = False  # the failure has been raised to the caller
         self._sequence = 0
         self.steps_written = 0  # StepSummaries whose chunk reached the OS
         self.last_step: int | None = None  # the step of the last of them
-        with self._guard():
-            self._start(config_toml, run_info, chunk_size)
+        try:
+            with self._guard():
+                self._start(config_toml, run_info, chunk_size)
+        except RecordingError:
+            self._close_file_quietly()
+            raise
+        self._queue: queue.Queue = queue.Queue(maxsize=int(queue_events))
+        # a daemon: a process that ends without close() must not hang on it; what it
+        # had flushed (every complete step) is on disk already
+        self._thread = threading.Thread(target=self._run, name="softarm-recorder",
+                                        daemon=True)
+        self._thread.start()
 
     def _start(self, config_toml: str, run_info: dict | None, chunk_size: int) -> None:
         self._writer = Writer(self._file, chunk_size=chunk_size,
@@ -169,55 +205,54 @@ class McapRecorder:
     # ------------------------------------------------------------------ EventSink
 
     def emit(self, event: ev.Event) -> None:
-        """Record one event. Blocks for PNG encoding (~0.3 ms a frame) and, after a
-        StepSummary, for the chunk's zstd compression and the write."""
-        if self._failed is not None:
-            raise self._failed
+        """Record one event. Blocks for the checks and the JSON encoding (well under a
+        millisecond), while the queue is full, and after a StepSummary or a
+        NetworkSnapshot until it and everything before it is written and flushed."""
+        self._raise_failure()
         if self._closed:
             raise RecordingError(f"recording {self.path} is closed; no more events can be written")
         cls = type(event)
         if cls not in self._json_channels and cls not in (ev.Observation, ev.NetworkSnapshot):
             raise RecordingError(f"cannot record a {cls.__name__}; recordable events are "
                                  "those of softarm_cli.record.events")
-        with self._guard():
-            if cls is ev.Observation:
-                self._observation(event)
-            elif cls is ev.NetworkSnapshot:
-                self._snapshot(event)
-            else:
-                self._json(event)
-                if cls is ev.StepSummary:
-                    self._writer.flush()
-                    self.steps_written += 1
-                    self.last_step = int(event.step)
+        if cls is ev.Observation:
+            self._submit(self._observation(event))
+        elif cls is ev.NetworkSnapshot:
+            self._submit(self._snapshot(event), wait=True)
+        elif cls is ev.StepSummary:
+            self._submit(functools.partial(self._step_done, self._json(event), int(event.step)),
+                         wait=True)
+        else:
+            self._submit(self._json(event))
 
     def flush(self) -> None:
-        """Close the chunk in progress and flush the file (blocks). Everything emitted so
-        far survives a killed process."""
-        if not self._closed and self._failed is None:
-            with self._guard():
-                self._writer.flush()
+        """Write everything emitted so far, close the chunk in progress and flush the
+        file (blocks). Everything emitted so far then survives a killed process."""
+        if self._closed:
+            return
+        if self._failed is None:
+            self._submit(self._writer.flush, wait=True)
+        self._raise_failure(new_only=True)
 
     @property
     def failed(self) -> bool:
         """True once a write failed (disk full, ...): the file then ends where it failed."""
         return self._failed is not None
 
+    @property
+    def backlog(self) -> int:
+        """Events handed to the writer thread and not yet taken up by it (<= queue_events)."""
+        return self._queue.qsize()
+
     def close(self) -> None:
-        """Write the summary and index and close the file (blocks). Idempotent. After a
-        failed write only the file is closed: what reached the disk stays readable."""
+        """Write what is still queued, then the summary and index, and close the file
+        (blocks). Idempotent. After a failed write only the file is closed: what reached
+        the disk stays readable; a failure not raised yet is raised here."""
         if self._closed:
             return
         self._closed = True
-        if self._failed is not None:
-            self._close_file_quietly()
-            return
-        try:
-            with self._guard():
-                self._writer.finish()
-                self._file.close()
-        finally:
-            self._close_file_quietly()
+        self._submit(_CLOSE, wait=True)
+        self._thread.join()
 
     def _close_file_quietly(self) -> None:
         try:
@@ -226,20 +261,34 @@ class McapRecorder:
             pass  # the buffered tail could not be written either; the file ends before it
 
     @contextmanager
-    def _guard(self):
+    def _guard(self, writer_thread: bool = False):
         """Turn an OSError of the file (disk full, ...) into one RecordingError that says
-        up to which step the file is readable; every later write raises the same."""
+        up to which step the file is readable; every later write raises the same. On
+        the writer thread anything else that stops a job is turned into it too: nothing
+        else there would report it."""
+        catch = Exception if writer_thread else OSError
         try:
             yield
-        except OSError as exc:
+        except catch as exc:
+            if isinstance(exc, OSError):
+                what = output.os_error_line(exc, self.path, "the recording")
+            elif isinstance(exc, RecordingError):
+                what = str(exc)
+            else:
+                what = f"writing the recording failed ({type(exc).__name__}: {exc})"
             if self.last_step is None:
                 kept = "it holds no complete learning step"
             else:
                 kept = f"it is readable up to step {self.last_step}"
             self._failed = RecordingError(
-                f"{output.os_error_line(exc, self.path, 'the recording')}; the recording "
-                f"{self.path} stops there: {kept}")
+                f"{what}; the recording {self.path} stops there: {kept}")
             raise self._failed from None
+
+    def _raise_failure(self, new_only: bool = False) -> None:
+        """Raise the writer's failure (with ``new_only``: unless it was raised before)."""
+        if self._failed is not None and not (new_only and self._reported):
+            self._reported = True
+            raise self._failed
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -247,7 +296,64 @@ class McapRecorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    # ------------------------------------------------------------ the writer thread
+
+    def _submit(self, job, wait: bool = False) -> None:
+        """Queue ``job`` (a callable run on the writer thread, or _CLOSE); with ``wait``
+        block until it has run, then raise a failure it (or anything before it) met and
+        that was not raised yet."""
+        done = threading.Event() if wait else None
+        while True:
+            try:
+                self._queue.put((job, done), timeout=0.5)
+                break
+            except queue.Full:
+                if not self._thread.is_alive():  # only at interpreter shutdown
+                    raise RecordingError(f"the writer of recording {self.path} has stopped") \
+                        from None
+        if done is not None:
+            done.wait()
+            self._raise_failure(new_only=True)
+
+    def _run(self) -> None:
+        """The writer thread: run the queued jobs in order until _CLOSE. After a failure
+        the jobs are dropped (the file ends where it failed) but still taken off the
+        queue, so the caller never blocks on a full one."""
+        while True:
+            job, done = self._queue.get()
+            try:
+                if job is _CLOSE:
+                    self._finish()
+                    return
+                if self._failed is None:
+                    with self._guard(writer_thread=True):
+                        job()
+            except RecordingError:
+                pass  # kept in self._failed for the caller's thread
+            finally:
+                if done is not None:
+                    done.set()
+
+    def _finish(self) -> None:
+        try:
+            if self._failed is None:
+                with self._guard(writer_thread=True):
+                    self._writer.finish()
+                    self._file.close()
+        except RecordingError:
+            pass
+        finally:
+            self._close_file_quietly()
+
+    def _step_done(self, write_summary, step: int) -> None:
+        write_summary()
+        self._writer.flush()
+        self.steps_written += 1
+        self.last_step = step
+
     # ------------------------------------------------------------------ internals
+    # These run on the caller's thread: they check and encode an event and return the
+    # job that writes it.
 
     def _next_sequence(self) -> int:
         # One counter over all channels and attachments: it is the emit order, which
@@ -256,43 +362,55 @@ class McapRecorder:
         self._sequence += 1
         return seq
 
-    def _add(self, channel: int, log_time: int, data: bytes) -> int:
-        seq = self._next_sequence()
-        self._writer.add_message(channel, log_time=log_time, data=data,
-                                 publish_time=log_time, sequence=seq)
-        return seq
+    def _message(self, channel: int, log_time: int, data: bytes):
+        return functools.partial(self._writer.add_message, channel, log_time=log_time,
+                                 data=data, publish_time=log_time,
+                                 sequence=self._next_sequence())
 
-    def _json(self, event, **extra) -> None:
+    def _json(self, event, **extra):
         payload = codec.dumps(codec.event_json(event, **extra))
-        self._add(self._json_channels[type(event)], _log_time(event.t_s), payload)
+        return self._message(self._json_channels[type(event)], _log_time(event.t_s), payload)
 
-    def _observation(self, obs: ev.Observation) -> None:
+    def _observation(self, obs: ev.Observation):
         if len(obs.frames) > len(topics.CAMERA_TOPICS):
             raise RecordingError(f"an observation has {len(obs.frames)} frames; at most "
                                  f"{len(topics.CAMERA_TOPICS)} cameras are recorded")
         log_time = _log_time(obs.t_s)
-        # Encode (and validate) everything before writing anything.
+        # Check everything before anything is queued.
         lights = codec.event_json(obs)
-        pngs = [codec.encode_png(f) for f in obs.frames]
-        stamp = Timestamp(seconds=log_time // 1_000_000_000, nanos=log_time % 1_000_000_000)
-        seqs = []
-        for i, png in enumerate(pngs):
-            msg = CompressedImage(timestamp=stamp, frame_id=CAMERA_FRAME_IDS[i], data=png,
-                                  format="png")
-            seqs.append(self._add(self._camera_channels[i], log_time, msg.SerializeToString()))
+        frames = [codec.check_frame(f) for f in obs.frames]
+        seqs = [self._sequence + i for i in range(len(frames))]
         lights["frame_sequence"] = seqs
-        self._add(self._json_channels[ev.Observation], log_time, codec.dumps(lights))
+        lights_data = codec.dumps(lights)
+        self._sequence += len(frames)
+        write_lights = self._message(self._json_channels[ev.Observation], log_time, lights_data)
+        stamp = (log_time // 1_000_000_000, log_time % 1_000_000_000)
+        return functools.partial(self._write_observation, frames, seqs, log_time, stamp,
+                                 write_lights)
 
-    def _snapshot(self, snap: ev.NetworkSnapshot) -> None:
+    def _write_observation(self, frames, seqs, log_time: int, stamp, write_lights) -> None:
+        for i, (frame, seq) in enumerate(zip(frames, seqs)):
+            msg = CompressedImage(timestamp=Timestamp(seconds=stamp[0], nanos=stamp[1]),
+                                  frame_id=CAMERA_FRAME_IDS[i], data=codec.encode_png(frame),
+                                  format="png")
+            self._writer.add_message(self._camera_channels[i], log_time=log_time,
+                                     data=msg.SerializeToString(), publish_time=log_time,
+                                     sequence=seq)
+        write_lights()
+
+    def _snapshot(self, snap: ev.NetworkSnapshot):
         log_time = _log_time(snap.t_s)
-        seq = self._next_sequence()
-        data = codec.encode_snapshot(snap, seq)
+        data = codec.encode_snapshot(snap, self._sequence)
+        self._next_sequence()
         name = (topics.FINAL_SNAPSHOT if snap.final
                 else f"{topics.SNAPSHOT_ATTACHMENT_PREFIX}{int(snap.step):06d}.npz")
+        return functools.partial(self._write_snapshot, log_time, name, data, time.time_ns())
+
+    def _write_snapshot(self, log_time: int, name: str, data: bytes, created_ns: int) -> None:
         # Flush before: attachments bypass the chunk, and the file should hold events in
         # emit order (a cut-off file then loses a suffix, never a middle). Flush after: a
         # snapshot is what a resumed run needs most. Both are rare and cheap.
         self._writer.flush()
-        self._writer.add_attachment(create_time=time.time_ns(), log_time=log_time, name=name,
+        self._writer.add_attachment(create_time=created_ns, log_time=log_time, name=name,
                                     media_type=SNAPSHOT_MEDIA_TYPE, data=data)
         self._writer.flush()
