@@ -107,6 +107,7 @@ class SimArm:
         self.timings = {"physics": 0.0, "render": 0.0}
         self.physics_steps = 0
         self._renderers: list = [None, None]
+        self._rgb: list[np.ndarray | None] = [None, None]  # each camera's render buffer
         self._workers: list[ThreadPoolExecutor | None] = [None, None]
         self._scene_opt = mujoco.MjvOption()
         self._closed = False
@@ -324,7 +325,11 @@ class SimArm:
 
     def _expose(self, i: int) -> np.ndarray:
         """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread."""
-        rgb = self._renderers[i].render()
+        r = self._renderers[i]
+        if self._rgb[i] is None:
+            self._rgb[i] = np.empty((r.height, r.width, 3), np.uint8)
+        # into the same buffer every time: a fresh 0.6 MB array per frame costs page faults
+        rgb = r.render(out=self._rgb[i])
         # ITU-R BT.601 luma, as a monochrome CCD behind a colour scene would give
         return self._sensors[i].apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
 
