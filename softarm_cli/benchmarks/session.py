@@ -88,6 +88,10 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
     arm_other, detect, learning, recording = events + closing the file, other). Shares
     are of the wall time from the first step to the closed recording (building the
     arm and the network is not timed); ``other`` is what no stage accounts for.
+    ``recording`` is what the session's thread spends on recording (checks, JSON, and
+    waiting for each step's flush); the recorder's writer thread works beside it, its
+    busy wall time is ``writer_thread_s`` (and ``writer_thread_share``, not part of
+    the shares that add up to 1).
     ``keep``: write the recording there instead of a temporary file. Blocks for the
     run; wall times depend on the machine's load."""
     from softarm_cli.record.writer import McapRecorder
@@ -130,5 +134,8 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
         "wall_s": wall,
         "stage_s": dict(stage),
         "share": {k: v / wall for k, v in parts.items()},
+        "writer_thread_s": recorder.busy_s,
+        "writer_thread_share": recorder.busy_s / wall,
+        "ms_per_observation": 1e3 * wall / max(timer.calls["vision"], 1),
         "recording_mb": size / 1e6,
     }

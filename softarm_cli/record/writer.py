@@ -167,6 +167,7 @@ class McapRecorder:
         self._sequence = 0
         self.steps_written = 0  # StepSummaries whose chunk reached the OS
         self.last_step: int | None = None  # the step of the last of them
+        self.busy_s = 0.0  # wall seconds the writer thread spent writing (for benchmarks)
         try:
             with self._guard():
                 self._start(config_toml, run_info, chunk_size)
@@ -326,8 +327,10 @@ class McapRecorder:
                     self._finish()
                     return
                 if self._failed is None:
+                    t0 = time.perf_counter()
                     with self._guard(writer_thread=True):
                         job()
+                    self.busy_s += time.perf_counter() - t0
             except RecordingError:
                 pass  # kept in self._failed for the caller's thread
             finally:

@@ -51,6 +51,10 @@ def test_bench_train_counts_what_it_recorded_and_its_stages_add_up(tmp_path):
     # one under load; an arm call outside the stages would leave out most of the wall.
     assert 0 <= share["other"] < 0.25, share
     assert sum(share.values()) == pytest.approx(1.0)
+    # the recorder's writer thread wrote every frame beside the session, within its wall
+    assert 0 < res["writer_thread_s"] < res["wall_s"]
+    assert res["writer_thread_share"] == pytest.approx(res["writer_thread_s"] / res["wall_s"])
+    assert res["ms_per_observation"] == pytest.approx(1e3 * res["wall_s"] / len(observations))
 
 
 def test_bench_observe_physics_is_the_simulated_settling():
