@@ -91,7 +91,10 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
     ``recording`` is what the session's thread spends on recording (checks, JSON, and
     waiting for each step's flush); the recorder's writer thread works beside it, its
     busy wall time is ``writer_thread_s`` (and ``writer_thread_share``, not part of
-    the shares that add up to 1).
+    the shares that add up to 1). ``process_cpu_s`` is the CPU time of all the
+    process's threads (renderers and writer included) and ``control_thread_cpu_s``
+    that of the session's own thread over the same span: unlike the wall time they
+    hardly depend on what else the machine runs.
     ``keep``: write the recording there instead of a temporary file. Blocks for the
     run; wall times depend on the machine's load."""
     from softarm_cli.record.writer import McapRecorder
@@ -109,6 +112,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
             session = PositionSession(arm, initial_network(cfg, rng), cfg, recorder, rng,
                                       learn=True, start=cfg.targets.start, timer=timer)
             t0 = time.perf_counter()
+            cpu0, thread0 = time.process_time(), time.thread_time()
             outcome = train(session, 0, steps)
             sim = {k: v - sim_before.get(k, 0.0) for k, v in getattr(arm, "timings", {}).items()
                    if k in ("physics", "render")}
@@ -118,6 +122,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
             t_close = time.perf_counter() - t_close
             arm.close()
         wall = time.perf_counter() - t0
+        cpu, thread = time.process_time() - cpu0, time.thread_time() - thread0
         size = path.stat().st_size
     stage = timer.seconds
     parts = {**sim, "arm_other": stage["arm"] - sum(sim.values()), "detect": stage["vision"],
@@ -137,5 +142,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
         "writer_thread_s": recorder.busy_s,
         "writer_thread_share": recorder.busy_s / wall,
         "ms_per_observation": 1e3 * wall / max(timer.calls["vision"], 1),
+        "process_cpu_s": cpu,
+        "control_thread_cpu_s": thread,
         "recording_mb": size / 1e6,
     }

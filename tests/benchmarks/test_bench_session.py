@@ -55,6 +55,8 @@ def test_bench_train_counts_what_it_recorded_and_its_stages_add_up(tmp_path):
     assert 0 < res["writer_thread_s"] < res["wall_s"]
     assert res["writer_thread_share"] == pytest.approx(res["writer_thread_s"] / res["wall_s"])
     assert res["ms_per_observation"] == pytest.approx(1e3 * res["wall_s"] / len(observations))
+    # the session's thread is one of the process's; the renderers and the writer add to it
+    assert 0 < res["control_thread_cpu_s"] < res["process_cpu_s"]
 
 
 def test_bench_observe_physics_is_the_simulated_settling():

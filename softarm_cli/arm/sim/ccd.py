@@ -44,7 +44,8 @@ def _quantiles() -> np.ndarray:
 class CcdSensor:
     """Turns an ideal uint8 frame into what the CCD and frame grabber deliver.
 
-    ``apply`` does not block on anything but the computation (~2 ms for 565x350).
+    ``apply`` does not block on anything but the computation (about 1 ms of CPU for
+    565x350).
     """
 
     def __init__(self, cfg: CcdConfig, rng: np.random.Generator) -> None:
