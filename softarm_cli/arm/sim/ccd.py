@@ -44,7 +44,8 @@ def _quantiles() -> np.ndarray:
 class CcdSensor:
     """Turns an ideal uint8 frame into what the CCD and frame grabber deliver.
 
-    ``apply`` does not block on anything but the computation (~2 ms for 565x350).
+    ``apply`` does not block on anything but the computation (about 1 ms of CPU for
+    565x350).
     """
 
     def __init__(self, cfg: CcdConfig, rng: np.random.Generator) -> None:
@@ -79,7 +80,8 @@ class CcdSensor:
         sd += np.float32(self.read_levels ** 2)
         np.sqrt(sd, out=sd)
         bits = np.frombuffer(self.rng.bytes(2 * img.size), dtype=np.uint16).reshape(img.shape)
-        np.take(self._quantiles, bits, out=noise)
+        # "wrap" skips the bounds check a uint16 index can never fail (3-5x faster here)
+        np.take(self._quantiles, bits, out=noise, mode="wrap")
         noise *= sd
         img += noise
         img += np.float32(0.5)  # round half up by truncation below, after clipping at 0
