@@ -27,6 +27,9 @@ bench_app = typer.Typer(help="Benchmarks that print numbers.", **_PLAIN)
 app.add_typer(config_app, name="config")
 app.add_typer(arm_app, name="arm")
 app.add_typer(bench_app, name="bench")
+grasp_app = typer.Typer(help="The grasping task of section IV: position and orientation.",
+                        **_PLAIN)
+app.add_typer(grasp_app, name="grasp")
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the paper's "
                          "position experiment, configs/paper-position.toml)")
@@ -147,6 +150,37 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
         raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
     ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
+                                                     else 50), f"{result.out}"))
+    state = "stopped early" if result.outcome.interrupted else "done"
+    ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
+                     f" recorded to {result.out}")
+
+
+# ----------------------------------------------------------------------------- grasp
+@grasp_app.command("train")
+@friendly
+def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+                steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                                                    help="learning steps (default grasp.steps)"),
+                seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+                out: Optional[Path] = typer.Option(None, "--out",
+                                                   help="recording to write (.mcap)"),
+                view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+    """Learn position and orientation together (paper IV), recording to one MCAP file."""
+    from softarm_cli import report, runner, ui
+
+    extra = [f"run.seed={seed}"] if seed is not None else []
+    cfg = _cfg(config, set_, extra)
+    result = runner.run_grasp_train(cfg, out, steps, view, sys.argv,
+                                    progress_factory=lambda total, first:
+                                    ui.StepProgress(total, first, "grasp train"),
+                                    say=ui.console.print, force=force)
+    if result.removed:
+        typer.echo(f"stopped before the first learning step: nothing recorded ({result.out} "
+                   "removed)", err=True)
+        raise typer.Exit(1)
+    table = report.step_table(result.outcome.summaries)
+    ui.console.print(ui.windows_table(report.windows(table, 100 if table["step"].size > 400
                                                      else 50), f"{result.out}"))
     state = "stopped early" if result.outcome.interrupted else "done"
     ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"

@@ -57,10 +57,11 @@ class ArmConfig:
     total_pressure_psi: list = _f([60.0, 60.0, 60.0, 60.0, 60.0],
                                   "sum of the two tubes' pressures per joint (sets stiffness)",
                                   0.0, 100.0, length=5)
-    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 46.0, 30.0],
+    home_pressure_psi: list = _f([30.0, 30.0, 30.0, 37.0, 37.0],
                                  "tube-1 pressure per joint of the safe resting posture "
-                                 "(joint 4: wrist pitched ~15 deg up, which keeps the gripper "
-                                 "from pointing at a camera)",
+                                 "(joints 4 and 5, the wrist's differential: P4 + P5 pitches "
+                                 "it ~20 deg up, which keeps the gripper from pointing at a "
+                                 "camera; P4 = P5: roll 0)",
                                  0.0, 100.0, length=5)
     port: str | tuple = _f("/dev/ttyUSB0", "serial port of the servo-drive units (backend = "
                            "serial): one shared line (units addressed 1-5), or a list of five, "
@@ -116,14 +117,16 @@ class PlantConfig:
 class ActuatorConfig:
     """Rubbertuator pair per joint: eq. (1) theta = (l1 - l2)/(2 pi r), eq. (2) pull."""
 
-    sprocket_radius_mm: list = _f([30.0, 30.0, 25.0, 28.0, 15.0], "sprocket radius r per joint",
+    sprocket_radius_mm: list = _f([30.0, 30.0, 25.0, 20.0, 20.0], "sprocket radius r per joint "
+                                  "(4 and 5: the wrist differential's two equal pairs)",
                                   1.0, 500.0, length=5)
-    tube_diameter_mm: list = _f([41.0, 60.0, 45.0, 18.0, 16.0],
+    tube_diameter_mm: list = _f([41.0, 60.0, 45.0, 22.0, 22.0],
                                 "effective tube diameter D before displacement (joints 2, 3: the "
                                 "largest, so gravity bends the swung-out arm less)", 1.0, 500.0,
                                 length=5)
-    tube_length_mm: list = _f([250.0, 300.0, 250.0, 190.0, 170.0], "relaxed tube length L",
-                              10.0, 5000.0, length=5)
+    tube_length_mm: list = _f([250.0, 300.0, 250.0, 300.0, 300.0], "relaxed tube length L (4, "
+                              "5: long enough that the wrist pairs pull over pitch +/- roll up "
+                              "to ~85 deg)", 10.0, 5000.0, length=5)
     force_a: float = _f(16.0, "constant a of eq. (2) (F in N with P in Pa, D in m)", 0.0, 100.0)
     force_b: float = _f(9.0, "constant b of eq. (2); a tube stops pulling at eps = 1 - sqrt(b/a)",
                         0.0, 100.0)
@@ -327,6 +330,38 @@ class TargetsConfig:
 
 
 @dataclass(frozen=True)
+class GraspConfig:
+    """`softarm grasp train` (paper section IV): the orientation network beside the position
+    one. The orientation input is the unit 4-vector o between the lights (both cameras);
+    its error is given in px as the largest |o_target,i - o_i| times half the target's
+    light separation (px, 4-norm over both cameras): how far a light sits from its target
+    place about the midpoint."""
+
+    steps: int = _f(800, "learning steps of `softarm grasp train` (paper IV-C: 800)", 1,
+                    10_000_000)
+    gamma: float = _f(100.0, "time scale of the orientation learning rate e^{-t/gamma} (IV-C)",
+                      0.01, 1e6)
+    sigma: float = _f(5.0, "rank scale of the orientation neighbourhood e^{-r/sigma}", 0.01,
+                      1000.0)
+    epsilon: float = _f(0.1, "orientation Jacobian learning rate of eq. (11)", 0.0, 1.0)
+    min_dv: float = _f(0.004, "no orientation Jacobian update when |do| (unit 4-vector) is below "
+                       "this (~0.13 px of a light at 33 px from the midpoint)", 0.0, 1.0)
+    jacobian_init_scale: float = _f(0.3, "initial |A| of the orientation network relative to "
+                                    "the joint-4 pressure range / orientation range", 0.0, 100.0)
+    init_spread: float = _f(0.3, "orientation neurons start uniform within this of the home "
+                            "orientation in each component (unit 4-vector)", 0.001, 2.0)
+    roll_pressure_min_psi: float = _f(29.0, "lowest target pressure of joint 4 (joint 5 gets "
+                                      "home4 + home5 minus it: a pure roll)", 0.0, 100.0)
+    roll_pressure_max_psi: float = _f(45.0, "highest target pressure of joint 4", 0.0, 100.0)
+    tolerance_floor_px: float = _f(1.51, "orientation tolerance for mature steps, px (as eq. 13)",
+                                   0.01, 1000.0)
+    tolerance_amplitude_px: float = _f(30.0, "extra orientation tolerance at t = 0, px", 0.0,
+                                       10000.0)
+    tolerance_time_scale: float = _f(5000.0, "the t^2 scale of the orientation tolerance's "
+                                     "decay", 1.0, 1e9)
+
+
+@dataclass(frozen=True)
 class ViewConfig:
     history_frames: int = _f(200, "camera frames the live Rerun view keeps", 1, 1_000_000)
     map_every: int = _f(1, "log the neural map every K learning steps", 1, 1_000_000)
@@ -380,6 +415,7 @@ class Config:
     tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
     fine: FineMoveConfig = field(default_factory=FineMoveConfig)
     targets: TargetsConfig = field(default_factory=TargetsConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
     view: ViewConfig = field(default_factory=ViewConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
 
@@ -527,6 +563,22 @@ def _validate_whole(cfg: Config, source: str) -> None:
         if tlo < lo[j] or thi > hi[j]:
             raise ConfigError(f"{source}: targets.pressure_min_psi/max_psi[{j}] = {tlo}..{thi} "
                               f"leaves joint {j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi")
+    g = cfg.grasp
+    if g.roll_pressure_min_psi > g.roll_pressure_max_psi:
+        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi = {g.roll_pressure_min_psi} "
+                          f"exceeds grasp.roll_pressure_max_psi = {g.roll_pressure_max_psi}")
+    if g.roll_pressure_min_psi < lo[3] or g.roll_pressure_max_psi > hi[3]:
+        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi/max_psi = "
+                          f"{g.roll_pressure_min_psi}..{g.roll_pressure_max_psi} leaves joint 4's "
+                          f"allowed {lo[3]:g} .. {hi[3]:g} psi")
+    # joint 5 compensates joint 4 (a pure roll): its pressure must stay allowed too
+    pitch_sum = cfg.arm.home_pressure_psi[3] + cfg.arm.home_pressure_psi[4]
+    p5_lo, p5_hi = pitch_sum - g.roll_pressure_max_psi, pitch_sum - g.roll_pressure_min_psi
+    if p5_lo < lo[4] or p5_hi > hi[4]:
+        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi/max_psi = "
+                          f"{g.roll_pressure_min_psi}..{g.roll_pressure_max_psi} give joint 5 "
+                          f"(home4 + home5 - p4) {p5_lo:g}..{p5_hi:g} psi, outside its allowed "
+                          f"{lo[4]:g} .. {hi[4]:g} psi")
     for name in ("camera1", "camera2"):
         cam = getattr(cfg, name)
         sight = math.dist(cam.position_mm, cam.look_at_mm)

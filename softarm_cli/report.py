@@ -48,8 +48,22 @@ def step_table(summaries: Iterable[StepSummary]) -> dict[str, np.ndarray]:
                                     for s in rows]),
         # lost lights: counted (False in recordings made before they were), then counts
         "lost_counted": np.array([s.coarse_lost is not None for s in rows], dtype=bool),
+        # grasp steps (NaN for position steps): orientation errors after the last move
+        "orientation_error_px": _optional_column(rows, "orientation_error_px"),
+        "orientation_error_deg": _optional_column(rows, "orientation_error_deg"),
+        "orientation_coarse_error_px": _optional_column(rows, "orientation_coarse_error_px"),
         **{c: np.array([getattr(s, c) or 0 for s in rows], dtype=int) for c in _LOST_COLUMNS},
     }
+
+
+def _optional_column(rows: list[StepSummary], name: str) -> np.ndarray:
+    return np.array([np.nan if getattr(s, name) is None else getattr(s, name) for s in rows],
+                    dtype=float)
+
+
+def has_orientation(table: dict[str, np.ndarray]) -> bool:
+    """True when the steps are a grasp run's (they carry orientation errors)."""
+    return bool(np.isfinite(table["orientation_error_px"]).any())
 
 
 def lost_lights(table: dict[str, np.ndarray]) -> dict | None:
@@ -108,7 +122,15 @@ def windows(table: dict[str, np.ndarray], size: int = WINDOW) -> list[dict]:
             "median_coarse_error_px": float(np.median(table["coarse_error_px"][m])),
             **_window_lost(table, m),
         })
+        if has_orientation(table):
+            out[-1]["median_orientation_error_px"] = _nanmedian(table["orientation_error_px"][m])
+            out[-1]["median_orientation_error_deg"] = _nanmedian(table["orientation_error_deg"][m])
     return out
+
+
+def _nanmedian(a: np.ndarray) -> float | None:
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else None
 
 
 def _window_lost(table: dict[str, np.ndarray], m: np.ndarray) -> dict:

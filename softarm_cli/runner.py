@@ -186,7 +186,26 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
 
 
-def _create_recording(cfg: Config, out: Path | None, info: dict):
+def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
+                       overrides=()):
+    """(config, GraspNetworks, snapshot, recording) of a `softarm grasp train` recording's
+    final network (or, with a warning naming its step, the last intact one): the
+    position and the orientation network together. Raises ControllerError for a
+    recording without an orientation network (a `softarm train` one). ``overrides``
+    (``--set`` items) change the recorded config. Blocks on reading."""
+    from softarm_cli.record.reader import open_recording
+    from softarm_cli.sessions.grasp import GraspNetworks
+
+    rec = open_recording(run)
+    cfg = _recorded_config(rec, run, overrides)
+    snap = rec.load_snapshot(which)
+    if warn is not None:
+        for w in rec.warnings:
+            warn(w)
+    return cfg, GraspNetworks.from_arrays(cfg, snap.arrays), snap, rec
+
+
+def _create_recording(cfg: Config, out: Path | None, info: dict, prefix: str = "train"):
     """Create the recording exclusively: ``out``, or a new dated name in run.out_dir."""
     from softarm_cli.record.writer import McapRecorder
 
@@ -195,7 +214,7 @@ def _create_recording(cfg: Config, out: Path | None, info: dict):
         return McapRecorder(out, toml, info)
     folder = Path(cfg.run.out_dir)
     output.prepare_folder(folder / "x.mcap", "the recording")
-    path, f = output.create_unique(folder, "train", ".mcap", "recording")
+    path, f = output.create_unique(folder, prefix, ".mcap", "recording")
     return McapRecorder(path, toml, info, file=f)
 
 
@@ -345,6 +364,51 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
             raise
         removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
         return TrainRun(out, outcome, removed)
+
+
+@dataclass
+class GraspTrainRun:
+    out: Path
+    outcome: object  # sessions.grasp.GraspOutcome
+    removed: bool = False  # stopped before the first step: the empty recording was removed
+
+
+def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str | None,
+                    argv: list[str], progress_factory=None, say: Say = print,
+                    force: bool = False) -> GraspTrainRun:
+    """`softarm grasp train`: learn position and orientation together (section IV) and
+    record to ``out`` like `softarm train`. Blocks until done or stopped."""
+    from softarm_cli.sessions import grasp
+
+    with stop_on_signals() as stop:
+        last_step = steps if steps is not None else cfg.grasp.steps
+        _check_out(out, cfg)
+        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
+        info = run_info("grasp-train", argv, cfg.run.seed)
+        rng = np.random.default_rng(cfg.run.seed)
+        recorder = _create_recording(cfg, out, info, prefix="grasp")
+        out = recorder.path
+        rrd: list[Path] = []
+        try:
+            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
+                              say=say, force=force) as rig:
+                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                    rrd.append(rig.live.mode.path)
+                session = grasp.GraspSession(rig.arm, None, cfg, FanOut(recorder, rig.live),
+                                             rng, learn=True, stop=stop)
+                if progress_factory is not None:
+                    with progress_factory(last_step, 0) as bar:
+                        outcome = grasp.train(session, 0, last_step, on_step=bar.update)
+                else:
+                    outcome = grasp.train(session, 0, last_step)
+                recorder.close()
+                if recorder.steps_written:
+                    _hold(rig.live, stop, say)
+        except BaseException:
+            _abandon(recorder, rrd)
+            raise
+        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
+        return GraspTrainRun(out, outcome, removed)
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:

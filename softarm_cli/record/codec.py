@@ -202,20 +202,28 @@ _COMMON_DOC = {
 # class name -> field -> description with unit. Missing entries fail a test, not a run.
 FIELD_DOC: dict[str, dict[str, str]] = {
     "Target": {
-        "pressures_psi": "the target's pressures of joints 1-3, psi; never used for learning",
+        "pressures_psi": "the target's pressures of joints 1-3 (joints 1-5 for a grasp target), "
+                         "psi; never used for learning",
         "u": "lights' midpoint (x1, y1, x2, y2) in camera 1 and camera 2, px",
         "orientation": "unit 4-vector along the line between the two lights (both cameras)",
     },
     "Move": {
         "kind": '"coarse", "fine" or "extra"',
         "index": "0 for the coarse move, 1.. for the fine and extra moves of this target",
-        "pressures_psi": "commanded pressures of joints 1-3, psi",
-        "dp_psi": "change from the previous command, joints 1-3, psi",
+        "pressures_psi": "commanded pressures of joints 1-3 (joints 1-5 for a grasp move), psi",
+        "dp_psi": "change from the previous command, the same joints, psi",
         "u": "observed position v after the move (x1, y1, x2, y2), px",
         "error_px": "max-norm |u_target - v|, px",
         "error_euclid_px": "Euclidean |u_target - v|, px",
         "tolerance_px": "tolerance tol(t) of eq. (13), px",
-        "reached": "error_px <= tolerance_px",
+        "reached": "error_px <= tolerance_px (grasp moves: and orientation_error_px <= "
+                   "orientation_tolerance_px)",
+        "orientation": "grasp moves: unit 4-vector between the lights after the move; null "
+                       "for position moves (also for the fields below)",
+        "orientation_error_px": "grasp moves: orientation error, px: max_i |o_target,i - o_i| "
+                                "times half the target's light separation (4-norm over both "
+                                "cameras)",
+        "orientation_tolerance_px": "grasp moves: the orientation tolerance, px",
     },
     "PressureCommandEvent": {
         "pressures_psi": "pressures of all five joints after quantisation, psi",
@@ -281,6 +289,15 @@ FIELD_DOC: dict[str, dict[str, str]] = {
                      "(each gave up its reach likewise)",
         "abandoned_fine_moves": "fine and extra moves made by the reaches given up (the "
                                 "lost ones included); not in fine_moves",
+        "orientation_tolerance_px": "grasp steps: orientation tolerance of this step, px; "
+                                    "null for position steps (also for the fields below)",
+        "orientation_coarse_error_px": "grasp steps: orientation error after the coarse "
+                                       "move, px (see Move.orientation_error_px)",
+        "orientation_error_px": "grasp steps: orientation error after the last move, px",
+        "orientation_error_deg": "grasp steps: angle between the lights' line at the target "
+                                 "and after the last move, from ground truth, deg (the roll "
+                                 "error); null without ground truth",
+        "orientation_learning_rate": "grasp steps: orientation learning rate e^{-t/gamma}",
     },
     "NeuralMapEvent": {
         "w_px": "neuron positions in visual space, one row (x1, y1, x2, y2) per neuron, px",

@@ -22,7 +22,7 @@ class Target:
     step: int
     move: int
     t_s: float
-    pressures_psi: tuple[float, ...]  # the target's pressures (joints 1-3); never used for learning
+    pressures_psi: tuple[float, ...]  # the target's pressures (joints 1-3; 1-5 for a grasp target); never used for learning
     u: tuple[float, ...]  # 4 px
     orientation: tuple[float, ...]  # unit 4-vector between the lights
 
@@ -36,13 +36,17 @@ class Move:
     t_s: float
     kind: str  # "coarse", "fine" or "extra"
     index: int  # 0 for the coarse move, 1.. for fine and extra moves of this target
-    pressures_psi: tuple[float, ...]  # commanded (joints 1-3)
-    dp_psi: tuple[float, ...]  # change from the previous command (joints 1-3)
+    pressures_psi: tuple[float, ...]  # commanded (joints 1-3; 1-5 for a grasp move)
+    dp_psi: tuple[float, ...]  # change from the previous command (the same joints)
     u: tuple[float, ...]  # observed position v after the move, 4 px
     error_px: float  # max-norm |u_target - v|, px
     error_euclid_px: float  # Euclidean |u_target - v|, px
     tolerance_px: float  # tol(t) of eq. (13)
-    reached: bool  # error_px <= tolerance_px
+    reached: bool  # error_px <= tolerance_px (and the orientation's, for a grasp move)
+    # grasp moves only (None for position moves): the orientation after the move
+    orientation: tuple[float, ...] | None = None  # unit 4-vector between the lights
+    orientation_error_px: float | None = None  # see sessions/grasp.orientation_error_px
+    orientation_tolerance_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -130,6 +134,12 @@ class StepSummary:
     coarse_lost: int | None = None
     fine_lost: int | None = None
     abandoned_fine_moves: int | None = None
+    # Grasp steps only (None for position steps): the orientation of section IV.
+    orientation_tolerance_px: float | None = None
+    orientation_coarse_error_px: float | None = None
+    orientation_error_px: float | None = None  # after the last move
+    orientation_error_deg: float | None = None  # from ground truth (None without it)
+    orientation_learning_rate: float | None = None  # e^{-t/gamma}
 
 
 @dataclass(frozen=True)

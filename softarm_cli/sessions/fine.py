@@ -41,6 +41,14 @@ class FineTarget(Protocol):
         """Learn from a move that changed ``joints`` by ``dp_psi`` (eq. 11); True when the
         network was updated."""
 
+    # Optional: ``move_fields(seen) -> dict`` of Move fields that replace or add to the
+    # position ones (the grasp session's: its orientation error and joint reached).
+
+
+def _move_fields(target: FineTarget, seen: Sighting) -> dict:
+    extra = getattr(target, "move_fields", None)
+    return extra(seen) if extra is not None else {}
+
 
 @dataclass(frozen=True)
 class FineOutcome:
@@ -93,9 +101,11 @@ def fine_loop(observer: Observer, fine: FineMoveConfig, target: FineTarget, star
             last_dp = dp_sent
         seen = after
         err, euc = target.errors(seen)
-        observer.emit(Move(observer.step, observer.move - 1, observer.arm.now(), kind, n,
-                           tuple(map(float, sent)), tuple(map(float, dp_sent)),
-                           tuple(map(float, seen.u)), err, euc, target.tolerance_px,
-                           err <= target.tolerance_px))
+        fields = dict(step=observer.step, move=observer.move - 1, t_s=observer.arm.now(),
+                      kind=kind, index=n, pressures_psi=tuple(map(float, sent)),
+                      dp_psi=tuple(map(float, dp_sent)), u=tuple(map(float, seen.u)),
+                      error_px=err, error_euclid_px=euc, tolerance_px=target.tolerance_px,
+                      reached=err <= target.tolerance_px)
+        observer.emit(Move(**{**fields, **_move_fields(target, seen)}))
         check_stop()
     return FineOutcome(seen, err, euc, n, n_extra, capped, n_updates)

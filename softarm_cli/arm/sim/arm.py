@@ -10,7 +10,8 @@ linearisation of the tubes' torque about the present angle theta_0,
     tau(theta) ~= tau(theta_0) + tau'(theta_0) (theta - theta_0),
 
 as a ``general`` actuator with an affine bias (ctrl = tau - tau' theta_0, bias =
-tau' qpos); MuJoCo then runs ``nstep`` physics steps in C with gravity, link
+tau' theta, theta the actuator's length: the joint angle, or for the wrist's
+differential pair pitch +/- roll, see ``model.py``); MuJoCo then runs ``nstep`` physics steps in C with gravity, link
 coupling, joint damping and limits. Nothing Python runs per physics step.
 
 ``rest`` advances the slow states (creep, cooling) in closed form, moves the resting
@@ -41,7 +42,7 @@ from softarm_cli.arm.limits import check_pressures, pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.sim.ccd import CcdSensor
 from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOINTS,
-                                       LIGHT_GEOMS, build_mjcf)
+                                       LIGHT_GEOMS, actuator_angles, build_mjcf)
 from softarm_cli.arm.sim.tubes import TubeModel
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError
@@ -163,7 +164,9 @@ class SimArm:
     # ---------------------------------------------------------------- physics
 
     def _apply_torque(self) -> None:
-        ctrl, dtau = self.tubes.linearised(self.data.qpos[:5].tolist())
+        # the tubes turn their actuator angles (the wrist's: pitch +/- roll), which MuJoCo
+        # reads as the tendons' lengths in the affine bias
+        ctrl, dtau = self.tubes.linearised(actuator_angles(self.data.qpos[:5].tolist()))
         self.data.ctrl[:5] = ctrl
         self.model.actuator_biasprm[:5, 1] = dtau
 

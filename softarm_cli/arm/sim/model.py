@@ -10,13 +10,21 @@ positive.
     joint 2  upper arm pitch    (link upper_arm_length_mm)
     joint 3  elbow / lower arm pitch (link lower_arm_length_mm)
     joint 4  wrist pitch        (link wrist_length_mm to the gripper base)
-    joint 5  wrist roll, about the wrist link's axis
+    joint 5  wrist roll, about the wrist link's axis (joints 4 and 5: a differential)
     gripper  palm, two fingers on slide joints, two spherical lamps on thin struts
              from the roll link, on a line perpendicular to the roll axis (along the
              fingers' travel, i.e. perpendicular to the pitch plane at roll 0), their
              midpoint on the roll axis lights.offset_mm above the gripper base.
 
-Each arm joint has a ``general`` actuator with an affine bias whose gain and bias
+The wrist is a differential (Fig. 10, paper IV-A): joint 4's hinge is the pitch about
+aa', joint 5's the roll about bb', and neither has a tube pair of its own. Tube pairs
+4 and 5 drive two fixed tendons, theta4 = pitch + roll and theta5 = pitch - roll (a
+bevel differential), so pitch follows the sum of their turns and roll their
+difference; changing P4 alone moves both, and +d on P4 with -d on P5 rolls the
+gripper with little pitch. Joint angles (``joint_angles_deg``) stay pitch and roll.
+
+Each tube pair has a ``general`` actuator (on its joint, or on its wrist tendon) with
+an affine bias whose gain and bias
 the simulator rewrites every control period (``arm.py``); the fingers have position
 actuators. Contacts are disabled: nothing in the scene touches (joint limits stay).
 Materials have no specular highlight and shadows are off, so the lights are the
@@ -37,6 +45,7 @@ perpendicular to its symmetry axis".
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 
@@ -45,10 +54,21 @@ from softarm_cli.geometry import camera_axes
 
 JOINTS = ("j1", "j2", "j3", "j4", "j5")
 ACTUATORS = ("a1", "a2", "a3", "a4", "a5")
+# the wrist's bevel differential (Fig. 10): tube pairs 4 and 5 turn theta4 = pitch + roll
+# and theta5 = pitch - roll; MuJoCo's fixed tendons give their torques back by the
+# transpose, tau_pitch = tau4 + tau5, tau_roll = tau4 - tau5
+WRIST_TENDONS = ("wrist_sum", "wrist_difference")
 FINGER_JOINTS = ("finger1", "finger2")
 FINGER_ACTUATORS = ("grip1", "grip2")
 LIGHT_GEOMS = ("light1", "light2")
 CAMERAS = ("camera1", "camera2")
+
+
+def actuator_angles(q: Sequence[float]) -> list[float]:
+    """The angle each tube pair turns (rad) at joint angles ``q`` (rad, joints 1-5):
+    joints 1-3 directly, the wrist's pairs theta4 = pitch + roll, theta5 = pitch - roll
+    (the differential of Fig. 10). Pure."""
+    return [q[0], q[1], q[2], q[3] + q[4], q[3] - q[4]]
 
 
 def _v(*xs: float) -> str:
@@ -183,12 +203,16 @@ def build_mjcf(cfg: Config) -> str:
       </body>
     </body>
   </worldbody>
+  <tendon>
+    <fixed name="{WRIST_TENDONS[0]}"><joint joint="{JOINTS[3]}" coef="1"/><joint joint="{JOINTS[4]}" coef="1"/></fixed>
+    <fixed name="{WRIST_TENDONS[1]}"><joint joint="{JOINTS[3]}" coef="1"/><joint joint="{JOINTS[4]}" coef="-1"/></fixed>
+  </tendon>
   <actuator>
     <general name="{ACTUATORS[0]}" joint="{JOINTS[0]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
     <general name="{ACTUATORS[1]}" joint="{JOINTS[1]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
     <general name="{ACTUATORS[2]}" joint="{JOINTS[2]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
-    <general name="{ACTUATORS[3]}" joint="{JOINTS[3]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
-    <general name="{ACTUATORS[4]}" joint="{JOINTS[4]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[3]}" tendon="{WRIST_TENDONS[0]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
+    <general name="{ACTUATORS[4]}" tendon="{WRIST_TENDONS[1]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
     <position name="{FINGER_ACTUATORS[0]}" joint="{FINGER_JOINTS[0]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
     <position name="{FINGER_ACTUATORS[1]}" joint="{FINGER_JOINTS[1]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
   </actuator>
