@@ -350,9 +350,9 @@ class GraspConfig:
                                     "the joint-4 pressure range / orientation range", 0.0, 100.0)
     init_spread: float = _f(0.3, "orientation neurons start uniform within this of the home "
                             "orientation in each component (unit 4-vector)", 0.001, 2.0)
-    roll_pressure_min_psi: float = _f(29.0, "lowest target pressure of joint 4 (joint 5 gets "
-                                      "home4 + home5 minus it: a pure roll)", 0.0, 100.0)
-    roll_pressure_max_psi: float = _f(45.0, "highest target pressure of joint 4", 0.0, 100.0)
+    roll_span_psi: float = _f(8.0, "grasp targets: joint 4 gets a random pressure within this of "
+                              "its home pressure, joint 5 the opposite change (a pure roll; "
+                              "~3.5 deg of roll per psi, so about +/-28 deg)", 0.0, 100.0)
     tolerance_floor_px: float = _f(1.51, "orientation tolerance for mature steps, px (as eq. 13)",
                                    0.01, 1000.0)
     tolerance_amplitude_px: float = _f(30.0, "extra orientation tolerance at t = 0, px", 0.0,
@@ -563,22 +563,13 @@ def _validate_whole(cfg: Config, source: str) -> None:
         if tlo < lo[j] or thi > hi[j]:
             raise ConfigError(f"{source}: targets.pressure_min_psi/max_psi[{j}] = {tlo}..{thi} "
                               f"leaves joint {j + 1}'s allowed {lo[j]:g} .. {hi[j]:g} psi")
-    g = cfg.grasp
-    if g.roll_pressure_min_psi > g.roll_pressure_max_psi:
-        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi = {g.roll_pressure_min_psi} "
-                          f"exceeds grasp.roll_pressure_max_psi = {g.roll_pressure_max_psi}")
-    if g.roll_pressure_min_psi < lo[3] or g.roll_pressure_max_psi > hi[3]:
-        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi/max_psi = "
-                          f"{g.roll_pressure_min_psi}..{g.roll_pressure_max_psi} leaves joint 4's "
-                          f"allowed {lo[3]:g} .. {hi[3]:g} psi")
-    # joint 5 compensates joint 4 (a pure roll): its pressure must stay allowed too
-    pitch_sum = cfg.arm.home_pressure_psi[3] + cfg.arm.home_pressure_psi[4]
-    p5_lo, p5_hi = pitch_sum - g.roll_pressure_max_psi, pitch_sum - g.roll_pressure_min_psi
-    if p5_lo < lo[4] or p5_hi > hi[4]:
-        raise ConfigError(f"{source}: grasp.roll_pressure_min_psi/max_psi = "
-                          f"{g.roll_pressure_min_psi}..{g.roll_pressure_max_psi} give joint 5 "
-                          f"(home4 + home5 - p4) {p5_lo:g}..{p5_hi:g} psi, outside its allowed "
-                          f"{lo[4]:g} .. {hi[4]:g} psi")
+    span = cfg.grasp.roll_span_psi
+    for j in (3, 4):  # joint 5 compensates joint 4: both swing by the span about home
+        home = cfg.arm.home_pressure_psi[j]
+        if home - span < lo[j] or home + span > hi[j]:
+            raise ConfigError(f"{source}: grasp.roll_span_psi = {span:g} takes joint {j + 1} to "
+                              f"{home - span:g}..{home + span:g} psi (home {home:g}), outside "
+                              f"its allowed {lo[j]:g} .. {hi[j]:g} psi")
     for name in ("camera1", "camera2"):
         cam = getattr(cfg, name)
         sight = math.dist(cam.position_mm, cam.look_at_mm)

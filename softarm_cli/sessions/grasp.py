@@ -49,8 +49,9 @@ from softarm_cli.record.events import EventSink, Move, NetworkSnapshot, NeuralMa
 from softarm_cli.record.events import StepSummary, Target
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
 from softarm_cli.sessions.observe import Observer
-from softarm_cli.sessions.position import (MATURE_STEP, MAX_TARGET_ATTEMPTS, Stopped, _lost_fields, _rng_state_json,
-                                           draw_pressures, initial_network, target_generator)
+from softarm_cli.sessions.position import (MATURE_STEP, MAX_TARGET_ATTEMPTS, Stopped,
+                                           draw_pressures, initial_network, lost_fields,
+                                           rng_state_json, target_generator)
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import Sighting
 
@@ -100,6 +101,21 @@ def pitch_sum_psi(cfg: Config) -> float:
     """P4 + P5 that the grasp reaches keep: the home posture's (the wrist's pitch), psi."""
     return float(cfg.arm.home_pressure_psi[ORIENTATION_JOINT]
                  + cfg.arm.home_pressure_psi[COMPENSATING_JOINT])
+
+
+def roll_pressure_range(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of joint 4's grasp-target pressure, psi, as 1-element arrays: its home
+    pressure -/+ grasp.roll_span_psi (the config checks that both joints stay allowed)."""
+    home = float(cfg.arm.home_pressure_psi[ORIENTATION_JOINT])
+    span = float(cfg.grasp.roll_span_psi)
+    return np.array([home - span]), np.array([home + span])
+
+
+def _draw_roll(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Random joint-4 pressure of a grasp target and joint 5's compensation, psi (2,)."""
+    lo, hi = roll_pressure_range(cfg)
+    p4 = float(rng.uniform(lo[0], hi[0]))
+    return np.array([p4, pitch_sum_psi(cfg) - p4])
 
 
 def orientation_tolerance(cfg: Config) -> ToleranceConfig:
@@ -158,8 +174,7 @@ def initial_orientation_network(cfg: Config, rng: np.random.Generator,
     o = np.asarray(home_orientation, dtype=float)
     return OrientationMap.initial(orientation_network_config(cfg), rng,
                                   o - g.init_spread, o + g.init_spread,
-                                  np.array([g.roll_pressure_min_psi]),
-                                  np.array([g.roll_pressure_max_psi]))
+                                  *roll_pressure_range(cfg))
 
 
 # ----------------------------------------------------------------------------- one reach
@@ -353,7 +368,7 @@ class GraspSession:
     timer: StageTimer = NO_TIMING
     observer: Observer = field(init=False)
     _abandoned_fine: int = field(init=False, default=0)
-    _target_rng: np.random.Generator | None = field(init=False, default=None)
+    _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
@@ -385,11 +400,12 @@ class GraspSession:
         """Random pressures on joints 1-3 (targets range) and joint 4 (grasp range), joint
         5 = P4 + P5 of home minus joint 4 (a pure roll, paper IV-B); the lights there
         are the target, emitted as a Target (blocks)."""
-        obs, g = self.observer, self.cfg.grasp
-        rng = self._target_rng = target_generator(self.cfg.run.seed, t)
+        obs = self.observer
+        if self._draws is None or self._draws[0] != t:  # a redrawn step draws on
+            self._draws = (t, target_generator(self.cfg.run.seed, t))
+        rng = self._draws[1]
         for _ in range(MAX_TARGET_ATTEMPTS):
-            p4 = rng.uniform(g.roll_pressure_min_psi, g.roll_pressure_max_psi)
-            p = np.r_[draw_pressures(self.cfg, rng), p4, pitch_sum_psi(self.cfg) - p4]
+            p = np.r_[draw_pressures(self.cfg, rng), _draw_roll(self.cfg, rng)]
             sent = obs.send_joints(GRASP_JOINTS, p)
             seen = obs.look("target")
             self._check_stop()
@@ -409,10 +425,8 @@ class GraspSession:
         wall0 = self.wall()
         drawn = self.draw_target(t)
         if cfg.targets.start == "random":
-            rng = self._target_rng  # the step's own draws, as the position session's
-            p4 = rng.uniform(cfg.grasp.roll_pressure_min_psi, cfg.grasp.roll_pressure_max_psi)
-            obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), p4,
-                                                pitch_sum_psi(cfg) - p4])
+            rng = self._draws[1]  # the step's own draws, as the position session's
+            obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), _draw_roll(cfg, rng)])
             obs.settle()
         r = reach(obs, nets, cfg, drawn.goal, step=t, learn=self.learn,
                   check_stop=self._check_stop)
@@ -457,7 +471,7 @@ class GraspSession:
             final_error_px=r.position_error_px, final_error_euclid_px=r.position_error_euclid_px,
             final_error_mm=err_mm, fine_moves=r.moves, extra_moves=r.extra_moves,
             capped=r.capped, learning_rate=lr_u, jacobian_updates=r.jacobian_updates,
-            mean_dw_px=mean_dw, wall_s=wall_s, **_lost_fields(lost),
+            mean_dw_px=mean_dw, wall_s=wall_s, **lost_fields(lost),
             abandoned_fine_moves=abandoned,
             orientation_tolerance_px=r.orientation_tolerance_px,
             orientation_coarse_error_px=r.coarse_orientation_error_px,
@@ -469,7 +483,7 @@ class GraspSession:
         """Emit both networks and the session's random state (resumable at t_next)."""
         arrays = self.start().to_arrays()
         arrays["session_next_step"] = np.array(t_next)
-        arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
+        arrays["session_rng_state"] = np.array(rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
                                            arrays, final))
 

@@ -295,19 +295,19 @@ class PositionSession:
             fine_moves=fine.moves, extra_moves=fine.extra_moves, capped=fine.capped,
             learning_rate=learning_rate(t, self.cfg.network.gamma) if self.learn else 0.0,
             jacobian_updates=fine.updates, mean_dw_px=mean_dw, wall_s=wall_s,
-            **_lost_fields(lost), abandoned_fine_moves=abandoned)
+            **lost_fields(lost), abandoned_fine_moves=abandoned)
 
     # ------------------------------------------------------------------ snapshots
     def snapshot(self, t_next: int, final: bool) -> None:
         """Emit the network and the session's random state so a run can resume at t_next."""
         arrays = dict(self.net.to_arrays())
         arrays["session_next_step"] = np.array(t_next)
-        arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
+        arrays["session_rng_state"] = np.array(rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
                                            arrays, final))
 
 
-def _lost_fields(lost: Counter[tuple[str, str]]) -> dict[str, int]:
+def lost_fields(lost: Counter[tuple[str, str]]) -> dict[str, int]:
     """StepSummary's lost-light fields from the observer's (purpose, cause) counts."""
     out = {f"targets_lost_{c}": lost["target", c] for c in LOSS_CAUSES}
     out["coarse_lost"] = sum(n for (purpose, _), n in lost.items() if purpose == "coarse")
@@ -315,7 +315,7 @@ def _lost_fields(lost: Counter[tuple[str, str]]) -> dict[str, int]:
     return out
 
 
-def _rng_state_json(rng: np.random.Generator) -> str:
+def rng_state_json(rng: np.random.Generator) -> str:
     return json.dumps(rng.bit_generator.state)
 
 
