@@ -182,6 +182,9 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
     table = report.step_table(result.outcome.summaries)
     ui.console.print(ui.windows_table(report.windows(table, 100 if table["step"].size > 400
                                                      else 50), f"{result.out}"))
+    if table["step"].size:
+        ui.console.print(ui.dict_table(report.grasp_stats(table),
+                                       "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
     state = "stopped early" if result.outcome.interrupted else "done"
     ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
                      f" recorded to {result.out}")
@@ -190,7 +193,8 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
 # ----------------------------------------------------------------------------- evaluate
 @app.command()
 @friendly
-def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train` or "
+                                        "`softarm grasp train`"),
              targets: int = typer.Option(100, "--targets", min=1, help="fresh targets"),
              seed: int = typer.Option(12345, "--seed", min=0, help="seed of the targets"),
              start: str = typer.Option("target", "--start",
@@ -228,14 +232,16 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 # ----------------------------------------------------------------------------- report
 @app.command("report")
 @friendly
-def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train` or "
+                                          "`softarm grasp train`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
                compare: Optional[Path] = typer.Option(
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
                    "moves over the steps both made")) -> None:
-    """Draw the paper's figures 7, 8 and 9 from a recording and summarise it."""
+    """Draw the paper's figures 7, 8 and 9 (and 11 for a grasp run) from a recording and
+    summarise it."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
@@ -258,6 +264,12 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
         ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
         ui.console.print(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
                                        "lost lights and neurons"))
+        if "orientation_error_px" in result:
+            keys = ("grasp_steps", "grasp_final_error_px", "orientation_error_px",
+                    "orientation_error_deg", "grasp_mean_fine_moves")
+            ui.console.print(ui.dict_table({k: result[k] for k in keys},
+                                           "position and orientation (paper IV: ~1 px, ~2 px, "
+                                           "~2 deg after 800 steps)"))
         if base is not None:
             comp = {k: v for k, v in result["comparison"].items() if k != "figure"}
             ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))

@@ -333,9 +333,9 @@ class TargetsConfig:
 class GraspConfig:
     """`softarm grasp train` (paper section IV): the orientation network beside the position
     one. The orientation input is the unit 4-vector o between the lights (both cameras);
-    its error is given in px as the largest |o_target,i - o_i| times half the target's
-    light separation (px, 4-norm over both cameras): how far a light sits from its target
-    place about the midpoint."""
+    its error is given in px as the largest |o_target,i - o_i| times the target's light
+    separation (px, 4-norm over both cameras): the error of the vector between the lights
+    at the target's length (~1 px per degree of roll)."""
 
     steps: int = _f(800, "learning steps of `softarm grasp train` (paper IV-C: 800)", 1,
                     10_000_000)

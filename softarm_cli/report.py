@@ -1,9 +1,11 @@
-"""Figures and summary statistics from a recording (paper Figs. 7, 8, 9) and of an evaluation.
+"""Figures and summary statistics from a recording (paper Figs. 7, 8, 9, 11) and of an evaluation.
 
 ``step_table`` pulls the per-step outcome out of a recording's StepSummary events;
 ``windows`` summarises it over windows of 50 steps; ``draw_figures`` writes the
 paper's three figures as PNG: final error per step (Fig. 7), fine moves per step
-(Fig. 8) and the histogram of fine moves over the mature steps 485-1484 (Fig. 9).
+(Fig. 8) and the histogram of fine moves over the mature steps 485-1484 (Fig. 9);
+for a `softarm grasp train` run also Fig. 11 (position and orientation error per
+step, ``draw_fig11``) and ``grasp_stats`` over its last 100 steps.
 ``evaluation_stats`` turns evaluation summaries into the JSON of `softarm evaluate`.
 ``lost_lights`` sums the steps' lost-light counts into rates (of the targets drawn,
 of the coarse and of the fine moves); ``MapUse`` finds, from the recording alone,
@@ -52,6 +54,7 @@ def step_table(summaries: Iterable[StepSummary]) -> dict[str, np.ndarray]:
         "orientation_error_px": _optional_column(rows, "orientation_error_px"),
         "orientation_error_deg": _optional_column(rows, "orientation_error_deg"),
         "orientation_coarse_error_px": _optional_column(rows, "orientation_coarse_error_px"),
+        "orientation_tolerance_px": _optional_column(rows, "orientation_tolerance_px"),
         **{c: np.array([getattr(s, c) or 0 for s in rows], dtype=int) for c in _LOST_COLUMNS},
     }
 
@@ -232,6 +235,64 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     return paths
 
 
+GRASP_LAST_STEPS = 100  # grasp runs: statistics over the last this many steps (700-799 of 800)
+
+
+def _median_max(a: np.ndarray) -> dict:
+    a = a[np.isfinite(a)]
+    return {"median": float(np.median(a)) if a.size else None,
+            "max": float(a.max()) if a.size else None}
+
+
+def grasp_stats(table: dict[str, np.ndarray], last: int = GRASP_LAST_STEPS) -> dict:
+    """A grasp run's statistics over its last ``last`` steps (the paper's 700-800 of an
+    800-step run): position final error (max-norm px), orientation error (px, see
+    sessions/grasp.orientation_error_px) and roll error (deg, ground truth), each
+    median and max; and the steps they cover."""
+    steps = table["step"]
+    m = steps >= int(steps.max()) - last + 1
+    return {"orientation_error_px": _median_max(table["orientation_error_px"][m]),
+            "orientation_error_deg": _median_max(table["orientation_error_deg"][m]),
+            "grasp_final_error_px": _median_max(table["final_error_px"][m]),
+            "grasp_mean_fine_moves": float(table["fine_moves"][m].mean()),
+            "grasp_steps": {"from": int(steps[m].min()), "to": int(steps[m].max())}}
+
+
+def draw_fig11(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> Path:
+    """Fig. 11 of the paper: (a) the position error and (b) the orientation error per
+    step after the last move (px, with their tolerances), and the roll error in deg
+    from ground truth beside (b). Writes fig11-position-orientation-error.png."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from softarm_cli import output
+
+    path = out_dir / "fig11-position-orientation-error.png"
+    output.prepare_folder(path, "the report figures")
+    steps = table["step"]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    a.plot(steps, table["final_error_px"], ".", ms=2, label="position error (max-norm)")
+    a.plot(steps, table["tolerance_px"], "-", lw=1, color="tab:red", label="tolerance")
+    a.set_ylabel("position error [px]")
+    a.set_title(f"Fig. 11 (a): positioning error {title}")
+    b.plot(steps, table["orientation_error_px"], ".", ms=2, label="orientation error [px]")
+    b.plot(steps, table["orientation_tolerance_px"], "-", lw=1, color="tab:red",
+           label="orientation tolerance [px]")
+    deg = table["orientation_error_deg"]
+    if np.isfinite(deg).any():
+        b.plot(steps, deg, "x", ms=2, color="tab:green", alpha=0.6,
+               label="roll error [deg] (ground truth)")
+    b.set_ylabel("orientation error [px] / [deg]")
+    b.set_xlabel("learning step t")
+    b.set_title(f"Fig. 11 (b): orientation error {title}")
+    for ax in (a, b):
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
 def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Path,
                     image_size: tuple[tuple[int, int], tuple[int, int]] = ((565, 350), (565, 350)),
                     title: str = "", frames: Sequence[np.ndarray] | None = None,
@@ -355,11 +416,15 @@ def build_report(rec, out_dir: Path) -> dict:
                                      sizes, title=title, frames=frames,
                                      active=np.asarray(active["active_set"], dtype=int),
                                      active_label=label))
+    grasp = {}
+    if has_orientation(table):
+        paths.append(draw_fig11(table, out_dir, title=title))
+        grasp = grasp_stats(table)
     active = use.active()
     return {"recording": str(rec.path), "truncated": rec.truncated, "windows": windows(table),
             "headline": headline(table), "lost_lights": lost_lights(table),
             "active_neurons": active["active_neurons"],
-            "active_neurons_steps": active["active_neurons_steps"],
+            "active_neurons_steps": active["active_neurons_steps"], **grasp,
             "figures": [str(p) for p in paths]}
 
 
@@ -373,6 +438,7 @@ def evaluation_stats(summaries: Sequence[StepSummary]) -> dict:
     final = [s.final_error_px for s in summaries]
     fine = [s.fine_moves for s in summaries]
     mm = [s.final_error_mm for s in summaries if s.final_error_mm is not None]
+    table = step_table(summaries)
     return {
         "targets": len(summaries),
         "coarse_error_px": {"median": _pct(coarse, 50), "p90": _pct(coarse, 90),
@@ -383,7 +449,10 @@ def evaluation_stats(summaries: Sequence[StepSummary]) -> dict:
                        "p90": _pct(fine, 90), "max": int(max(fine)) if fine else 0},
         "final_error_mm": {"median": _pct(mm, 50) if mm else None},
         "failures": int(sum(1 for s in summaries if s.capped)),
-        "lost_lights": lost_lights(step_table(summaries)),
+        "lost_lights": lost_lights(table),
+        **({"orientation_error_px": _median_max(table["orientation_error_px"]),
+            "orientation_error_deg": _median_max(table["orientation_error_deg"])}
+           if table["step"].size and has_orientation(table) else {}),
     }
 
 

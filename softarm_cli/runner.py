@@ -439,6 +439,12 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
+    if _is_grasp(run):
+        if warm_up or rest_s or start != "target":
+            raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
+                             f"{run} is a `softarm grasp train` run")
+        return _evaluate_grasp(run, targets, seed, view, progress_factory, say, warn, force,
+                               overrides)
     with stop_on_signals() as stop:
         cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
         name = f"{run.stem}-evaluate"
@@ -454,6 +460,38 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
                 with progress_factory(warm_up + targets, 0) as bar:
                     result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
                                       rest_s=rest_s)
+            _hold(rig.live, stop, say)
+            return result
+
+
+def _is_grasp(run: Path) -> bool:
+    """True for a `softarm grasp train` recording (its run metadata says so)."""
+    from softarm_cli.record.reader import open_recording
+
+    return open_recording(run).run_info.get("kind") == "grasp-train"
+
+
+def _evaluate_grasp(run: Path, targets: int, seed: int, view: str | None, progress_factory,
+                    say: Say, warn: Say, force: bool, overrides) -> list:
+    """`softarm evaluate` of a grasp run: fresh grasp targets (position and orientation)
+    with both networks frozen and the mature tolerances. Blocks."""
+    from softarm_cli.record.events import ListSink
+    from softarm_cli.sessions import grasp
+
+    with stop_on_signals() as stop:
+        cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
+        name = f"{run.stem}-evaluate"
+        fallback = run.with_name(name + ".rrd")
+        check_view(view, cfg, fallback, force)
+        with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
+            session = grasp.GraspSession(rig.arm, nets, cfg, FanOut(ListSink(), rig.live),
+                                         np.random.default_rng(seed), learn=False, stop=stop,
+                                         targets_seed=seed, mature=True)
+            if progress_factory is None:
+                result = grasp.evaluate(session, targets)
+            else:
+                with progress_factory(targets, 0) as bar:
+                    result = grasp.evaluate(session, targets, on_step=bar.update)
             _hold(rig.live, stop, say)
             return result
 

@@ -42,16 +42,27 @@ class StepProgress:
 
 
 def windows_table(rows: list[dict], title: str) -> Table:
+    """Per-window statistics; a grasp run's windows add the orientation's (px, deg)."""
     table = Table(title=title)
-    for col in ("steps", "mean fine", "max fine", "median final px", "median coarse px",
-                "lost targets", "lost moves"):
+    grasp = bool(rows) and "median_orientation_error_px" in rows[0]
+    cols = ["steps", "mean fine", "max fine", "median final px", "median coarse px",
+            "lost targets", "lost moves"]
+    if grasp:
+        cols += ["median orient px", "median roll deg"]
+    for col in cols:
         table.add_column(col, justify="right", no_wrap=col == "steps")
+
+    def num(v) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
     for w in rows:
+        extra = ([num(w["median_orientation_error_px"]), num(w["median_orientation_error_deg"])]
+                 if grasp else [])
         table.add_row(f"{w['start']}-{w['end']}", f"{w['mean_fine_moves']:.2f}",
                       str(w["max_fine_moves"]), f"{w['median_final_error_px']:.2f}",
                       f"{w['median_coarse_error_px']:.2f}",
                       *("-" if w.get(k) is None else str(w[k])
-                        for k in ("lost_targets", "lost_moves")))
+                        for k in ("lost_targets", "lost_moves")), *extra)
     return table
 
 

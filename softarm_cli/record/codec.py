@@ -221,8 +221,9 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "orientation": "grasp moves: unit 4-vector between the lights after the move; null "
                        "for position moves (also for the fields below)",
         "orientation_error_px": "grasp moves: orientation error, px: max_i |o_target,i - o_i| "
-                                "times half the target's light separation (4-norm over both "
-                                "cameras)",
+                                "times the target's light separation (4-norm over both "
+                                "cameras): the light-to-light vector's error at the "
+                                "target's length",
         "orientation_tolerance_px": "grasp moves: the orientation tolerance, px",
     },
     "PressureCommandEvent": {

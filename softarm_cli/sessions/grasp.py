@@ -18,9 +18,10 @@ joint 4 (the paper's targets), the reach, then eq. (10) and (3) on both networks
 Errors:
 - position: max-norm |u_target - v| over the four image coordinates, px (eq. 13).
 - orientation, px (:func:`orientation_error_px`): max_i |o_target,i - o_i| times
-  half the target's light separation s (px, the 4-norm of light 2 - light 1 over both
-  cameras). Each light sits s_c/2 from the midpoint along o, so this is how far, in
-  px, a light is from its target place about the midpoint.
+  the target's light separation s (px, the 4-norm of light 2 - light 1 over both
+  cameras): the error of the vector between the lights, o scaled back to the
+  target's length, in px of its worst coordinate (on this plant ~1 px per degree of
+  roll).
 - orientation, deg (:func:`orientation_error_deg`): the angle between the lights'
   line at the target and now, from the simulator's ground truth (world frame); at
   equal position this is the roll error about bb'.
@@ -73,13 +74,13 @@ def light_separation_px(seen: Sighting) -> float:
 
 
 def orientation_error_px(o_target, o, separation_px: float) -> float:
-    """Orientation error, px: max_i |o_target,i - o_i| * separation_px / 2.
+    """Orientation error, px: max_i |o_target,i - o_i| * separation_px.
 
     ``o_target``, ``o``: unit 4-vectors between the lights; ``separation_px``: the
-    target's light separation (:func:`light_separation_px`). A light sits half the
-    separation from the midpoint along o, so this is how far a light is from its
-    target place about the midpoint, in px of the worse coordinate."""
-    return 0.5 * float(separation_px) * error_max_px(o_target, o)
+    target's light separation (:func:`light_separation_px`). o times the separation
+    is the vector from light 1 to light 2 in both cameras (px), so this is that
+    vector's error at the target's length, in px of its worst coordinate. Pure."""
+    return float(separation_px) * error_max_px(o_target, o)
 
 
 def orientation_error_deg(target: GroundTruth | None, now: GroundTruth | None) -> float | None:
@@ -355,7 +356,8 @@ class GraspSession:
 
     ``nets`` may be None until :meth:`start`, which observes the home posture once and
     builds fresh networks from it. Targets are drawn per step from
-    ``target_generator(cfg.run.seed, t)`` like the position session's."""
+    ``target_generator(targets_seed, t)`` like the position session's. With ``learn``
+    False and ``mature`` True it evaluates (:func:`evaluate`)."""
 
     arm: Arm
     nets: GraspNetworks | None
@@ -366,12 +368,16 @@ class GraspSession:
     stop: Callable[[], bool] = lambda: False
     wall: Callable[[], float] = time.perf_counter
     timer: StageTimer = NO_TIMING
+    targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
+    mature: bool = False  # reach with the mature tolerances whatever the step (evaluation)
     observer: Observer = field(init=False)
     _abandoned_fine: int = field(init=False, default=0)
     _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
+        if self.targets_seed is None:
+            self.targets_seed = self.cfg.run.seed
 
     def _check_stop(self) -> None:
         if self.stop():
@@ -402,7 +408,7 @@ class GraspSession:
         are the target, emitted as a Target (blocks)."""
         obs = self.observer
         if self._draws is None or self._draws[0] != t:  # a redrawn step draws on
-            self._draws = (t, target_generator(self.cfg.run.seed, t))
+            self._draws = (t, target_generator(self.targets_seed, t))
         rng = self._draws[1]
         for _ in range(MAX_TARGET_ATTEMPTS):
             p = np.r_[draw_pressures(self.cfg, rng), _draw_roll(self.cfg, rng)]
@@ -428,8 +434,8 @@ class GraspSession:
             rng = self._draws[1]  # the step's own draws, as the position session's
             obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), _draw_roll(cfg, rng)])
             obs.settle()
-        r = reach(obs, nets, cfg, drawn.goal, step=t, learn=self.learn,
-                  check_stop=self._check_stop)
+        r = reach(obs, nets, cfg, drawn.goal, step=None if self.mature else t,
+                  learn=self.learn, check_stop=self._check_stop)
         if r.lost:
             self._abandoned_fine += r.moves
             return None
@@ -497,40 +503,65 @@ class GraspOutcome:
     lost: int  # reaches given up because the lights were lost
 
 
+def _run_steps(session: GraspSession, first_step: int, last_step: int,
+               on_step: Callable[[StepSummary], None] | None,
+               after_step: Callable[[int], None] | None = None
+               ) -> tuple[int, list[StepSummary], int, bool]:
+    """Steps first_step .. last_step - 1 in order (blocks); a step whose lights were lost is
+    drawn again with a note. Returns (next step, summaries, lost reaches, interrupted)."""
+    summaries: list[StepSummary] = []
+    t, lost = first_step, 0
+    while t < last_step:
+        try:
+            s = session.step(t)
+        except Stopped:
+            return t, summaries, lost, True
+        if s is None:
+            lost += 1
+            session.observer.note(f"step {t}: the lights were lost during the reach; "
+                                  "drawing a new target for the same step")
+            if lost > 10 * (t - first_step + 1) + 50:
+                raise ArmError("the lights are lost on most reaches; check the cameras "
+                               "and the target ranges")
+            continue
+        summaries.append(s)
+        if on_step is not None:
+            on_step(s)
+        t += 1
+        if after_step is not None:
+            after_step(t)
+        if session.stop():
+            return t, summaries, lost, True
+    return t, summaries, lost, False
+
+
+def evaluate(session: GraspSession, targets: int,
+             on_step: Callable[[StepSummary], None] | None = None) -> list[StepSummary]:
+    """Reach ``targets`` fresh grasp targets with learning frozen and the mature
+    tolerances (blocks); returns their summaries."""
+    assert not session.learn and session.mature
+    return _run_steps(session, 0, targets, on_step)[1]
+
+
 def train(session: GraspSession, first_step: int, last_step: int,
           on_step: Callable[[StepSummary], None] | None = None) -> GraspOutcome:
     """Run grasp learning steps first_step .. last_step - 1 (blocks); a step whose lights
     were lost is drawn again. Snapshots every run.snapshot_every steps and a final one,
     also when stopped."""
     every = session.cfg.run.snapshot_every
-    summaries: list[StepSummary] = []
-    t, lost, interrupted = first_step, 0, False
+
+    done = [first_step]  # the next step, also when a step fails
+
+    def snapshot(t_next: int) -> None:
+        done[0] = t_next
+        if (t_next - first_step) % every == 0 and t_next < last_step:
+            session.snapshot(t_next, final=False)
+
     try:
         session.start()
-        while t < last_step:
-            try:
-                s = session.step(t)
-            except Stopped:
-                interrupted = True
-                break
-            if s is None:
-                lost += 1
-                session.observer.note(f"step {t}: the lights were lost during the reach; "
-                                      "drawing a new target for the same step")
-                if lost > 10 * (t - first_step + 1) + 50:
-                    raise ArmError("the lights are lost on most reaches; check the cameras "
-                                   "and the target ranges")
-                continue
-            summaries.append(s)
-            if on_step is not None:
-                on_step(s)
-            t += 1
-            if (t - first_step) % every == 0 and t < last_step:
-                session.snapshot(t, final=False)
-            if session.stop():
-                interrupted = True
-                break
+        t, summaries, lost, interrupted = _run_steps(session, first_step, last_step, on_step,
+                                                     snapshot)
     finally:
         if session.nets is not None:
-            session.snapshot(t, final=True)
+            session.snapshot(done[0], final=True)
     return GraspOutcome(first_step, t, summaries, interrupted, lost)
