@@ -33,6 +33,27 @@ def test_shipped_paper_config_equals_defaults():
     assert load_config(REPO / "configs" / "paper-position.toml") == load_config(None)
 
 
+def test_shipped_grasp_config_is_the_papers_section_iv():
+    """configs/paper-grasp.toml: the position experiment (the defaults) with IV-C's
+    orientation network: e^{-t/gamma}, gamma = 100, sigma = 5, epsilon = 0.1, 800 steps."""
+    import math
+
+    import numpy as np
+
+    from softarm_cli.control.network import OrientationMap
+    from softarm_cli.sessions.grasp import orientation_network_config
+
+    cfg = load_config(REPO / "configs" / "paper-grasp.toml")
+    assert cfg == load_config(None)
+    g = cfg.grasp
+    assert (g.gamma, g.sigma, g.epsilon, g.steps) == (100.0, 5.0, 0.1, 800)
+    net = orientation_network_config(cfg)
+    assert net.neurons == 200 and (net.gamma, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
+    m = OrientationMap.initial(net, np.random.default_rng(0),
+                               [0.0] * 4, [1.0] * 4, [30.0], [40.0])
+    assert m.time_factor(100) == math.exp(-1.0)
+
+
 def _one_line_error(res, *needles):
     assert res.exit_code == 2, res.output
     err = res.stderr.strip()
