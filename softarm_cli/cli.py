@@ -124,7 +124,7 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
           camera2: Optional[str] = Cam2Opt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
-    from softarm_cli import report, runner, ui
+    from softarm_cli import runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
     arm_sets = _arm_sets(arm, port, camera1, camera2)
@@ -144,13 +144,25 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
                               say=ui.console.print, warn=_warn, force=force,
                               at_step=at_step, rest_s=rest_s)
+    _print_run(result, 250)
+
+
+def _print_run(result, long_window: int, grasp: bool = False) -> None:
+    """What a training run prints at its end: windows of its steps (``long_window`` for
+    runs of more than 2 windows of it, else 50), a grasp run's last 100 steps beside
+    the paper, and where it was recorded; exit code 1 when nothing was."""
+    from softarm_cli import report, ui
+
     if result.removed:
         typer.echo(f"stopped before the first learning step: nothing recorded ({result.out} "
                    "removed)", err=True)
         raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
-    ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
-                                                     else 50), f"{result.out}"))
+    size = long_window if table["step"].size > 2 * long_window else 50
+    ui.console.print(ui.windows_table(report.windows(table, size), f"{result.out}"))
+    if grasp and table["step"].size:
+        ui.console.print(ui.dict_table(report.grasp_stats(table),
+                                       "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
     state = "stopped early" if result.outcome.interrupted else "done"
     ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
                      f" recorded to {result.out}")
@@ -167,7 +179,7 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
                                                    help="recording to write (.mcap)"),
                 view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
     """Learn position and orientation together (paper IV), recording to one MCAP file."""
-    from softarm_cli import report, runner, ui
+    from softarm_cli import runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
     cfg = _cfg(config, set_, extra)
@@ -175,19 +187,7 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
                                     progress_factory=lambda total, first:
                                     ui.StepProgress(total, first, "grasp train"),
                                     say=ui.console.print, force=force)
-    if result.removed:
-        typer.echo(f"stopped before the first learning step: nothing recorded ({result.out} "
-                   "removed)", err=True)
-        raise typer.Exit(1)
-    table = report.step_table(result.outcome.summaries)
-    ui.console.print(ui.windows_table(report.windows(table, 100 if table["step"].size > 400
-                                                     else 50), f"{result.out}"))
-    if table["step"].size:
-        ui.console.print(ui.dict_table(report.grasp_stats(table),
-                                       "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
-    state = "stopped early" if result.outcome.interrupted else "done"
-    ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
-                     f" recorded to {result.out}")
+    _print_run(result, 100, grasp=True)
 
 
 # ----------------------------------------------------------------------------- evaluate

@@ -231,6 +231,44 @@ def _check_out(out: Path | None, cfg: Config) -> None:
 
 
 @dataclass
+class _Recorded:
+    """A run being recorded: where, on which rig, into which sink (recording + live
+    view); ``removed`` is set on leaving when it held no learning step."""
+
+    out: Path
+    rig: Rig
+    sink: EventSink
+    removed: bool = False
+
+
+@contextmanager
+def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
+              prefix: str = "train", say: Say = print, force: bool = False
+              ) -> Iterator[_Recorded]:
+    """Create the recording, then the live view and the arm; the body runs the session
+    into ``sink``. On a normal exit the recording is closed before a served viewer is
+    held; after a failure it keeps what reached the disk. Either way a recording
+    without a learning step is removed with its .rrd (``removed``). Blocks."""
+    recorder = _create_recording(cfg, out, info, prefix)
+    out = recorder.path
+    rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
+    try:
+        with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
+                          say=say, force=force) as rig:
+            if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                rrd.append(rig.live.mode.path)
+            run = _Recorded(out, rig, FanOut(recorder, rig.live))
+            yield run
+            recorder.close()  # the recording is complete before anyone waits on the viewer
+            if recorder.steps_written:
+                _hold(rig.live, stop, say)
+    except BaseException:
+        _abandon(recorder, rrd)
+        raise
+    run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
+
+
+@dataclass
 class TrainRun:
     out: Path
     outcome: TrainOutcome
@@ -333,37 +371,22 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
         fresh = net is None
         if fresh:
             net = initial_network(cfg, rng)
-        recorder = _create_recording(cfg, out, info)
-        out = recorder.path
-        rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
-        try:
-            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                              say=say, force=force) as rig:
-                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                    rrd.append(rig.live.mode.path)
-                sink = FanOut(recorder, rig.live)
-                session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
-                                          start=cfg.targets.start, stop=stop)
-                if fresh and cfg.network.init_targets > 0:
-                    session.net = initial_network(cfg, rng,
-                                                  session.observe_targets(cfg.network.init_targets))
-                if resume is not None and not resume_at(session.observer, point.history,
-                                                        first_step, point.move, rest_s,
-                                                        str(resume), stop):
-                    outcome = TrainOutcome(first_step, first_step, [], True, 0)
-                elif progress_factory is not None:
-                    with progress_factory(last_step, first_step) as bar:
-                        outcome = train(session, first_step, last_step, on_step=bar.update)
-                else:
-                    outcome = train(session, first_step, last_step, on_step=on_step)
-                recorder.close()  # the recording is complete before anyone waits on the viewer
-                if recorder.steps_written:
-                    _hold(rig.live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
-        return TrainRun(out, outcome, removed)
+        with _recorded(cfg, out, info, view, stop, say=say, force=force) as run:
+            session = PositionSession(run.rig.arm, net, cfg, run.sink, rng, learn=True,
+                                      start=cfg.targets.start, stop=stop)
+            if fresh and cfg.network.init_targets > 0:
+                session.net = initial_network(cfg, rng,
+                                              session.observe_targets(cfg.network.init_targets))
+            if resume is not None and not resume_at(session.observer, point.history,
+                                                    first_step, point.move, rest_s,
+                                                    str(resume), stop):
+                outcome = TrainOutcome(first_step, first_step, [], True, 0)
+            elif progress_factory is not None:
+                with progress_factory(last_step, first_step) as bar:
+                    outcome = train(session, first_step, last_step, on_step=bar.update)
+            else:
+                outcome = train(session, first_step, last_step, on_step=on_step)
+        return TrainRun(run.out, outcome, run.removed)
 
 
 @dataclass
@@ -386,29 +409,15 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
         check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
         info = run_info("grasp-train", argv, cfg.run.seed)
         rng = np.random.default_rng(cfg.run.seed)
-        recorder = _create_recording(cfg, out, info, prefix="grasp")
-        out = recorder.path
-        rrd: list[Path] = []
-        try:
-            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                              say=say, force=force) as rig:
-                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                    rrd.append(rig.live.mode.path)
-                session = grasp.GraspSession(rig.arm, None, cfg, FanOut(recorder, rig.live),
-                                             rng, learn=True, stop=stop)
-                if progress_factory is not None:
-                    with progress_factory(last_step, 0) as bar:
-                        outcome = grasp.train(session, 0, last_step, on_step=bar.update)
-                else:
-                    outcome = grasp.train(session, 0, last_step)
-                recorder.close()
-                if recorder.steps_written:
-                    _hold(rig.live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
-        return GraspTrainRun(out, outcome, removed)
+        with _recorded(cfg, out, info, view, stop, prefix="grasp", say=say, force=force) as run:
+            session = grasp.GraspSession(run.rig.arm, None, cfg, run.sink, rng, learn=True,
+                                         stop=stop)
+            if progress_factory is not None:
+                with progress_factory(last_step, 0) as bar:
+                    outcome = grasp.train(session, 0, last_step, on_step=bar.update)
+            else:
+                outcome = grasp.train(session, 0, last_step)
+        return GraspTrainRun(run.out, outcome, run.removed)
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:
