@@ -175,6 +175,12 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     """(config, network, snapshot, recording) of a recording's final network (or, with a
     warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
     ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
+    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+
+
+def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides):
+    """(config, snapshot, recording): a recording's config and one network snapshot."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
@@ -183,7 +189,7 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     if warn is not None:
         for w in rec.warnings:
             warn(w)
-    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+    return cfg, snap, rec
 
 
 def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
@@ -193,15 +199,9 @@ def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None =
     position and the orientation network together. Raises ControllerError for a
     recording without an orientation network (a `softarm train` one). ``overrides``
     (``--set`` items) change the recorded config. Blocks on reading."""
-    from softarm_cli.record.reader import open_recording
     from softarm_cli.sessions.grasp import GraspNetworks
 
-    rec = open_recording(run)
-    cfg = _recorded_config(rec, run, overrides)
-    snap = rec.load_snapshot(which)
-    if warn is not None:
-        for w in rec.warnings:
-            warn(w)
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
     return cfg, GraspNetworks.from_arrays(cfg, snap.arrays), snap, rec
 
 
@@ -443,32 +443,49 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
                  progress_factory=None, say: Say = print, warm_up: int = 0,
                  rest_s: float = 0.0, warn: Say = print, force: bool = False,
                  overrides=()) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
-    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    """Reach ``targets`` fresh targets with the recording's final network, learning frozen
+    (a grasp run's: both networks, position and orientation targets). ``overrides``
+    (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
-    if _is_grasp(run):
-        if warm_up or rest_s or start != "target":
-            raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
-                             f"{run} is a `softarm grasp train` run")
-        return _evaluate_grasp(run, targets, seed, view, progress_factory, say, warn, force,
-                               overrides)
+    grasp_run = _is_grasp(run)
+    if grasp_run and (warm_up or rest_s or start != "target"):
+        raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
+                         f"{run} is a `softarm grasp train` run")
     with stop_on_signals() as stop:
-        cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+        rng = np.random.default_rng(seed)
+        if grasp_run:  # both networks, fresh grasp targets, the mature tolerances
+            from softarm_cli.sessions import grasp
+
+            cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return grasp.GraspSession(arm, nets, cfg, sink, rng, learn=False, stop=stop,
+                                          targets_seed=seed, mature=True)
+
+            def go(session, on_step):
+                return grasp.evaluate(session, targets, on_step=on_step)
+        else:
+            cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return PositionSession(arm, net, cfg, sink, rng, learn=False, start=start,
+                                       stop=stop, targets_seed=seed)
+
+            def go(session, on_step):
+                return evaluate(session, targets, on_step=on_step, warm_up=warm_up,
+                                rest_s=rest_s)
         name = f"{run.stem}-evaluate"
         fallback = run.with_name(name + ".rrd")
         check_view(view, cfg, fallback, force)
         with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
-            sink = FanOut(ListSink(), rig.live)
-            session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
-                                      learn=False, start=start, stop=stop, targets_seed=seed)
+            session = make(rig.arm, FanOut(ListSink(), rig.live))
             if progress_factory is None:
-                result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
+                result = go(session, None)
             else:
                 with progress_factory(warm_up + targets, 0) as bar:
-                    result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
-                                      rest_s=rest_s)
+                    result = go(session, bar.update)
             _hold(rig.live, stop, say)
             return result
 
@@ -478,31 +495,6 @@ def _is_grasp(run: Path) -> bool:
     from softarm_cli.record.reader import open_recording
 
     return open_recording(run).run_info.get("kind") == "grasp-train"
-
-
-def _evaluate_grasp(run: Path, targets: int, seed: int, view: str | None, progress_factory,
-                    say: Say, warn: Say, force: bool, overrides) -> list:
-    """`softarm evaluate` of a grasp run: fresh grasp targets (position and orientation)
-    with both networks frozen and the mature tolerances. Blocks."""
-    from softarm_cli.record.events import ListSink
-    from softarm_cli.sessions import grasp
-
-    with stop_on_signals() as stop:
-        cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
-        name = f"{run.stem}-evaluate"
-        fallback = run.with_name(name + ".rrd")
-        check_view(view, cfg, fallback, force)
-        with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
-            session = grasp.GraspSession(rig.arm, nets, cfg, FanOut(ListSink(), rig.live),
-                                         np.random.default_rng(seed), learn=False, stop=stop,
-                                         targets_seed=seed, mature=True)
-            if progress_factory is None:
-                result = grasp.evaluate(session, targets)
-            else:
-                with progress_factory(targets, 0) as bar:
-                    result = grasp.evaluate(session, targets, on_step=bar.update)
-            _hold(rig.live, stop, say)
-            return result
 
 
 # ----------------------------------------------------------------------------- arm pose
