@@ -19,9 +19,11 @@ def test_fine_moves_fall_at_fixed_tolerance():
     arm = SimArm(cfg, seed=3)
     sink = ListSink()
     session = PositionSession(arm, initial_network(cfg, rng), cfg, sink, rng)
-    # 200 steps: the paper-scale workspace (~750 mm, issue 8) takes longer to learn
-    # than the old 250 mm one did in 120
-    outcome = train(session, 0, 200)
+    # 280 steps: the paper-scale workspace (~750 mm, issue 8) takes longer to learn
+    # than the old 250 mm one did in 120, and the paper's "about 2 fine moves" is for
+    # t > 250; over steps 170-199 a single slow target decides the mean (main's code
+    # gave 1.8-2.7 there over seeds 3-6, 1.17 and 1.40 over steps 250-279 for seeds 3, 4)
+    outcome = train(session, 0, 280)
     arm.close()
     fine = np.array([s.fine_moves for s in outcome.summaries])
     coarse = np.array([s.coarse_error_px for s in outcome.summaries])
@@ -29,8 +31,8 @@ def test_fine_moves_fall_at_fixed_tolerance():
     assert np.median(coarse[-30:]) < 0.5 * np.median(coarse[:30])
     assert fine[-30:].mean() <= 2.0
     # every step emitted its summary and its neural map, and the Jacobians were updated
-    assert sum(isinstance(e, StepSummary) for e in sink.events) == 200
-    assert sum(isinstance(e, NeuralMapEvent) for e in sink.events) == 200
+    assert sum(isinstance(e, StepSummary) for e in sink.events) == 280
+    assert sum(isinstance(e, NeuralMapEvent) for e in sink.events) == 280
     assert sum(s.jacobian_updates for s in outcome.summaries) > 100
     # no NaN ever reached the network
     assert np.isfinite(session.net.w).all() and np.isfinite(session.net.A).all()
