@@ -42,7 +42,8 @@ class FineTarget(Protocol):
         network was updated."""
 
     # Optional: ``move_fields(seen) -> dict`` of Move fields that replace or add to the
-    # position ones (the grasp session's: its orientation error and joint reached).
+    # position ones (the grasp session's: its orientation error, and reached meaning both
+    # tolerances met).
 
 
 def _move_fields(target: FineTarget, seen: Sighting) -> dict:
