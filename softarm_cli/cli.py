@@ -27,6 +27,9 @@ bench_app = typer.Typer(help="Benchmarks that print numbers.", **_PLAIN)
 app.add_typer(config_app, name="config")
 app.add_typer(arm_app, name="arm")
 app.add_typer(bench_app, name="bench")
+grasp_app = typer.Typer(help="The grasping task of section IV: position and orientation.",
+                        **_PLAIN)
+app.add_typer(grasp_app, name="grasp")
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the paper's "
                          "position experiment, configs/paper-position.toml)")
@@ -121,7 +124,7 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
           port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
           camera2: Optional[str] = Cam2Opt) -> None:
     """Learn position control on the arm, recording everything to one MCAP file."""
-    from softarm_cli import report, runner, ui
+    from softarm_cli import runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
     arm_sets = _arm_sets(arm, port, camera1, camera2)
@@ -141,22 +144,57 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
                               say=ui.console.print, warn=_warn, force=force,
                               at_step=at_step, rest_s=rest_s)
+    _print_run(result, 250)
+
+
+def _print_run(result, long_window: int, grasp: bool = False) -> None:
+    """What a training run prints at its end: windows of its steps (``long_window`` for
+    runs of more than 2 windows of it, else 50), a grasp run's last 100 steps beside
+    the paper, and where it was recorded; exit code 1 when nothing was."""
+    from softarm_cli import report, ui
+
     if result.removed:
         typer.echo(f"stopped before the first learning step: nothing recorded ({result.out} "
                    "removed)", err=True)
         raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
-    ui.console.print(ui.windows_table(report.windows(table, 250 if table["step"].size > 500
-                                                     else 50), f"{result.out}"))
+    size = long_window if table["step"].size > 2 * long_window else 50
+    ui.console.print(ui.windows_table(report.windows(table, size), f"{result.out}"))
+    if grasp and table["step"].size:
+        ui.console.print(ui.dict_table(report.grasp_stats(table),
+                                       "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
     state = "stopped early" if result.outcome.interrupted else "done"
     ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
                      f" recorded to {result.out}")
 
 
+# ----------------------------------------------------------------------------- grasp
+@grasp_app.command("train")
+@friendly
+def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+                steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                                                    help="learning steps (default grasp.steps)"),
+                seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+                out: Optional[Path] = typer.Option(None, "--out",
+                                                   help="recording to write (.mcap)"),
+                view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+    """Learn position and orientation together (paper IV), recording to one MCAP file."""
+    from softarm_cli import runner, ui
+
+    extra = [f"run.seed={seed}"] if seed is not None else []
+    cfg = _cfg(config, set_, extra)
+    result = runner.run_grasp_train(cfg, out, steps, view, sys.argv,
+                                    progress_factory=lambda total, first:
+                                    ui.StepProgress(total, first, "grasp train"),
+                                    say=ui.console.print, force=force)
+    _print_run(result, 100, grasp=True)
+
+
 # ----------------------------------------------------------------------------- evaluate
 @app.command()
 @friendly
-def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train` or "
+                                        "`softarm grasp train`"),
              targets: int = typer.Option(100, "--targets", min=1, help="fresh targets"),
              seed: int = typer.Option(12345, "--seed", min=0, help="seed of the targets"),
              start: str = typer.Option("target", "--start",
@@ -194,14 +232,16 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 # ----------------------------------------------------------------------------- report
 @app.command("report")
 @friendly
-def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train` or "
+                                          "`softarm grasp train`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
                compare: Optional[Path] = typer.Option(
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
                    "moves over the steps both made")) -> None:
-    """Draw the paper's figures 7, 8 and 9 from a recording and summarise it."""
+    """Draw the paper's figures 7, 8 and 9 (and 11 for a grasp run) from a recording and
+    summarise it."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
@@ -224,6 +264,12 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
         ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
         ui.console.print(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
                                        "lost lights and neurons"))
+        if "orientation_error_px" in result:
+            keys = ("grasp_steps", "grasp_final_error_px", "orientation_error_px",
+                    "orientation_error_deg", "grasp_mean_fine_moves")
+            ui.console.print(ui.dict_table({k: result[k] for k in keys},
+                                           "position and orientation (paper IV: ~1 px, ~2 px, "
+                                           "~2 deg after 800 steps)"))
         if base is not None:
             comp = {k: v for k, v in result["comparison"].items() if k != "figure"}
             ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))

@@ -181,6 +181,12 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     """(config, network, snapshot, recording) of a recording's final network (or, with a
     warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
     ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
+    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+
+
+def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides):
+    """(config, snapshot, recording): a recording's config and one network snapshot."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
@@ -189,10 +195,23 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     if warn is not None:
         for w in rec.warnings:
             warn(w)
-    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+    return cfg, snap, rec
 
 
-def _create_recording(cfg: Config, out: Path | None, info: dict):
+def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
+                       overrides=()):
+    """(config, GraspNetworks, snapshot, recording) of a `softarm grasp train` recording's
+    final network (or, with a warning naming its step, the last intact one): the
+    position and the orientation network together. Raises ControllerError for a
+    recording without an orientation network (a `softarm train` one). ``overrides``
+    (``--set`` items) change the recorded config. Blocks on reading."""
+    from softarm_cli.sessions.grasp import GraspNetworks
+
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
+    return cfg, GraspNetworks.from_arrays(cfg, snap.arrays), snap, rec
+
+
+def _create_recording(cfg: Config, out: Path | None, info: dict, prefix: str = "train"):
     """Create the recording exclusively: ``out``, or a new dated name in run.out_dir."""
     from softarm_cli.record.writer import McapRecorder
 
@@ -202,7 +221,7 @@ def _create_recording(cfg: Config, out: Path | None, info: dict):
         return McapRecorder(out, toml, info, camera_frames=frames)
     folder = Path(cfg.run.out_dir)
     output.prepare_folder(folder / "x.mcap", "the recording")
-    path, f = output.create_unique(folder, "train", ".mcap", "recording")
+    path, f = output.create_unique(folder, prefix, ".mcap", "recording")
     return McapRecorder(path, toml, info, file=f, camera_frames=frames)
 
 
@@ -216,6 +235,44 @@ def _check_out(out: Path | None, cfg: Config) -> None:
     output.refuse_existing(out, "the recording", hint="recordings are never overwritten; "
                            "choose another --out")
     output.prepare_folder(out, "the recording")
+
+
+@dataclass
+class _Recorded:
+    """A run being recorded: where, on which rig, into which sink (recording + live
+    view); ``removed`` is set on leaving when it held no learning step."""
+
+    out: Path
+    rig: Rig
+    sink: EventSink
+    removed: bool = False
+
+
+@contextmanager
+def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
+              prefix: str = "train", say: Say = print, force: bool = False
+              ) -> Iterator[_Recorded]:
+    """Create the recording, then the live view and the arm; the body runs the session
+    into ``sink``. On a normal exit the recording is closed before a served viewer is
+    held; after a failure it keeps what reached the disk. Either way a recording
+    without a learning step is removed with its .rrd (``removed``). Blocks."""
+    recorder = _create_recording(cfg, out, info, prefix)
+    out = recorder.path
+    rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
+    try:
+        with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
+                          say=say, force=force) as rig:
+            if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                rrd.append(rig.live.mode.path)
+            run = _Recorded(out, rig, FanOut(recorder, rig.live))
+            yield run
+            recorder.close()  # the recording is complete before anyone waits on the viewer
+            if recorder.steps_written:
+                _hold(rig.live, stop, say)
+    except BaseException:
+        _abandon(recorder, rrd)
+        raise
+    run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
 
 
 @dataclass
@@ -323,37 +380,53 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
         fresh = net is None
         if fresh:
             net = initial_network(cfg, rng)
-        recorder = _create_recording(cfg, out, info)
-        out = recorder.path
-        rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
-        try:
-            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                              say=say, force=force) as rig:
-                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                    rrd.append(rig.live.mode.path)
-                sink = FanOut(recorder, rig.live)
-                session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
-                                          start=cfg.targets.start, stop=stop)
-                if fresh and cfg.network.init_targets > 0:
-                    session.net = initial_network(cfg, rng,
-                                                  session.observe_targets(cfg.network.init_targets))
-                if resume is not None and not resume_at(session.observer, point.history,
-                                                        first_step, point.move, rest_s,
-                                                        str(resume), stop):
-                    outcome = TrainOutcome(first_step, first_step, [], True, 0)
-                elif progress_factory is not None:
-                    with progress_factory(last_step, first_step) as bar:
-                        outcome = train(session, first_step, last_step, on_step=bar.update)
-                else:
-                    outcome = train(session, first_step, last_step, on_step=on_step)
-                recorder.close()  # the recording is complete before anyone waits on the viewer
-                if recorder.steps_written:
-                    _hold(rig.live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
-        return TrainRun(out, outcome, removed)
+        with _recorded(cfg, out, info, view, stop, say=say, force=force) as run:
+            session = PositionSession(run.rig.arm, net, cfg, run.sink, rng, learn=True,
+                                      start=cfg.targets.start, stop=stop)
+            if fresh and cfg.network.init_targets > 0:
+                session.net = initial_network(cfg, rng,
+                                              session.observe_targets(cfg.network.init_targets))
+            if resume is not None and not resume_at(session.observer, point.history,
+                                                    first_step, point.move, rest_s,
+                                                    str(resume), stop):
+                outcome = TrainOutcome(first_step, first_step, [], True, 0)
+            elif progress_factory is not None:
+                with progress_factory(last_step, first_step) as bar:
+                    outcome = train(session, first_step, last_step, on_step=bar.update)
+            else:
+                outcome = train(session, first_step, last_step, on_step=on_step)
+        return TrainRun(run.out, outcome, run.removed)
+
+
+@dataclass
+class GraspTrainRun:
+    out: Path
+    outcome: object  # sessions.grasp.GraspOutcome
+    removed: bool = False  # stopped before the first step: the empty recording was removed
+
+
+def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str | None,
+                    argv: list[str], progress_factory=None, say: Say = print,
+                    force: bool = False) -> GraspTrainRun:
+    """`softarm grasp train`: learn position and orientation together (section IV) and
+    record to ``out`` like `softarm train`. Blocks until done or stopped."""
+    from softarm_cli.sessions import grasp
+
+    with stop_on_signals() as stop:
+        last_step = steps if steps is not None else cfg.grasp.steps
+        _check_out(out, cfg)
+        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
+        info = run_info("grasp-train", argv, cfg.run.seed)
+        rng = np.random.default_rng(cfg.run.seed)
+        with _recorded(cfg, out, info, view, stop, prefix="grasp", say=say, force=force) as run:
+            session = grasp.GraspSession(run.rig.arm, None, cfg, run.sink, rng, learn=True,
+                                         stop=stop)
+            if progress_factory is not None:
+                with progress_factory(last_step, 0) as bar:
+                    outcome = grasp.train(session, 0, last_step, on_step=bar.update)
+            else:
+                outcome = grasp.train(session, 0, last_step)
+        return GraspTrainRun(run.out, outcome, run.removed)
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:
@@ -379,15 +452,41 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
                  progress_factory=None, say: Say = print, warm_up: int = 0,
                  rest_s: float = 0.0, warn: Say = print, force: bool = False,
                  overrides=(), out: Path | None = None, info: dict | None = None) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
-    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm. ``out``:
-    also record the evaluation there (.mcap, created exclusively; its run information
-    says which run was evaluated, how, plus ``info``)."""
+    """Reach ``targets`` fresh targets with the recording's final network, learning frozen
+    (a grasp run's: both networks, position and orientation targets). ``overrides``
+    (``--set`` items) change the recorded config, e.g. which arm. ``out``: also record
+    the evaluation there (.mcap, created exclusively; its run information says which run
+    was evaluated, how, plus ``info``)."""
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
+    grasp_run = _is_grasp(run)
+    if grasp_run and (warm_up or rest_s or start != "target"):
+        raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
+                         f"{run} is a `softarm grasp train` run")
     with stop_on_signals() as stop:
-        cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+        rng = np.random.default_rng(seed)
+        if grasp_run:  # both networks, fresh grasp targets, the mature tolerances
+            from softarm_cli.sessions import grasp
+
+            cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return grasp.GraspSession(arm, nets, cfg, sink, rng, learn=False, stop=stop,
+                                          targets_seed=seed, mature=True)
+
+            def go(session, on_step):
+                return grasp.evaluate(session, targets, on_step=on_step)
+        else:
+            cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return PositionSession(arm, net, cfg, sink, rng, learn=False, start=start,
+                                       stop=stop, targets_seed=seed)
+
+            def go(session, on_step):
+                return evaluate(session, targets, on_step=on_step, warm_up=warm_up,
+                                rest_s=rest_s)
         name = f"{run.stem}-evaluate"
         fallback = run.with_name(name + ".rrd")
         check_view(view, cfg, fallback, force)
@@ -402,16 +501,12 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
         try:
             with arm_and_view(cfg, view, name, fallback, seed=seed, say=say,
                               force=force) as rig:
-                sink = FanOut(ListSink(), recorder, rig.live)
-                session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
-                                          learn=False, start=start, stop=stop,
-                                          targets_seed=seed)
+                session = make(rig.arm, FanOut(ListSink(), recorder, rig.live))
                 if progress_factory is None:
-                    result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
+                    result = go(session, None)
                 else:
                     with progress_factory(warm_up + targets, 0) as bar:
-                        result = evaluate(session, targets, on_step=bar.update,
-                                          warm_up=warm_up, rest_s=rest_s)
+                        result = go(session, bar.update)
                 if recorder is not None:
                     recorder.close()  # complete before anyone waits on the viewer
                 _hold(rig.live, stop, say)
@@ -420,6 +515,13 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
             if recorder is not None:
                 _abandon(recorder, [])
             raise
+
+
+def _is_grasp(run: Path) -> bool:
+    """True for a `softarm grasp train` recording (its run metadata says so)."""
+    from softarm_cli.record.reader import open_recording
+
+    return open_recording(run).run_info.get("kind") == "grasp-train"
 
 
 # ----------------------------------------------------------------------------- arm pose
