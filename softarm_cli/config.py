@@ -356,6 +356,47 @@ class EmulatorConfig:
 
 
 @dataclass(frozen=True)
+class WorkcellConfig:
+    """`softarm grasp demo`: the cylinder, its pedestal, the gripper's clamp and the contacts.
+
+    Only a grasp scene builds these into the simulator (the position experiment has no
+    contacts at all). Contact values after mujoco_menagerie's robotiq_2f85 and
+    MetaWorld's pick-place (shared/reference/grasp-serial-notes.md)."""
+
+    cylinder_diameter_mm: float = _f(44.0, "diameter of the cylinder to grasp", 20.0, 70.0)
+    cylinder_length_mm: float = _f(120.0, "length of the cylinder to grasp", 40.0, 200.0)
+    cylinder_mass_kg: float = _f(0.3, "mass of the cylinder", 0.01, 2.0)
+    cylinder_grey: float = _f(0.95, "diffuse grey of the cylinder (0-1; rendered well below the "
+                              "lights' vision.threshold, well above the arm's grey)", 0.3, 0.95)
+    pedestal_grey: float = _f(0.12, "diffuse grey of the pedestal (0-1; darker than the cylinder)",
+                              0.0, 0.5)
+    max_tilt_deg: float = _f(12.0, "largest random tilt of the cylinder's axis from vertical, "
+                             "sideways to the arm (the roll the gripper must match)", 0.0, 20.0)
+    detect_min_grey: int = _f(58, "grey level from which a pixel may belong to the cylinder's "
+                              "silhouette (above the arm and pedestal, below the lights)", 1, 254)
+    detect_min_area_px: int = _f(40, "smallest silhouette that counts as the cylinder", 1)
+    detect_min_elongation: float = _f(1.3, "a silhouette rounder than this (length / width) is "
+                                      "an occluded cylinder", 1.0, 20.0)
+    friction: float = _f(1.0, "sliding friction of pads, cylinder and pedestal", 0.1, 3.0)
+    torsional_friction: float = _f(0.01, "torsional friction (condim 4 on the cylinder)",
+                                   0.0, 0.5)
+    solref_time_s: float = _f(0.004, "contact solref time constant (at least 2x plant.timestep_s)",
+                              0.0005, 0.1)
+    impratio: float = _f(10.0, "friction-to-normal impedance ratio (elliptic cones)", 1.0, 100.0)
+    noslip_iterations: int = _f(3, "noslip solver iterations against creep of a held object",
+                                0, 50)
+    clamp_force_n: float = _f(25.0, "force of each finger of the pneumatic clamp", 1.0, 200.0)
+    grasp_depth_mm: float = _f(85.0, "cylinder axis distance from the gripper base (palm) at the "
+                               "grasp, along the gripper axis", 50.0, 140.0)
+    approach_mm: float = _f(120.0, "pre-grasp point: this far back from the grasp along the "
+                            "approach", 30.0, 400.0)
+    lift_mm: float = _f(90.0, "lift after the clamp closes", 50.0, 300.0)
+    hold_s: float = _f(2.0, "hold after the lift, full physics", 0.1, 60.0)
+    success_lift_mm: float = _f(50.0, "a grasp succeeds with the cylinder this far above its "
+                                "start after the hold", 1.0, 300.0)
+
+
+@dataclass(frozen=True)
 class Config:
     run: RunConfig = field(default_factory=RunConfig)
     arm: ArmConfig = field(default_factory=ArmConfig)
@@ -382,6 +423,7 @@ class Config:
     targets: TargetsConfig = field(default_factory=TargetsConfig)
     view: ViewConfig = field(default_factory=ViewConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    workcell: WorkcellConfig = field(default_factory=WorkcellConfig)
 
 
 # ------------------------------------------------------------------------- machinery
@@ -534,6 +576,11 @@ def _validate_whole(cfg: Config, source: str) -> None:
             raise ConfigError(f"{source}: {name}.look_at_mm {list(cam.look_at_mm)} is "
                               f"{sight:g} mm from {name}.position_mm: the camera has no line "
                               f"of sight; put them at least {CAMERA_MIN_SIGHT_MM:g} mm apart")
+    w = cfg.workcell
+    if w.solref_time_s < 2 * cfg.plant.timestep_s:
+        raise ConfigError(f"{source}: workcell.solref_time_s = {w.solref_time_s:g} s is less than "
+                          f"twice plant.timestep_s = {cfg.plant.timestep_s:g} s: MuJoCo's contacts "
+                          "need a time constant of at least two time steps")
     if cfg.emulator.lines not in (1, 5):
         raise ConfigError(f"{source}: emulator.lines = {cfg.emulator.lines}: allowed 1 (one shared "
                           "line) or 5 (one per unit)")

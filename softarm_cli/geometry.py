@@ -97,3 +97,14 @@ def project_pinhole(points, position, axes: CameraAxes, fovy_deg: float, width_p
     x[behind] = np.nan
     y[behind] = np.nan
     return np.stack([x, y], axis=1)
+
+
+def pixel_ray(pixel_xy, axes: CameraAxes, fovy_deg: float, width_px: int,
+              height_px: int) -> np.ndarray:
+    """The inverse of :func:`project_pinhole` for one image point: the unit (3,) world
+    direction from the camera's position through pixel ``pixel_xy`` (x, y in px)."""
+    f = 0.5 * height_px / math.tan(math.radians(fovy_deg) / 2)
+    x, y = float(pixel_xy[0]), float(pixel_xy[1])
+    d = (axes.forward + axes.right * (x - 0.5 * width_px) / f
+         - axes.up * (y - 0.5 * height_px) / f)
+    return d / np.linalg.norm(d)

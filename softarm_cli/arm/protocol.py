@@ -108,3 +108,46 @@ class Arm(Protocol):
     def close(self) -> None:
         """Safe-stop and release the device or simulator."""
         ...
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a workcell put the object for a trial (ground truth, recorded only)."""
+
+    centre_mm: tuple[float, float, float]  # world frame
+    axis: tuple[float, float, float]  # unit vector along the cylinder's axis, upwards
+    tilt_deg: float  # lean of the axis from the vertical, sideways to the arm's reach
+    reachable: bool  # False: put deliberately out of the arm's reach
+
+
+@dataclass(frozen=True)
+class CylinderPose:
+    """The object's pose as the workcell knows it (the simulator's state): recorded for
+    analysis and for judging a grasp, never shown to the controller."""
+
+    t_s: float
+    centre_mm: tuple[float, float, float]
+    axis: tuple[float, float, float]  # unit
+
+
+@runtime_checkable
+class Workcell(Protocol):
+    """The scene around the arm for the grasp demo: an object to grasp and the means to
+    judge a grasp. The simulator's implementation is ``arm/sim/workcell.py``; a real
+    arm has none yet (``arm/factory.make_workcell`` says so)."""
+
+    def place(self, seed: int, reachable: bool = True) -> Placement:
+        """Put the object somewhere new (``seed`` chooses where); blocks until it rests."""
+        ...
+
+    def cylinder_pose(self) -> CylinderPose:
+        """The object's pose now (ground truth)."""
+        ...
+
+    def pads_touching(self) -> tuple[bool, bool]:
+        """Whether each finger pad touches the object now."""
+        ...
+
+    def close(self) -> None:
+        """Release whatever the workcell holds (a probe arm, a device)."""
+        ...

@@ -63,7 +63,7 @@ class SimArm:
 
     n_joints = 5
 
-    def __init__(self, cfg: Config, seed: int = 0) -> None:
+    def __init__(self, cfg: Config, seed: int = 0, workcell: bool = False) -> None:
         self.cfg = cfg
         self.pressure_max_psi = float(cfg.arm.pressure_max_psi)
         self._bits = int(cfg.arm.pressure_bits)
@@ -76,10 +76,13 @@ class SimArm:
         self._sensors = [CcdSensor(cfg.ccd, np.random.default_rng(s)) for s in streams[1:]]
         self._noise_psi = float(cfg.actuator.pressure_noise_psi)
 
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(cfg))
+        # workcell: the grasp demo's cylinder, pedestal and contacts (workcell.py)
+        self.workcell = workcell
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(cfg, workcell=workcell))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._qadr = np.array([m.jnt_qposadr[m.joint(n).id] for n in JOINTS])
+        # the arm's joints come first in qpos/qvel; the workcell's free body after them
         self._dadr = np.array([m.jnt_dofadr[m.joint(n).id] for n in JOINTS])
         act = [m.actuator(n).id for n in ACTUATORS]
         # contiguous slices are cheaper than fancy indexing in the control loop
@@ -235,7 +238,9 @@ class SimArm:
             raise ArmError(f"rest duration must be a finite number of seconds >= 0, "
                            f"got {duration_s!r}")
         tail = self._rest_tail_s
-        if duration_s <= 2 * tail:
+        # a free object in the scene (the workcell's cylinder) moves with the arm only
+        # through contacts: the closed-form rest would leave it behind, so full physics
+        if duration_s <= 2 * tail or self.workcell:
             self.advance(duration_s)
             return
         moving = (np.abs(self.data.qvel[:5]).max() >= self._settle_speed
@@ -291,6 +296,15 @@ class SimArm:
     def now(self) -> float:
         """The arm's clock, s (simulated time)."""
         return self._clock + float(self.data.time)
+
+    def mark_moved(self) -> None:
+        """Say that something outside the control loop changed ``data`` (a workcell placed
+        its object): derived quantities are recomputed before the next read."""
+        self._fresh = False
+
+    def refresh(self) -> None:
+        """Bring ``data``'s derived quantities (positions, contacts) up to date with qpos."""
+        self._forward()
 
     def _forward(self) -> None:
         if not self._fresh:

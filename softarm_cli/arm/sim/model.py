@@ -18,7 +18,9 @@ positive.
 
 Each arm joint has a ``general`` actuator with an affine bias whose gain and bias
 the simulator rewrites every control period (``arm.py``); the fingers have position
-actuators. Contacts are disabled: nothing in the scene touches (joint limits stay).
+actuators. Contacts are disabled: nothing in the scene touches (joint limits stay),
+except in the grasp demo's workcell (``workcell.py``: cylinder, pedestal, finger pads
+and palm, and only those).
 Materials have no specular highlight and shadows are off, so the lights are the
 only bright regions of a frame.
 
@@ -63,8 +65,11 @@ def _camera(name: str, cam: CameraConfig) -> str:
             f'fovy="{cam.fovy_deg:.6g}"/>')
 
 
-def build_mjcf(cfg: Config) -> str:
-    """The MJCF text of the arm, its cameras and a dim room, for MuJoCo (SI units)."""
+def build_mjcf(cfg: Config, workcell: bool = False) -> str:
+    """The MJCF text of the arm, its cameras and a dim room, for MuJoCo (SI units).
+
+    ``workcell``: add the grasp demo's cylinder, its pedestal, finger pads and the
+    contacts between them (``workcell.py``); without it nothing in the scene touches."""
     pl = cfg.plant
     lt = cfg.lights
     mm = 1e-3
@@ -105,6 +110,22 @@ def build_mjcf(cfg: Config) -> str:
     off_w = max(cfg.camera1.width_px, cfg.camera2.width_px)
     off_h = max(cfg.camera1.height_px, cfg.camera2.height_px)
     samples = max(cfg.camera1.antialias_samples, cfg.camera2.antialias_samples)
+    if workcell:
+        from softarm_cli.arm.sim import workcell as wc
+
+        option, option_attr = "", wc.option_attributes(cfg)
+        assets = wc.asset_mjcf(cfg)
+        scene = wc.world_mjcf(cfg)
+        pads = [wc.pad_mjcf(cfg, i, finger_l) for i in range(2)]
+        palm_contact, floor_contact = wc.PALM_CONTACT, wc.FLOOR_CONTACT
+        grip = wc.clamp_mjcf(cfg, FINGER_ACTUATORS, FINGER_JOINTS, finger_hi)
+    else:
+        option, option_attr = '<flag contact="disable"/>', ""
+        assets = scene = palm_contact = floor_contact = ""
+        pads = ["", ""]
+        grip = "\n    ".join(
+            f'<position name="{a}" joint="{j}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>'
+            for a, j in zip(FINGER_ACTUATORS, FINGER_JOINTS))
 
     def jnt(i: int, axis: str) -> str:
         return (f'<joint name="{JOINTS[i]}" type="hinge" axis="{axis}" '
@@ -119,8 +140,8 @@ def build_mjcf(cfg: Config) -> str:
     # rods: link geometry carries the link's mass (inertia computed by MuJoCo)
     return f"""<mujoco model="softarm">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{pl.timestep_s:.6g}" gravity="0 0 -9.81" integrator="implicitfast">
-    <flag contact="disable"/>
+  <option timestep="{pl.timestep_s:.6g}" gravity="0 0 -9.81" integrator="implicitfast"{option_attr}>
+    {option}
   </option>
   <visual>
     <global offwidth="{off_w}" offheight="{off_h}"/>
@@ -133,14 +154,14 @@ def build_mjcf(cfg: Config) -> str:
     <material name="joint" rgba="0.22 0.22 0.24 1" specular="0" shininess="0" reflectance="0"/>
     <material name="floor" rgba="0.12 0.12 0.12 1" specular="0" shininess="0" reflectance="0"/>
     <material name="wall" rgba="0.06 0.06 0.07 1" specular="0" shininess="0" reflectance="0"/>
-    <material name="lamp" rgba="1 1 1 1" emission="1" specular="0"/>
+    <material name="lamp" rgba="1 1 1 1" emission="1" specular="0"/>{assets}
   </asset>
   <default>
     <geom contype="0" conaffinity="0" material="arm"/>
     <general ctrllimited="false" forcelimited="false"/>
   </default>
   <worldbody>
-    <geom name="floor" type="plane" size="12 12 3" material="floor"/>
+    <geom name="floor" type="plane" size="12 12 3" material="floor"{floor_contact}/>
     <geom name="ceiling_beam" type="box" pos="0 0 {h + 0.06:.6g}" size="0.25 0.06 0.04" material="joint" mass="0"/>
     {_camera(CAMERAS[0], cfg.camera1)}
     {_camera(CAMERAS[1], cfg.camera2)}
@@ -166,14 +187,14 @@ def build_mjcf(cfg: Config) -> str:
                 <geom name="neck" type="cylinder" fromto="0 0 {lights_z + 0.02:.6g} 0 0 {-l4:.6g}" size="0.01" mass="0"/>
 {lights_block}
                 <body name="gripper" pos="0 0 {-l4:.6g}">
-                  <geom name="palm" type="box" pos="0 0 {-palm_h / 2:.6g}" size="{palm_x:.6g} {half_open + 0.01:.6g} {palm_h / 2:.6g}" mass="{palm_mass:.6g}"/>
+                  <geom name="palm" type="box" pos="0 0 {-palm_h / 2:.6g}" size="{palm_x:.6g} {half_open + 0.01:.6g} {palm_h / 2:.6g}" mass="{palm_mass:.6g}"{palm_contact}/>
                   <body name="finger1" pos="0 0 {-palm_h:.6g}">
                     <joint name="{FINGER_JOINTS[0]}" type="slide" axis="0 1 0" range="{finger_lo:.6g} {finger_hi:.6g}" damping="4"/>
-                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>
+                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>{pads[0]}
                   </body>
                   <body name="finger2" pos="0 0 {-palm_h:.6g}">
                     <joint name="{FINGER_JOINTS[1]}" type="slide" axis="0 -1 0" range="{finger_lo:.6g} {finger_hi:.6g}" damping="4"/>
-                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>
+                    <geom type="box" pos="0 0 {-finger_l / 2:.6g}" size="0.012 0.006 {finger_l / 2:.6g}" mass="{finger_mass:.6g}"/>{pads[1]}
                   </body>
                 </body>
               </body>
@@ -182,6 +203,7 @@ def build_mjcf(cfg: Config) -> str:
         </body>
       </body>
     </body>
+    {scene}
   </worldbody>
   <actuator>
     <general name="{ACTUATORS[0]}" joint="{JOINTS[0]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
@@ -189,8 +211,7 @@ def build_mjcf(cfg: Config) -> str:
     <general name="{ACTUATORS[2]}" joint="{JOINTS[2]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
     <general name="{ACTUATORS[3]}" joint="{JOINTS[3]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
     <general name="{ACTUATORS[4]}" joint="{JOINTS[4]}" gaintype="fixed" gainprm="1" biastype="affine" biasprm="0 0 0"/>
-    <position name="{FINGER_ACTUATORS[0]}" joint="{FINGER_JOINTS[0]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
-    <position name="{FINGER_ACTUATORS[1]}" joint="{FINGER_JOINTS[1]}" kp="300" ctrlrange="0 {finger_hi:.6g}"/>
+    {grip}
   </actuator>
 </mujoco>
 """

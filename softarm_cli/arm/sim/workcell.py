@@ -1,0 +1,223 @@
+"""The grasp demo's workcell in the simulator: a cylinder on a pedestal, finger pads, contacts.
+
+Two parts:
+
+- MJCF fragments that ``model.build_mjcf(cfg, workcell=True)`` puts into the arm's
+  model (only then; the position experiment keeps contacts disabled);
+- :class:`SimWorkcell`, the ``Workcell`` protocol (``arm/protocol.py``) for the
+  simulated arm: it places the cylinder (the operator's job) and reports its
+  ground-truth pose and which finger pads touch it. Sessions never see this class,
+  only the protocol.
+
+Scene (world frame, metres in MuJoCo, mm in the API): the cylinder (``workcell.*``:
+diameter, length, mass) stands on a small tilted plate on top of a dark column. Both
+are mocap bodies (static in the physics, moved only by :meth:`SimWorkcell.place`), the
+cylinder is a free body. Its axis leans ``max_tilt_deg`` at most from the vertical,
+sideways to the arm's reach (across the arm's vertical plane), so the gripper, which
+reaches out nearly horizontally in this workspace, matches it by a pure roll about
+bb' (paper IV: the cylinder's axis normal to the plane of aa' and bb').
+
+Why a standing cylinder and not one lying on a table, grasped from above: in the
+paper-scale workspace the gripper's axis is 45-87 deg from the vertical (it points
+out and down, never straight down: joint 4 stays near its home pitch), so a lying
+cylinder could only be matched by rolling for one yaw. A standing one, leaning
+sideways, is matched by a roll for every lean.
+
+Contact (grasp-serial-notes.md; MuJoCo's "Preventing slip"): elliptic friction
+cones with ``impratio`` raised, noslip iterations, box pads on the fingers' inner
+faces, condim 4 on the cylinder (torsional friction), solref's time constant at
+least twice the time step (config validation checks it), and a pneumatic clamp: a
+stiff position servo whose force saturates at ``clamp_force_n`` per finger, so a
+closed clamp squeezes with that force whatever the object's width. Contact pairs:
+cylinder-pad, cylinder-palm, cylinder-plate, cylinder-floor, nothing else (contype/conaffinity bits:
+the gripper's geoms are type 2, the plate affinity 1, the cylinder both).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from softarm_cli.arm.protocol import CylinderPose, Placement
+from softarm_cli.config import Config
+from softarm_cli.errors import ArmError
+
+CYLINDER = "cylinder"
+PADS = ("pad1", "pad2")
+PLATE = "plate"
+COLUMN = "column"
+PALM_CONTACT = ' contype="2" conaffinity="0"'
+FLOOR_CONTACT = ' contype="0" conaffinity="1"'  # a dropped cylinder lands on the floor
+_PLATE_HALF = (0.045, 0.045, 0.008)  # m: the plate the cylinder stands on
+_COLUMN_HALF = (0.03, 0.03, 1.0)  # m: reaches below the floor whatever the plate's height
+_PAD_HALF = (0.012, 0.003, 0.03)  # m: width, thickness, height of a finger pad
+
+
+def _contact(cfg: Config) -> str:
+    w = cfg.workcell
+    return (f'friction="{w.friction:.6g} {w.torsional_friction:.6g} 0.0001" '
+            f'solref="{w.solref_time_s:.6g} 1" solimp="0.95 0.99 0.001"')
+
+
+def option_attributes(cfg: Config) -> str:
+    """Attributes of <option> for the grasp: elliptic cones, impratio, noslip."""
+    w = cfg.workcell
+    return (f' cone="elliptic" impratio="{w.impratio:.6g}" '
+            f'noslip_iterations="{w.noslip_iterations}"')
+
+
+def asset_mjcf(cfg: Config) -> str:
+    w = cfg.workcell
+    g, p = w.cylinder_grey, w.pedestal_grey
+    return (f'\n    <material name="cylinder" rgba="{g:.4g} {g:.4g} {g:.4g} 1" specular="0" '
+            f'shininess="0" reflectance="0"/>'
+            f'\n    <material name="pedestal" rgba="{p:.4g} {p:.4g} {p:.4g} 1" specular="0" '
+            f'shininess="0" reflectance="0"/>')
+
+
+def world_mjcf(cfg: Config) -> str:
+    """The column, the plate and the free cylinder, parked far from the arm until placed."""
+    w = cfg.workcell
+    r, h = 0.5e-3 * w.cylinder_diameter_mm, 0.5e-3 * w.cylinder_length_mm
+    ph, ch = _PLATE_HALF, _COLUMN_HALF
+    return f"""
+    <body name="{COLUMN}" mocap="true" pos="3 3 {-ch[2]:.6g}">
+      <geom name="{COLUMN}" type="box" size="{ch[0]} {ch[1]} {ch[2]}" material="pedestal"/>
+    </body>
+    <body name="{PLATE}" mocap="true" pos="3 3 {-ph[2]:.6g}">
+      <geom name="{PLATE}" type="box" size="{ph[0]} {ph[1]} {ph[2]}" material="pedestal"
+            contype="0" conaffinity="1" condim="4" {_contact(cfg)}/>
+    </body>
+    <body name="{CYLINDER}" pos="3 3 {h:.6g}">
+      <freejoint name="{CYLINDER}"/>
+      <geom name="{CYLINDER}" type="cylinder" size="{r:.6g} {h:.6g}" mass="{w.cylinder_mass_kg:.6g}"
+            material="cylinder" contype="1" conaffinity="3" condim="4" {_contact(cfg)}/>
+    </body>"""
+
+
+def pad_mjcf(cfg: Config, finger: int, finger_l: float) -> str:
+    """A box pad on finger ``finger``'s inner face (its lower part), flush with the face."""
+    # finger 1 moves along +y, finger 2 along -y: the inner face of each looks at the other
+    side = -1.0 if finger == 0 else 1.0
+    y = side * (0.006 - _PAD_HALF[1])
+    z = -(finger_l - _PAD_HALF[2] - 0.005)
+    return (f'\n                    <geom name="{PADS[finger]}" type="box" pos="0 {y:.6g} {z:.6g}" '
+            f'size="{_PAD_HALF[0]} {_PAD_HALF[1]} {_PAD_HALF[2]}" mass="0" material="joint" '
+            f'contype="2" conaffinity="0" condim="4" {_contact(cfg)}/>')
+
+
+def clamp_mjcf(cfg: Config, actuators, joints, finger_hi: float) -> str:
+    """The pneumatic clamp: stiff position servos whose force saturates at the clamp force."""
+    f = cfg.workcell.clamp_force_n
+    return "\n    ".join(
+        f'<position name="{a}" joint="{j}" kp="3000" ctrlrange="0 {finger_hi:.6g}" '
+        f'forcelimited="true" forcerange="{-f:.6g} {f:.6g}"/>' for a, j in zip(actuators, joints))
+
+
+def _quat_z_to(axis: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) that turns +z onto ``axis``."""
+    a = axis / np.linalg.norm(axis)
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, a)
+    c = float(z @ a)
+    if np.linalg.norm(v) < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([1.0 + c, *v])
+    return q / np.linalg.norm(q)
+
+
+class SimWorkcell:
+    """The ``Workcell`` of a ``SimArm`` built with ``workcell=True``.
+
+    ``place`` puts the cylinder where a probe arm (a second, private ``SimArm`` without
+    contacts, same config) holds its gripper at random target pressures: a place the
+    arm can reach, inside the learned workspace. ``reachable=False`` puts it 600 mm
+    further out along the arm's reach instead (for the failure path). Ground truth is
+    the simulator's state and only ever recorded, never shown to the controller."""
+
+    def __init__(self, arm, cfg: Config) -> None:
+        if CYLINDER not in [arm.model.body(i).name for i in range(arm.model.nbody)]:
+            raise ArmError("this simulated arm has no workcell; build it with workcell=True")
+        self.arm, self.cfg = arm, cfg
+        m = arm.model
+        self._body = m.body(CYLINDER).id
+        jnt = m.joint(CYLINDER).id
+        self._qadr, self._dadr = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
+        self._geom = m.geom(CYLINDER).id
+        self._pads = [m.geom(n).id for n in PADS]
+        self._plate = m.body_mocapid[m.body(PLATE).id]
+        self._column = m.body_mocapid[m.body(COLUMN).id]
+        self._probe = None
+
+    def _probe_pose(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gripper base (m), axis (unit, out of the palm) and finger travel direction (unit)
+        of the probe arm settled at random target pressures (joints 4, 5 at home)."""
+        from softarm_cli.arm.sim.arm import SimArm
+
+        if self._probe is None:
+            self._probe = SimArm(self.cfg, seed=int(rng.integers(1 << 31)))
+        t = self.cfg.targets
+        p = rng.uniform(t.pressure_min_psi, t.pressure_max_psi)
+        home = self.cfg.arm.home_pressure_psi
+        self._probe.command([*p, *home[3:]])
+        self._probe.settle()
+        mujoco.mj_forward(self._probe.model, self._probe.data)
+        gid = self._probe.model.body("gripper").id
+        rot = self._probe.data.xmat[gid].reshape(3, 3)
+        return self._probe.data.xpos[gid].copy(), -rot[:, 2].copy(), rot[:, 1].copy()
+
+    def place(self, seed: int, reachable: bool = True) -> Placement:
+        """Put the cylinder on its pedestal for a new trial (the operator's move; blocks for
+        a probe settle, ~0.1 s). Returns where it was put, ground truth."""
+        w = self.cfg.workcell
+        rng = np.random.default_rng(seed)
+        base, g, travel = self._probe_pose(rng)
+        tilt = math.radians(rng.uniform(-w.max_tilt_deg, w.max_tilt_deg))
+        # lean sideways (along the fingers' travel at roll 0, which stays horizontal)
+        side = travel - (travel @ np.array([0, 0, 1.0])) * np.array([0, 0, 1.0])
+        side /= np.linalg.norm(side)
+        axis = math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + math.sin(tilt) * side
+        centre = base + 1e-3 * w.grasp_depth_mm * g
+        if not reachable:
+            out = np.array([g[0], g[1], 0.0])
+            centre = centre + 0.6 * out / np.linalg.norm(out)
+        half = 0.5e-3 * w.cylinder_length_mm
+        d = self.arm.data
+        q = _quat_z_to(axis)
+        plate_c = centre - (half + _PLATE_HALF[2] + 2e-4) * axis
+        d.mocap_pos[self._plate] = plate_c
+        d.mocap_quat[self._plate] = q
+        d.mocap_pos[self._column] = plate_c - np.array([0, 0, _COLUMN_HALF[2] + 0.004])
+        d.mocap_quat[self._column] = [1.0, 0, 0, 0]
+        d.qpos[self._qadr:self._qadr + 3] = centre
+        d.qpos[self._qadr + 3:self._qadr + 7] = q
+        d.qvel[self._dadr:self._dadr + 6] = 0.0
+        self.arm.mark_moved()
+        return Placement(centre_mm=tuple(float(v) * 1e3 for v in centre),
+                         axis=tuple(float(v) for v in axis), tilt_deg=math.degrees(tilt),
+                         reachable=reachable)
+
+    def cylinder_pose(self) -> CylinderPose:
+        """The cylinder's ground truth now: centre (mm) and axis (unit), arm clock."""
+        self.arm.refresh()
+        d = self.arm.data
+        rot = d.xmat[self._body].reshape(3, 3)
+        return CylinderPose(t_s=self.arm.now(),
+                            centre_mm=tuple(float(v) * 1e3 for v in d.xpos[self._body]),
+                            axis=tuple(float(v) for v in rot[:, 2]))
+
+    def pads_touching(self) -> tuple[bool, bool]:
+        """Whether each finger pad touches the cylinder now (a contact in the solver)."""
+        self.arm.refresh()
+        d = self.arm.data
+        n = d.ncon
+        pairs = {(int(a), int(b)) for a, b in zip(d.contact.geom1[:n], d.contact.geom2[:n])}
+        return tuple((self._geom, pad) in pairs or (pad, self._geom) in pairs
+                     for pad in self._pads)
+
+    def close(self) -> None:
+        if self._probe is not None:
+            self._probe.close()
+            self._probe = None
