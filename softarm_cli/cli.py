@@ -187,6 +187,49 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
                      f" recorded to {result.out}")
 
 
+@grasp_app.command("demo")
+@friendly
+def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
+                                                  help="a `softarm grasp train` recording "
+                                                       "(default: the newest grasp-*.mcap in "
+                                                       "run.out_dir)"),
+               trials: int = typer.Option(20, "--trials", min=1, help="grasp trials"),
+               seed: int = typer.Option(1, "--seed", min=0, help="seed of the placements"),
+               out: Optional[Path] = typer.Option(None, "--out",
+                                                  help="recording to write (.mcap)"),
+               view: Optional[str] = ViewOpt, force: bool = ForceOpt,
+               set_: Optional[List[str]] = SetOpt) -> None:
+    """Find a cylinder with both cameras, grasp it with the learned networks, lift and hold it;
+    prints the success rate and every failure's cause."""
+    from softarm_cli import runner, ui
+
+    if net is None:
+        net = _newest_grasp_run()
+    _existing(net)
+
+    def said(r) -> None:
+        state = "ok" if r.success else f"FAILED: {r.cause}"
+        ui.console.print(f"trial {r.trial:3d}  {state:32s}  lift {r.lift_mm:6.1f} mm  "
+                         f"slip {r.slip_mm:5.2f} mm", highlight=False)
+
+    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.console.print,
+                                   warn=_warn, force=force, overrides=list(set_ or []),
+                                   on_trial=said)
+    done = result.outcome.results
+    k, n = result.outcome.successes, len(done)
+    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}",
+                     highlight=False)
+
+
+def _newest_grasp_run() -> Path:
+    folder = Path(load_config().run.out_dir)
+    runs = sorted(folder.glob("grasp-*.mcap"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise UsageError(f"no `softarm grasp train` recording in {folder}/; run `softarm grasp "
+                         "train` first or give --net RUN.mcap")
+    return runs[-1]
+
+
 # ----------------------------------------------------------------------------- evaluate
 @app.command()
 @friendly

@@ -405,8 +405,11 @@ class WorkcellConfig:
                               "lights' vision.threshold, well above the arm's grey)", 0.3, 0.95)
     pedestal_grey: float = _f(0.12, "diffuse grey of the pedestal (0-1; darker than the cylinder)",
                               0.0, 0.5)
-    max_tilt_deg: float = _f(12.0, "largest random tilt of the cylinder's axis from vertical, "
-                             "sideways to the arm (the roll the gripper must match)", 0.0, 20.0)
+    max_tilt_deg: float = _f(12.0, "largest lean of the cylinder's axis from vertical, "
+                             "sideways to the arm (the roll the gripper must match)", 1.0, 20.0)
+    wrist_pitch_deg: float = _f(16.6, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
+                                "on the parked arm); sets the approach direction the demo "
+                                "plans with", -45.0, 45.0)
     detect_min_grey: int = _f(58, "grey level from which a pixel may belong to the cylinder's "
                               "silhouette (above the arm and pedestal, below the lights)", 1, 254)
     detect_min_area_px: int = _f(40, "smallest silhouette that counts as the cylinder", 1)

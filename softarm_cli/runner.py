@@ -411,6 +411,62 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
         return GraspTrainRun(out, outcome, removed)
 
 
+@dataclass
+class GraspDemoRun:
+    out: Path
+    outcome: object  # sessions.demo.DemoOutcome
+    net: Path
+
+
+def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: str | None,
+                   argv: list[str], say: Say = print, warn: Say = print, force: bool = False,
+                   overrides=(), on_trial=None, reachable: bool = True) -> GraspDemoRun:
+    """`softarm grasp demo`: ``trials`` grasps of a cylinder the cameras find, with the
+    final networks of the `softarm grasp train` recording ``net``, all recorded into
+    ``out``. ``reachable=False`` places every cylinder out of the arm's reach (the
+    failure path). Blocks until done or stopped."""
+    from softarm_cli.arm.factory import make_workcell
+    from softarm_cli.sessions import demo
+
+    with stop_on_signals() as stop:
+        cfg, nets, _, _ = load_grasp_trained(net, warn=warn, overrides=overrides)
+        if cfg.arm.backend != "sim":
+            make_workcell(cfg, None)  # refuses with the reason, before anything is built
+        _check_out(out, cfg)
+        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
+        info = run_info("grasp-demo", argv, seed)
+        info["network"] = str(net)
+        recorder = _create_recording(cfg, out, info, prefix="demo")
+        out = recorder.path
+        rrd: list[Path] = []
+        try:
+            live = make_view(view, cfg, out.stem, out.with_suffix(".rrd"), say=say, force=force)
+            if getattr(getattr(live, "mode", None), "kind", None) == "save":
+                rrd.append(live.mode.path)
+            try:
+                arm = make_arm(cfg, seed=seed, workcell=True)
+                try:
+                    cell = make_workcell(cfg, arm)
+                    try:
+                        session = demo.DemoSession(arm, cell, nets, cfg,
+                                                   FanOut(recorder, live), stop=stop)
+                        outcome = demo.run_demo(session, trials, seed, reachable, on_trial)
+                    finally:
+                        cell.close()
+                finally:
+                    arm.close()
+            finally:
+                if live is not None:
+                    live.close()
+            recorder.close()
+            if recorder.steps_written:
+                _hold(live, stop, say)
+        except BaseException:
+            _abandon(recorder, rrd)
+            raise
+        return GraspDemoRun(out, outcome, net)
+
+
 def _abandon(recorder, rrd: list[Path]) -> None:
     """After a failure: close the recording with what reached the disk (another error of
     it would only hide the first); remove it when it holds no learning step."""

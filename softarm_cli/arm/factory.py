@@ -2,24 +2,40 @@
 
 from __future__ import annotations
 
-from softarm_cli.arm.protocol import Arm
+from softarm_cli.arm.protocol import Arm, Workcell
 from softarm_cli.config import Config
-from softarm_cli.errors import ArmError
+from softarm_cli.errors import ArmError, ConfigError
 
 
-def make_arm(cfg: Config, seed: int = 0) -> Arm:
+def make_arm(cfg: Config, seed: int = 0, workcell: bool = False) -> Arm:
     """The simulated SoftArm (``arm.backend = "sim"``) or a real one on its serial
-    port(s) (``"serial"``: connects, blocks ~1 s)."""
+    port(s) (``"serial"``: connects, blocks ~1 s). ``workcell``: the simulator with the
+    grasp demo's cylinder and contacts (see :func:`make_workcell`)."""
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim import SimArm
 
-        return SimArm(cfg, seed=seed)
+        return SimArm(cfg, seed=seed, workcell=workcell)
     if cfg.arm.backend == "serial":
         from softarm_cli.arm.serial.arm import SerialArm
         from softarm_cli.arm.sim.kinematics import Kinematics
 
         return SerialArm(cfg, kinematics=Kinematics(cfg))
     raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available; allowed: sim, serial")
+
+
+def make_workcell(cfg: Config, arm: Arm) -> Workcell:
+    """The grasp demo's scene around ``arm`` (built by ``make_arm(..., workcell=True)``).
+
+    Only the simulator has one: it places the cylinder and knows its pose. A real arm
+    would need an operator to place the object and a way to judge the grasp without
+    ground truth; until then it is refused with a ConfigError."""
+    if cfg.arm.backend == "sim":
+        from softarm_cli.arm.sim.workcell import SimWorkcell
+
+        return SimWorkcell(arm, cfg)
+    raise ConfigError(f"`softarm grasp demo` needs the simulated workcell (arm.backend = sim); "
+                      f"arm.backend = {cfg.arm.backend!r} has no one to place the cylinder and "
+                      "judge the grasp")
 
 
 def make_emulator(cfg: Config, seed: int | None = None):

@@ -308,6 +308,45 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "level": '"info" or "warning"',
         "text": "what a person should know",
     },
+    "CylinderDetection": {
+        "ok": "the cylinder was found in both cameras",
+        "reason": 'empty when ok, else which camera failed and why',
+        "status": 'per camera: "ok", "missing", "edge" (cut by the frame) or "occluded"',
+        "centres_px": "per camera, the silhouette's centroid (x, y), px; NaN when not found",
+        "axes": "per camera, unit image direction (dx, dy) of the silhouette's axis, dy <= 0",
+        "outline1_px": "camera 1: convex hull of the silhouette, (x, y) px",
+        "outline2_px": "camera 2: convex hull of the silhouette, (x, y) px",
+        "centre_mm": "triangulated centre, world frame, mm; null when not found",
+        "axis": "triangulated unit axis (upwards), world frame; null when not found",
+        "residual_mm": "shortest distance between the two cameras' rays through the "
+                       "centres, mm",
+    },
+    "CylinderTruth": {
+        "label": '"placed", "closed", "lifted" or "held"',
+        "centre_mm": "the cylinder's centre, world frame, mm (ground truth)",
+        "axis": "the cylinder's unit axis, world frame (ground truth)",
+        "diameter_mm": "the cylinder's diameter, mm",
+        "length_mm": "the cylinder's length, mm",
+        "pads_touching": "whether finger pad 1 and finger pad 2 touch the cylinder",
+    },
+    "GripperCommand": {
+        "closed": "true: the clamp's close valve opened; false: the gripper opened",
+    },
+    "GraspTrial": {
+        "seed": "seed of the cylinder's placement",
+        "reachable": "the workcell placed the cylinder inside the arm's reach",
+        "success": "both pads touch the cylinder, lifted at least workcell.success_lift_mm "
+                   "after the hold",
+        "cause": 'empty on success, else the first thing that failed',
+        "lift_mm": "cylinder centre above its start after the hold, mm (NaN: not measured)",
+        "slip_mm": "cylinder displacement relative to the gripper over the hold, mm",
+        "pads_touching": "whether finger pad 1 and 2 touch the cylinder after the hold",
+        "position_error_px": "max-norm position error after the last reach, px",
+        "orientation_error_px": "orientation error after the last reach, px",
+        "moves": "coarse, fine and extra moves of the trial's reaches",
+        "detection_error_mm": "distance of the triangulated centre from the ground truth, mm",
+        "wall_s": "wall-clock time the trial took, s",
+    },
 }
 
 LIGHTS_EXTRA_DOC = {
@@ -336,6 +375,13 @@ SCHEMA_INFO: dict[type, tuple[str, str]] = {
                    "a learning step."),
     ev.Note: ("softarm.Note", "Something a person should know: a settle timeout, a failed "
               "detection, a cap."),
+    ev.CylinderDetection: ("softarm.CylinderDetection", "The grasp demo's cylinder as vision "
+                           "found it in both frames, and its triangulated pose."),
+    ev.CylinderTruth: ("softarm.CylinderTruth", "GROUND TRUTH of the grasp demo's cylinder "
+                       "(the simulator's state). Never seen by the controller."),
+    ev.GripperCommand: ("softarm.GripperCommand", "The gripper's valves switched (closed or "
+                        "open)."),
+    ev.GraspTrial: ("softarm.GraspTrial", "The outcome of one trial of the grasp demo."),
 }
 
 _FLOAT_NOTE = " (non-finite values are written as the strings \"NaN\", \"Infinity\", \"-Infinity\")"

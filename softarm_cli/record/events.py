@@ -175,8 +175,77 @@ class Note:
     text: str
 
 
+# ------------------------------------------------------------------ the grasp demo
+@dataclass(frozen=True)
+class CylinderDetection:
+    """The demo's cylinder as vision found it in both frames (``vision/cylinder.py``),
+    and where the two cameras put it in the world. ``step`` is the trial."""
+
+    step: int
+    move: int
+    t_s: float
+    ok: bool
+    reason: str  # "" when ok, else which camera failed and why
+    status: tuple[str, ...]  # per camera: "ok", "missing", "edge", "occluded"
+    centres_px: tuple[tuple[float, float], ...]  # per camera, silhouette centroid (NaN: none)
+    axes: tuple[tuple[float, float], ...]  # per camera, unit image direction of the axis
+    outline1_px: tuple[tuple[float, float], ...]  # camera 1 silhouette's convex hull
+    outline2_px: tuple[tuple[float, float], ...]  # camera 2 silhouette's convex hull
+    centre_mm: tuple[float, float, float] | None  # triangulated, world frame
+    axis: tuple[float, float, float] | None  # unit, upwards
+    residual_mm: float  # shortest distance between the two cameras' centre rays
+
+
+@dataclass(frozen=True)
+class CylinderTruth:
+    """GROUND TRUTH of the demo's cylinder (the simulator's state): never seen by the
+    controller. ``label`` says when: "placed", "closed", "lifted", "held"."""
+
+    step: int
+    move: int
+    t_s: float
+    label: str
+    centre_mm: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    diameter_mm: float
+    length_mm: float
+    pads_touching: tuple[bool, bool]
+
+
+@dataclass(frozen=True)
+class GripperCommand:
+    """The gripper's valves switched: closed (clamp) or open."""
+
+    step: int
+    move: int
+    t_s: float
+    closed: bool
+
+
+@dataclass(frozen=True)
+class GraspTrial:
+    """The outcome of one trial of `softarm grasp demo`. ``step`` is the trial."""
+
+    step: int
+    move: int
+    t_s: float
+    seed: int  # the placement's seed
+    reachable: bool  # the workcell placed the cylinder inside the arm's reach
+    success: bool
+    cause: str  # "" on success, else the first thing that failed (sessions/demo.py CAUSES)
+    lift_mm: float  # cylinder centre above its start after the hold (NaN: not measured)
+    slip_mm: float  # cylinder's displacement relative to the gripper over the hold
+    pads_touching: tuple[bool, bool]  # after the hold
+    position_error_px: float  # of the last reach made (NaN: none)
+    orientation_error_px: float
+    moves: int  # coarse, fine and extra moves of the trial's reaches
+    detection_error_mm: float  # |triangulated centre - ground truth| (NaN: not found)
+    wall_s: float
+
+
 Event = (Target | Move | PressureCommandEvent | Observation | GroundTruthEvent | StepSummary
-         | NeuralMapEvent | NetworkSnapshot | Note)
+         | NeuralMapEvent | NetworkSnapshot | Note | CylinderDetection | CylinderTruth
+         | GripperCommand | GraspTrial)
 
 
 class EventSink(Protocol):

@@ -95,6 +95,10 @@ EVENT_TOPICS: dict[type, tuple[str, ...]] = {
     ev.StepSummary: (topics.STEP,),
     ev.NeuralMapEvent: (topics.NEURAL_MAP,),
     ev.Note: (topics.NOTE,),
+    ev.CylinderDetection: (topics.CYLINDER,),
+    ev.CylinderTruth: (topics.CYLINDER_TRUTH,),
+    ev.GripperCommand: (topics.GRIPPER,),
+    ev.GraspTrial: (topics.GRASP_TRIAL,),
     ev.NetworkSnapshot: (),
 }
 _TOPIC_EVENT = {t: cls for cls, ts in EVENT_TOPICS.items() for t in ts

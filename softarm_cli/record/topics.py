@@ -13,6 +13,10 @@ GROUND_TRUTH = "/softarm/ground_truth"
 STEP = "/softarm/step"
 NOTE = "/softarm/note"
 NEURAL_MAP = "/softarm/neural_map"
+CYLINDER = "/softarm/cylinder"  # the grasp demo's detection of the cylinder
+CYLINDER_TRUTH = "/softarm/cylinder_truth"
+GRIPPER = "/softarm/gripper"
+GRASP_TRIAL = "/softarm/grasp_trial"
 SNAPSHOT_ATTACHMENT_PREFIX = "network/step-"  # attachment name: network/step-000100.npz
 FINAL_SNAPSHOT = "network/final.npz"
 

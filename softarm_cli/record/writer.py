@@ -7,7 +7,7 @@ snapshots as npz attachments. Chunked and zstd-compressed; every message's log_t
 and publish_time are the arm's clock (``int(t_s * 1e9)`` ns).
 
 Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in progress
-and flushes the file object) after every StepSummary, so a process that is killed
+and flushes the file object) after every StepSummary (and every grasp demo trial), so a process that is killed
 loses at most the learning step in progress; ``open_recording`` reads such a file
 back through its non-seeking fallback. It does not fsync: a killed process keeps what
 reached the OS, only a power cut can lose more. A write that fails (the disk is full)
@@ -55,6 +55,10 @@ JSON_TOPICS: dict[type, str] = {
     ev.StepSummary: topics.STEP,
     ev.NeuralMapEvent: topics.NEURAL_MAP,
     ev.Note: topics.NOTE,
+    ev.CylinderDetection: topics.CYLINDER,
+    ev.CylinderTruth: topics.CYLINDER_TRUTH,
+    ev.GripperCommand: topics.GRIPPER,
+    ev.GraspTrial: topics.GRASP_TRIAL,
 }
 
 SNAPSHOT_MEDIA_TYPE = "application/x-npz"
@@ -139,7 +143,7 @@ class McapRecorder:
         self._closed = False
         self._failed: RecordingError | None = None
         self._sequence = 0
-        self.steps_written = 0  # StepSummaries whose chunk reached the OS
+        self.steps_written = 0  # StepSummaries (GraspTrials) whose chunk reached the OS
         self.last_step: int | None = None  # the step of the last of them
         with self._guard():
             self._start(config_toml, run_info, chunk_size)
@@ -186,7 +190,7 @@ class McapRecorder:
                 self._snapshot(event)
             else:
                 self._json(event)
-                if cls is ev.StepSummary:
+                if cls is ev.StepSummary or cls is ev.GraspTrial:
                     self._writer.flush()
                     self.steps_written += 1
                     self.last_step = int(event.step)

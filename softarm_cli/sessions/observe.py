@@ -23,7 +23,7 @@ from typing import Sequence
 import numpy as np
 
 from softarm_cli.arm.limits import clamp_pressures
-from softarm_cli.arm.protocol import Arm, GroundTruth
+from softarm_cli.arm.protocol import Arm, Frames, GroundTruth
 from softarm_cli.config import Config
 from softarm_cli.record.events import (
     Event,
@@ -90,6 +90,7 @@ class Observer:
         self.move = 0
         self.commanded = tuple(float(p) for p in cfg.arm.home_pressure_psi)
         self.last_truth: GroundTruth | None = None
+        self.last_frames: Frames | None = None  # both frames of the last observation
         self.lost: Counter[tuple[str, str]] = Counter()  # (purpose, cause) -> observations
         self._sizes = ((cfg.camera1.width_px, cfg.camera1.height_px),
                        (cfg.camera2.width_px, cfg.camera2.height_px))
@@ -147,6 +148,7 @@ class Observer:
         with self.timer("arm"):
             settle = self.arm.settle()
             frames = self.arm.capture()
+        self.last_frames = frames
         with self.timer("vision"):
             sighting = locate(frames, self.cfg.vision)
         self.emit(Observation(

@@ -15,7 +15,8 @@ are mocap bodies (static in the physics, moved only by :meth:`SimWorkcell.place`
 cylinder is a free body. Its axis leans ``max_tilt_deg`` at most from the vertical,
 sideways to the arm's reach (across the arm's vertical plane), so the gripper, which
 reaches out nearly horizontally in this workspace, matches it by a pure roll about
-bb' (paper IV: the cylinder's axis normal to the plane of aa' and bb').
+bb' (paper IV: the cylinder's axis normal to the plane of aa' and bb'). The lean is
+the roll of a random trained posture, so it is one the orientation network knows.
 
 Why a standing cylinder and not one lying on a table, grasped from above: in the
 paper-scale workspace the gripper's axis is 45-87 deg from the vertical (it points
@@ -116,6 +117,14 @@ def clamp_mjcf(cfg: Config, actuators, joints, finger_hi: float) -> str:
         f'forcelimited="true" forcerange="{-f:.6g} {f:.6g}"/>' for a, j in zip(actuators, joints))
 
 
+def _gripper_frame(arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A SimArm's gripper base (m), axis (unit, out of the palm) and finger travel (unit)."""
+    mujoco.mj_forward(arm.model, arm.data)
+    gid = arm.model.body("gripper").id
+    rot = arm.data.xmat[gid].reshape(3, 3)
+    return arm.data.xpos[gid].copy(), -rot[:, 2].copy(), rot[:, 1].copy()
+
+
 def _quat_z_to(axis: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) that turns +z onto ``axis``."""
     a = axis / np.linalg.norm(axis)
@@ -153,32 +162,51 @@ class SimWorkcell:
 
     def _probe_pose(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gripper base (m), axis (unit, out of the palm) and finger travel direction (unit)
-        of the probe arm settled at random target pressures (joints 4, 5 at home)."""
+        of the probe arm settled at random target pressures: joints 1-3 from the targets'
+        range, joint 4 from the grasp roll range with joint 5 compensating (a pure roll,
+        as the orientation network was trained), redrawn until the fingers' travel leans
+        at most ``workcell.max_tilt_deg`` from the horizontal."""
         from softarm_cli.arm.sim.arm import SimArm
 
+        probe_seed = int(rng.integers(1 << 31))  # drawn always: a seed gives one placement
         if self._probe is None:
-            self._probe = SimArm(self.cfg, seed=int(rng.integers(1 << 31)))
-        t = self.cfg.targets
-        p = rng.uniform(t.pressure_min_psi, t.pressure_max_psi)
+            self._probe = SimArm(self.cfg, seed=probe_seed)
+        t, g, w = self.cfg.targets, self.cfg.grasp, self.cfg.workcell
         home = self.cfg.arm.home_pressure_psi
-        self._probe.command([*p, *home[3:]])
-        self._probe.settle()
-        mujoco.mj_forward(self._probe.model, self._probe.data)
-        gid = self._probe.model.body("gripper").id
-        rot = self._probe.data.xmat[gid].reshape(3, 3)
-        return self._probe.data.xpos[gid].copy(), -rot[:, 2].copy(), rot[:, 1].copy()
+        pitch_sum = home[3] + home[4]
+        for _ in range(100):
+            p = rng.uniform(t.pressure_min_psi, t.pressure_max_psi)
+            p4 = rng.uniform(g.roll_pressure_min_psi, g.roll_pressure_max_psi)
+            self._probe.command([*p, p4, pitch_sum - p4])
+            self._probe.settle()
+            base, axis, travel = _gripper_frame(self._probe)
+            if abs(math.degrees(math.asin(travel[2]))) <= w.max_tilt_deg:
+                return base, axis, travel
+        raise ArmError("no probe posture leans the fingers' travel within workcell.max_tilt_deg "
+                       "in 100 draws; widen it or the grasp roll pressure range")
 
     def place(self, seed: int, reachable: bool = True) -> Placement:
         """Put the cylinder on its pedestal for a new trial (the operator's move; blocks for
-        a probe settle, ~0.1 s). Returns where it was put, ground truth."""
-        w = self.cfg.workcell
+        a probe settle, ~0.1 s a draw). Returns where it was put, ground truth.
+
+        The cylinder stands where the probe's fingers would close on it, its axis
+        perpendicular to their travel and as upright as that allows (so it leans as the
+        probe's roll), ``grasp_depth_mm`` out from the palm."""
         rng = np.random.default_rng(seed)
-        base, g, travel = self._probe_pose(rng)
-        tilt = math.radians(rng.uniform(-w.max_tilt_deg, w.max_tilt_deg))
-        # lean sideways (along the fingers' travel at roll 0, which stays horizontal)
-        side = travel - (travel @ np.array([0, 0, 1.0])) * np.array([0, 0, 1.0])
-        side /= np.linalg.norm(side)
-        axis = math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + math.sin(tilt) * side
+        return self._put(*self._probe_pose(rng), reachable)
+
+    def hand_over(self) -> Placement:
+        """Put the cylinder between the fingers of the arm as it stands now, as
+        :meth:`place` would for a probe there: an operator handing the object to the open
+        gripper (physics checks of the grasp itself, without a reach)."""
+        return self._put(*_gripper_frame(self.arm), True)
+
+    def _put(self, base, g, travel, reachable: bool) -> Placement:
+        w = self.cfg.workcell
+        up = np.array([0.0, 0.0, 1.0])
+        axis = up - (up @ travel) * travel
+        axis /= np.linalg.norm(axis)
+        tilt = math.degrees(math.acos(min(1.0, float(axis @ up)))) * (1 if travel[2] >= 0 else -1)
         centre = base + 1e-3 * w.grasp_depth_mm * g
         if not reachable:
             out = np.array([g[0], g[1], 0.0])
@@ -196,7 +224,7 @@ class SimWorkcell:
         d.qvel[self._dadr:self._dadr + 6] = 0.0
         self.arm.mark_moved()
         return Placement(centre_mm=tuple(float(v) * 1e3 for v in centre),
-                         axis=tuple(float(v) for v in axis), tilt_deg=math.degrees(tilt),
+                         axis=tuple(float(v) for v in axis), tilt_deg=tilt,
                          reachable=reachable)
 
     def cylinder_pose(self) -> CylinderPose:

@@ -1,0 +1,320 @@
+"""`softarm grasp demo`: find a cylinder with the cameras, reach it with the learned
+networks, grasp it, lift it and hold it.
+
+One trial (:meth:`DemoSession.trial`):
+
+1. park: the home pressures, gripper open; the workcell places the cylinder
+   (``Workcell.place``; its ground truth is recorded as a CylinderTruth, never used);
+2. look from the parked posture, before the arm reaches over the cylinder (the arm's
+   links would hide part of it), and find it in both frames
+   (``vision/cylinder.py``): centre and axis, triangulated through the config's
+   cameras. Not found in either camera: "cylinder not found";
+3. plan, in the world frame, from that detection only (:func:`plan_grasp`): the
+   approach direction g, the gripper's axis at the grasp, from the arm's nominal
+   geometry (Table I link lengths, the mount, the wrist's pitch at the grasp reaches'
+   P4 + P5, ``workcell.wrist_pitch_deg``); the lights' line, perpendicular to both g and
+   the cylinder's axis (paper IV: roll about bb' until the fingers close across the
+   axis); the lights' midpoint at the grasp (cylinder centre minus the lights' lever
+   along g), at the pre-grasp point (``approach_mm`` further back along g) and at the
+   lift (``lift_mm`` higher). Each is projected into both cameras (the same pinhole
+   model as the lights) as a goal u (px) and orientation o (unit 4-vector). A point the
+   arm's links cannot reach, or a goal far outside the learned map (no neuron within
+   ``OUTSIDE_MAP_PX``), is "target unreachable";
+4. reach the pre-grasp goal, then the grasp goal (the approach), with the learned
+   networks, coarse then fine moves (``sessions/grasp.reach``, mature tolerances, no
+   learning). A reach that ends outside either tolerance is "tolerance not met"; a
+   reach that loses the lights, "lights lost";
+5. close the clamp (GripperCommand), wait ``CLOSE_S``; reach the lift goal with the
+   cylinder held; hold ``workcell.hold_s`` (full physics); judge from the workcell:
+   both pads touching and the cylinder at least ``success_lift_mm`` above its start,
+   else "grasp slipped" (pads lost it) or "not lifted" (held, too low). Slip is the
+   cylinder's displacement relative to the lights' midpoint (rigid on the gripper) over
+   the hold, mm;
+6. open the gripper and park again (the cylinder drops; the next trial places it anew).
+
+The session gets the arm through an ``Observer`` and the scene through the
+``Workcell`` protocol; it never imports a backend. Everything blocks on the arm.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from softarm_cli.arm.protocol import Arm, CylinderPose, Workcell
+from softarm_cli.config import Config
+from softarm_cli.geometry import camera_axes, project_pinhole
+from softarm_cli.record.events import (CylinderDetection, CylinderTruth, EventSink,
+                                       GraspTrial, GripperCommand)
+from softarm_cli.sessions.grasp import GraspGoal, GraspNetworks, ReachResult, reach
+from softarm_cli.sessions.observe import Observer
+from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
+
+CAUSES = ("cylinder not found", "target unreachable", "lights lost", "tolerance not met",
+          "grasp slipped", "not lifted")
+OUTSIDE_MAP_PX = 40.0  # a goal farther than this from every neuron is outside the map
+CLOSE_S = 0.5  # s the clamp takes to close and squeeze (the fingers move in ~0.1 s)
+
+
+# ----------------------------------------------------------------------------- planning
+@dataclass(frozen=True)
+class GraspPlan:
+    """World-frame plan of one grasp (mm), and its goals in the images."""
+
+    approach: np.ndarray  # g, unit: the gripper's axis at the grasp, out of the palm
+    lights_line: np.ndarray  # unit, perpendicular to g and to the cylinder's axis
+    lights_mm: dict  # "pregrasp", "grasp", "lift" -> lights' midpoint (3,)
+    goals: dict  # the same keys -> GraspGoal
+
+
+def _planar_ik(r: float, z: float, cfg: Config) -> float | None:
+    """Cumulative pitch (rad, from straight down) of the wrist link whose lights' midpoint
+    is at (r, z) mm in the arm's vertical plane, relative to joint 2's pivot; None when
+    the links cannot reach. Elbow bent forward (joint 3 > 0), as in the workspace."""
+    pl, w = cfg.plant, cfg.workcell
+    l2, l3 = pl.upper_arm_length_mm, pl.lower_arm_length_mm
+    lever = pl.wrist_length_mm - cfg.lights.offset_mm
+    q4 = math.radians(w.wrist_pitch_deg)
+    phi = math.radians(60.0)
+    for _ in range(50):
+        jr, jz = r - lever * math.sin(phi), z + lever * math.cos(phi)
+        d2 = jr * jr + jz * jz
+        c3 = (d2 - l2 * l2 - l3 * l3) / (2 * l2 * l3)
+        if not -1.0 <= c3 <= 1.0:
+            return None
+        q3 = math.acos(c3)
+        q2 = math.atan2(jr, -jz) - math.atan2(l3 * math.sin(q3), l2 + l3 * math.cos(q3))
+        new = q2 + q3 + q4
+        if abs(new - phi) < 1e-9:
+            break
+        phi = new
+    return phi
+
+
+def approach_direction(lights_mm, cfg: Config) -> np.ndarray | None:
+    """The gripper's axis (unit, world) when its lights' midpoint is at ``lights_mm``,
+    from the arm's nominal geometry; None out of the links' reach."""
+    p = np.asarray(lights_mm, dtype=float)
+    pl = cfg.plant
+    z2 = pl.mount_height_mm - pl.shoulder_length_mm
+    az = math.atan2(p[1], p[0])
+    phi = _planar_ik(math.hypot(p[0], p[1]), p[2] - z2, cfg)
+    if phi is None:
+        return None
+    return np.array([math.sin(phi) * math.cos(az), math.sin(phi) * math.sin(az), -math.cos(phi)])
+
+
+def goal_from_world(lights_mm, line, cfg: Config) -> GraspGoal:
+    """The image goal of a lights' midpoint and line (world): u (px), o (unit 4-vector,
+    lights ordered by x in each camera, as vision gives it) and their separation (px)."""
+    half = 0.5 * cfg.lights.separation_mm * np.asarray(line, dtype=float)
+    pts = np.array([np.asarray(lights_mm) - half, np.asarray(lights_mm) + half])
+    u, d = [], []
+    for cam in (cfg.camera1, cfg.camera2):
+        px = project_pinhole(pts, cam.position_mm, camera_axes(cam.position_mm, cam.look_at_mm),
+                             cam.fovy_deg, cam.width_px, cam.height_px)
+        a, b = sorted(map(tuple, px))
+        u += [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2]
+        d += [b[0] - a[0], b[1] - a[1]]
+    d = np.asarray(d)
+    sep = float(np.linalg.norm(d))
+    return GraspGoal(np.asarray(u), d / sep, sep)
+
+
+def plan_grasp(centre_mm, axis, cfg: Config) -> GraspPlan | None:
+    """The plan for a cylinder at ``centre_mm`` with unit ``axis`` (from vision); None when
+    a point of it is out of the links' reach (see the module docstring)."""
+    w = cfg.workcell
+    c = np.asarray(centre_mm, dtype=float)
+    a = np.asarray(axis, dtype=float)
+    lever = cfg.lights.offset_mm + w.grasp_depth_mm
+    # the lights' midpoint sits lever mm back along g from the cylinder's axis, and g
+    # depends on where the lights are: a fixed point, found in a few rounds
+    g = np.array([c[0], c[1], 0.0]) / max(math.hypot(c[0], c[1]), 1e-9)
+    for _ in range(20):
+        new = approach_direction(c - lever * g, cfg)
+        if new is None:
+            return None
+        if np.linalg.norm(new - g) < 1e-9:
+            break
+        g = new
+    line = np.cross(g, a)
+    n = float(np.linalg.norm(line))
+    if n < 1e-6:
+        return None
+    line /= n
+    grasp = c - lever * g
+    points = {"pregrasp": grasp - w.approach_mm * g, "grasp": grasp,
+              "lift": grasp + np.array([0.0, 0.0, w.lift_mm])}
+    for p in points.values():
+        if approach_direction(p, cfg) is None:
+            return None
+    goals = {k: goal_from_world(p, line, cfg) for k, p in points.items()}
+    return GraspPlan(g, line, points, goals)
+
+
+# ----------------------------------------------------------------------------- the session
+@dataclass(frozen=True)
+class TrialResult:
+    """What one trial did (the GraspTrial event holds the same)."""
+
+    trial: int
+    success: bool
+    cause: str
+    lift_mm: float
+    slip_mm: float
+    event: GraspTrial = field(repr=False)
+
+
+@dataclass
+class DemoSession:
+    """`softarm grasp demo` on ``arm`` with ``workcell`` and trained ``nets`` (blocks)."""
+
+    arm: Arm
+    workcell: Workcell
+    nets: GraspNetworks
+    cfg: Config
+    sink: EventSink
+    stop: Callable[[], bool] = lambda: False
+    wall: Callable[[], float] = time.perf_counter
+    observer: Observer = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.observer = Observer(self.arm, self.cfg, self.sink)
+
+    def _truth(self, trial: int, label: str) -> CylinderPose:
+        pose = self.workcell.cylinder_pose()
+        w = self.cfg.workcell
+        self.observer.emit(CylinderTruth(trial, self.observer.move, pose.t_s, label,
+                                         pose.centre_mm, pose.axis, w.cylinder_diameter_mm,
+                                         w.cylinder_length_mm, self.workcell.pads_touching()))
+        return pose
+
+    def _gripper(self, trial: int, closed: bool) -> None:
+        self.arm.set_gripper(closed)
+        self.observer.emit(GripperCommand(trial, self.observer.move, self.arm.now(), closed))
+
+    def _detect(self, trial: int) -> CylinderFix:
+        w = self.cfg.workcell
+        self.observer.look("cylinder")
+        frames = self.observer.last_frames
+        fix = locate_cylinder(frames.images, (self.cfg.camera1, self.cfg.camera2),
+                              w.detect_min_grey, self.cfg.vision.threshold,
+                              w.detect_min_area_px, w.detect_min_elongation)
+        nan2 = (math.nan, math.nan)
+        s1, s2 = fix.sightings
+        self.observer.emit(CylinderDetection(
+            trial, self.observer.move - 1, frames.t_s, fix.ok, fix.reason,
+            tuple(s.status for s in fix.sightings),
+            tuple(s.centre_px or nan2 for s in fix.sightings),
+            tuple(s.axis or nan2 for s in fix.sightings), s1.outline_px, s2.outline_px,
+            fix.centre_mm, fix.axis, fix.residual_mm))
+        return fix
+
+    def _outside_map(self, goal: GraspGoal) -> bool:
+        w = np.asarray(self.nets.position.w)
+        return float(np.min(np.linalg.norm(w - goal.u, axis=1))) > OUTSIDE_MAP_PX
+
+    def park(self, trial: int) -> None:
+        """Home pressures, gripper open, settled (blocks)."""
+        self._gripper(trial, False)
+        self.observer.send(self.cfg.arm.home_pressure_psi)
+        self.observer.settle()
+
+    def trial(self, trial: int, seed: int, reachable: bool = True) -> TrialResult:
+        """One trial (module docstring); emits its events and a GraspTrial (blocks)."""
+        obs, w = self.observer, self.cfg.workcell
+        obs.step = trial
+        wall0 = self.wall()
+        self.park(trial)
+        self.workcell.place(seed, reachable)
+        start = self._truth(trial, "placed")
+        fix = self._detect(trial)
+        state = {"cause": "", "lift": math.nan, "slip": math.nan, "moves": 0,
+                 "pos": math.nan, "ori": math.nan, "pads": (False, False)}
+        det_err = (float(np.linalg.norm(np.subtract(fix.centre_mm, start.centre_mm)))
+                   if fix.ok else math.nan)
+
+        def run() -> None:
+            if not fix.ok:
+                state["cause"] = "cylinder not found"
+                obs.note(f"trial {trial}: cylinder not found ({fix.reason})")
+                return
+            plan = plan_grasp(fix.centre_mm, fix.axis, self.cfg)
+            if plan is None or any(self._outside_map(g) for g in plan.goals.values()):
+                state["cause"] = "target unreachable"
+                return
+            for name in ("pregrasp", "grasp"):
+                if not self._reach(plan.goals[name], state):
+                    return
+            self._gripper(trial, True)
+            obs.rest(CLOSE_S)
+            self._truth(trial, "closed")
+            self._reach(plan.goals["lift"], state, judge=False)
+            lifted = self._truth(trial, "lifted")
+            before = np.subtract(lifted.centre_mm, self.arm.ground_truth().gripper_mm) \
+                if self.arm.ground_truth() is not None else None
+            obs.rest(w.hold_s)
+            held = self._truth(trial, "held")
+            truth = self.arm.ground_truth()
+            if before is not None and truth is not None:
+                after = np.subtract(held.centre_mm, truth.gripper_mm)
+                state["slip"] = float(np.linalg.norm(after - before))
+            state["pads"] = self.workcell.pads_touching()
+            state["lift"] = float(held.centre_mm[2] - start.centre_mm[2])
+            if not all(state["pads"]):
+                state["cause"] = "grasp slipped"
+            elif state["lift"] < w.success_lift_mm:
+                state["cause"] = "not lifted"
+
+        run()
+        self.park(trial)
+        if not state["cause"] and not all(state["pads"]):
+            state["cause"] = "grasp slipped"
+        ok = state["cause"] == ""
+        event = GraspTrial(trial, obs.move, self.arm.now(), seed, reachable, ok, state["cause"],
+                           state["lift"], state["slip"], tuple(state["pads"]), state["pos"],
+                           state["ori"], state["moves"], det_err, self.wall() - wall0)
+        obs.emit(event)
+        return TrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
+
+    def _reach(self, goal: GraspGoal, state: dict, judge: bool = True) -> bool:
+        r: ReachResult = reach(self.observer, self.nets, self.cfg, goal, step=None, learn=False)
+        state["moves"] += 1 + r.moves
+        state["pos"], state["ori"] = r.position_error_px, r.orientation_error_px
+        if r.lost:
+            state["cause"] = "lights lost"
+            return False
+        if judge and not r.reached:
+            state["cause"] = "tolerance not met"
+            return False
+        return True
+
+
+@dataclass
+class DemoOutcome:
+    results: list[TrialResult]
+    interrupted: bool
+
+    @property
+    def successes(self) -> int:
+        return sum(r.success for r in self.results)
+
+
+def run_demo(session: DemoSession, trials: int, seed: int, reachable: bool = True,
+             on_trial: Callable[[TrialResult], None] | None = None) -> DemoOutcome:
+    """``trials`` trials, the i-th placing the cylinder with seed ``seed * 1000 + i``
+    (blocks); stops early when ``session.stop()`` says so."""
+    results: list[TrialResult] = []
+    for i in range(trials):
+        if session.stop():
+            return DemoOutcome(results, True)
+        r = session.trial(i, seed * 1000 + i, reachable)
+        results.append(r)
+        if on_trial is not None:
+            on_trial(r)
+    return DemoOutcome(results, False)
