@@ -271,18 +271,23 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 # ----------------------------------------------------------------------------- report
 @app.command("report")
 @friendly
-def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`"),
+def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`, `softarm "
+                                                  "grasp train` or `softarm grasp demo`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
                compare: Optional[Path] = typer.Option(
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
                    "moves over the steps both made")) -> None:
-    """Draw the paper's figures 7, 8 and 9 from a recording and summarise it."""
+    """Draw the paper's figures 7, 8 and 9 from a recording and summarise it (for a grasp
+    demo recording: its success table)."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(_existing(run))
+    if compare is None and report.is_demo(rec):
+        _demo_report(rec, as_json)
+        return
     base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
     # the comparison first: it refuses two runs without shared steps before any figure
@@ -306,6 +311,32 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
             ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
             ui.console.print(f"wrote {p}")
+
+
+def _demo_report(rec, as_json: bool) -> None:
+    """`softarm report DEMO.mcap`: the grasp demo's success table."""
+    from softarm_cli import report, ui
+
+    result = report.demo_report(rec)
+    for w in rec.warnings:
+        _warn(w)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    ui.console.print(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
+                     f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}", highlight=False)
+    for r in result["table"]:
+        ui.console.print(f"{r['trial']:5d} {r['seed']:6d}  "
+                         f"{'ok' if r['success'] else r['cause']:19s} {r['lift_mm']:8.1f} "
+                         f"{r['slip_mm']:8.2f} {r['moves']:5d} {r['position_error_px']:6.2f} "
+                         f"{r['orientation_error_px']:6.2f} {r['detection_error_mm']:8.2f}",
+                         highlight=False)
+    k, n = result["successes"], result["trials"]
+    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)", highlight=False)
+    summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",
+                                            "detection_error_mm") if result[key]}
+    if summary:
+        ui.console.print(ui.dict_table(summary, "grasp demo"))
 
 
 # ----------------------------------------------------------------------------- replay

@@ -405,9 +405,13 @@ class WorkcellConfig:
                               "lights' vision.threshold, well above the arm's grey)", 0.3, 0.95)
     pedestal_grey: float = _f(0.12, "diffuse grey of the pedestal (0-1; darker than the cylinder)",
                               0.0, 0.5)
+    place_margin: float = _f(0.2, "the cylinder is placed where the arm reaches at target "
+                             "pressures this fraction of each joint's targets range away from "
+                             "either end (inside the learned workspace, not at its edge)",
+                             0.0, 0.45)
     max_tilt_deg: float = _f(12.0, "largest lean of the cylinder's axis from vertical, "
                              "sideways to the arm (the roll the gripper must match)", 1.0, 20.0)
-    wrist_pitch_deg: float = _f(16.6, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
+    wrist_pitch_deg: float = _f(15.0, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
                                 "on the parked arm); sets the approach direction the demo "
                                 "plans with", -45.0, 45.0)
     detect_min_grey: int = _f(58, "grey level from which a pixel may belong to the cylinder's "
@@ -426,9 +430,11 @@ class WorkcellConfig:
     clamp_force_n: float = _f(25.0, "force of each finger of the pneumatic clamp", 1.0, 200.0)
     grasp_depth_mm: float = _f(85.0, "cylinder axis distance from the gripper base (palm) at the "
                                "grasp, along the gripper axis", 50.0, 140.0)
-    approach_mm: float = _f(120.0, "pre-grasp point: this far back from the grasp along the "
-                            "approach", 30.0, 400.0)
-    lift_mm: float = _f(90.0, "lift after the clamp closes", 50.0, 300.0)
+    grasp_below_top_mm: float = _f(30.0, "the fingers close this far below the cylinder's top "
+                                   "(along its axis)", 10.0, 100.0)
+    descent_mm: float = _f(70.0, "pre-grasp point this far above the grasp; the fingers descend "
+                           "from there to straddle the cylinder, and lift back to it", 20.0,
+                           300.0)
     hold_s: float = _f(2.0, "hold after the lift, full physics", 0.1, 60.0)
     success_lift_mm: float = _f(50.0, "a grasp succeeds with the cylinder this far above its "
                                 "start after the hold", 1.0, 300.0)
@@ -632,6 +638,14 @@ def _validate_whole(cfg: Config, source: str) -> None:
                               f"{sight:g} mm from {name}.position_mm: the camera has no line "
                               f"of sight; put them at least {CAMERA_MIN_SIGHT_MM:g} mm apart")
     w = cfg.workcell
+    if w.success_lift_mm > w.descent_mm:
+        raise ConfigError(f"{source}: workcell.success_lift_mm = {w.success_lift_mm:g} exceeds "
+                          f"workcell.descent_mm = {w.descent_mm:g}: the lift goes back up to the "
+                          "pre-grasp point, so no grasp could succeed")
+    if w.grasp_below_top_mm > w.cylinder_length_mm / 2:
+        raise ConfigError(f"{source}: workcell.grasp_below_top_mm = {w.grasp_below_top_mm:g} is "
+                          "more than half of workcell.cylinder_length_mm: the grasp would be "
+                          "below the cylinder's middle")
     if w.solref_time_s < 2 * cfg.plant.timestep_s:
         raise ConfigError(f"{source}: workcell.solref_time_s = {w.solref_time_s:g} s is less than "
                           f"twice plant.timestep_s = {cfg.plant.timestep_s:g} s: MuJoCo's contacts "
@@ -685,13 +699,18 @@ def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
 
 
 def config_from_toml(text: str, source: str = "<recorded config>",
-                     overrides: typing.Sequence[str] = ()) -> Config:
+                     overrides: typing.Sequence[str] = (),
+                     fresh_sections: typing.Sequence[str] = ()) -> Config:
     """Load a configuration from TOML text (as recorded in an MCAP's metadata), with
-    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`)."""
+    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`).
+    ``fresh_sections``: tables of the text that are ignored and take the defaults (plus
+    overrides) instead: the grasp demo's ``workcell`` is the demo's, not the training's."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    for name in fresh_sections:
+        data.pop(name, None)
     _apply_overrides(data, overrides)
     return config_from_dict(data, source + (" with --set" if overrides else ""))
 

@@ -472,3 +472,42 @@ def _draw_comparison(table, btable, shared, start: int, out_dir: Path, name: str
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, out_dir / "compare-fine-moves.png")
+
+
+# ----------------------------------------------------------------------------- grasp demo
+def is_demo(rec) -> bool:
+    """Whether a recording is a `softarm grasp demo` one (it has GraspTrial events)."""
+    from softarm_cli.record.events import GraspTrial
+
+    return any(True for _ in rec.events(kinds=(GraspTrial,)))
+
+
+def demo_report(rec) -> dict:
+    """The success table of a `softarm grasp demo` recording (blocks on reading it): one
+    row per trial, the success rate, the failures by cause, lift and slip (mm) of the
+    trials that held the cylinder."""
+    from softarm_cli.record.events import GraspTrial
+
+    trials = list(rec.events(kinds=(GraspTrial,)))
+    rows = [{"trial": t.step, "seed": t.seed, "success": t.success,
+             "cause": t.cause or "-", "lift_mm": t.lift_mm, "slip_mm": t.slip_mm,
+             "pads_touching": list(t.pads_touching), "moves": t.moves,
+             "position_error_px": t.position_error_px,
+             "orientation_error_px": t.orientation_error_px,
+             "detection_error_mm": t.detection_error_mm} for t in trials]
+    k, n = sum(t.success for t in trials), len(trials)
+    causes: dict[str, int] = {}
+    for t in trials:
+        if not t.success:
+            causes[t.cause] = causes.get(t.cause, 0) + 1
+
+    def stats(values) -> dict | None:
+        v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+        return None if v.size == 0 else {"median": float(np.median(v)), "max": float(v.max())}
+
+    held = [t for t in trials if t.success]
+    return {"recording": str(rec.path), "truncated": rec.truncated, "trials": n,
+            "successes": k, "success_rate": k / n if n else None, "failures": causes,
+            "lift_mm": stats(t.lift_mm for t in held), "slip_mm": stats(t.slip_mm for t in held),
+            "detection_error_mm": stats(t.detection_error_mm for t in trials),
+            "table": rows}

@@ -164,10 +164,12 @@ def _hold(view: EventSink | None, stop: StopFlag, say: Say = print) -> None:
 
 
 # ----------------------------------------------------------------------------- recordings
-def _recorded_config(rec, path: Path, overrides=()) -> Config:
+def _recorded_config(rec, path: Path, overrides=(), fresh_sections=()) -> Config:
     """The config a recording ran with, with ``--set``-style ``overrides`` (e.g. the arm
-    to use); refuses one without (never the defaults)."""
-    return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides)
+    to use); refuses one without (never the defaults). ``fresh_sections`` take the
+    defaults instead of the recorded values (see ``config_from_toml``)."""
+    return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides,
+                            fresh_sections)
 
 
 def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
@@ -187,7 +189,7 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
 
 
 def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
-                       overrides=()):
+                       overrides=(), fresh_sections=()):
     """(config, GraspNetworks, snapshot, recording) of a `softarm grasp train` recording's
     final network (or, with a warning naming its step, the last intact one): the
     position and the orientation network together. Raises ControllerError for a
@@ -197,7 +199,7 @@ def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None =
     from softarm_cli.sessions.grasp import GraspNetworks
 
     rec = open_recording(run)
-    cfg = _recorded_config(rec, run, overrides)
+    cfg = _recorded_config(rec, run, overrides, fresh_sections)
     snap = rec.load_snapshot(which)
     if warn is not None:
         for w in rec.warnings:
@@ -429,7 +431,9 @@ def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: st
     from softarm_cli.sessions import demo
 
     with stop_on_signals() as stop:
-        cfg, nets, _, _ = load_grasp_trained(net, warn=warn, overrides=overrides)
+        # the arm, cameras and networks as trained; the workcell is the demo's own
+        cfg, nets, _, _ = load_grasp_trained(net, warn=warn, overrides=overrides,
+                                             fresh_sections=("workcell",))
         if cfg.arm.backend != "sim":
             make_workcell(cfg, None)  # refuses with the reason, before anything is built
         _check_out(out, cfg)

@@ -20,7 +20,10 @@ One trial (:meth:`DemoSession.trial`):
    model as the lights) as a goal u (px) and orientation o (unit 4-vector). A point the
    arm's links cannot reach, or a goal far outside the learned map (no neuron within
    ``OUTSIDE_MAP_PX``), is "target unreachable";
-4. reach the pre-grasp goal, then the grasp goal (the approach), with the learned
+4. reach the pre-grasp goal, then the grasp goal (the descent: the fingers come down
+   on both sides of the cylinder; the gripper reaches out nearly horizontally, so it
+   cannot come in along its own axis, where the links would have to fold beyond their
+   range), with the learned
    networks, coarse then fine moves (``sessions/grasp.reach``, mature tolerances, no
    learning). A reach that ends outside either tolerance is "tolerance not met"; a
    reach that loses the lights, "lights lost";
@@ -74,25 +77,44 @@ class GraspPlan:
 def _planar_ik(r: float, z: float, cfg: Config) -> float | None:
     """Cumulative pitch (rad, from straight down) of the wrist link whose lights' midpoint
     is at (r, z) mm in the arm's vertical plane, relative to joint 2's pivot; None when
-    the links cannot reach. Elbow bent forward (joint 3 > 0), as in the workspace."""
+    the links cannot reach it within their ranges. Elbow bent forward (joint 3 > 0), as
+    in the workspace. The wrist's own pitch is fixed (``workcell.wrist_pitch_deg``), so
+    the unknown is one angle: phi = q2 + q3 + q4 where the upper and lower arm reach the
+    wrist joint at the lever's distance back from the lights along phi. A root of
+    that one equation, found on a 1 deg grid and refined by bisection."""
     pl, w = cfg.plant, cfg.workcell
     l2, l3 = pl.upper_arm_length_mm, pl.lower_arm_length_mm
     lever = pl.wrist_length_mm - cfg.lights.offset_mm
     q4 = math.radians(w.wrist_pitch_deg)
-    phi = math.radians(60.0)
-    for _ in range(50):
+    lim2, lim3 = (math.radians(pl.joint_range_deg[j]) for j in (1, 2))
+
+    def residual(phi: float) -> float | None:
         jr, jz = r - lever * math.sin(phi), z + lever * math.cos(phi)
-        d2 = jr * jr + jz * jz
-        c3 = (d2 - l2 * l2 - l3 * l3) / (2 * l2 * l3)
+        c3 = (jr * jr + jz * jz - l2 * l2 - l3 * l3) / (2 * l2 * l3)
         if not -1.0 <= c3 <= 1.0:
             return None
         q3 = math.acos(c3)
         q2 = math.atan2(jr, -jz) - math.atan2(l3 * math.sin(q3), l2 + l3 * math.cos(q3))
-        new = q2 + q3 + q4
-        if abs(new - phi) < 1e-9:
-            break
-        phi = new
-    return phi
+        if abs(q2) > lim2 or q3 > lim3:
+            return None
+        return q2 + q3 + q4 - phi
+
+    grid = [math.radians(d) for d in range(0, 151)]
+    values = [residual(p) for p in grid]
+    for (p0, f0), (p1, f1) in zip(zip(grid, values), zip(grid[1:], values[1:])):
+        if f0 is None or f1 is None or (f0 > 0) == (f1 > 0):
+            continue
+        for _ in range(40):
+            mid = 0.5 * (p0 + p1)
+            fm = residual(mid)
+            if fm is None:
+                break
+            if (fm > 0) == (f0 > 0):
+                p0, f0 = mid, fm
+            else:
+                p1 = mid
+        return 0.5 * (p0 + p1)
+    return None
 
 
 def approach_direction(lights_mm, cfg: Config) -> np.ndarray | None:
@@ -125,34 +147,46 @@ def goal_from_world(lights_mm, line, cfg: Config) -> GraspGoal:
     return GraspGoal(np.asarray(u), d / sep, sep)
 
 
+def _approach_at_grasp(centre, lever: float, cfg: Config) -> np.ndarray | None:
+    """g such that g is the approach direction with the lights at centre - lever * g: a
+    fixed point, iterated from a few first guesses (pointing out and 0-70 deg down)."""
+    az = math.atan2(centre[1], centre[0])
+    for down in (45.0, 20.0, 70.0, 0.0):
+        t = math.radians(down)
+        g = np.array([math.cos(t) * math.cos(az), math.cos(t) * math.sin(az), -math.sin(t)])
+        for _ in range(30):
+            new = approach_direction(centre - lever * g, cfg)
+            if new is None:
+                break
+            if np.linalg.norm(new - g) < 1e-7:
+                return new
+            g = new
+    return None
+
+
 def plan_grasp(centre_mm, axis, cfg: Config) -> GraspPlan | None:
     """The plan for a cylinder at ``centre_mm`` with unit ``axis`` (from vision); None when
     a point of it is out of the links' reach (see the module docstring)."""
     w = cfg.workcell
-    c = np.asarray(centre_mm, dtype=float)
     a = np.asarray(axis, dtype=float)
+    # where the fingers close: grasp_below_top_mm under the top, on the axis
+    c = np.asarray(centre_mm, dtype=float) + (0.5 * w.cylinder_length_mm
+                                              - w.grasp_below_top_mm) * a
     lever = cfg.lights.offset_mm + w.grasp_depth_mm
-    # the lights' midpoint sits lever mm back along g from the cylinder's axis, and g
-    # depends on where the lights are: a fixed point, found in a few rounds
-    g = np.array([c[0], c[1], 0.0]) / max(math.hypot(c[0], c[1]), 1e-9)
-    for _ in range(20):
-        new = approach_direction(c - lever * g, cfg)
-        if new is None:
-            return None
-        if np.linalg.norm(new - g) < 1e-9:
-            break
-        g = new
+    g = _approach_at_grasp(c, lever, cfg)
+    if g is None:
+        return None
     line = np.cross(g, a)
     n = float(np.linalg.norm(line))
     if n < 1e-6:
         return None
     line /= n
     grasp = c - lever * g
-    points = {"pregrasp": grasp - w.approach_mm * g, "grasp": grasp,
-              "lift": grasp + np.array([0.0, 0.0, w.lift_mm])}
-    for p in points.values():
-        if approach_direction(p, cfg) is None:
-            return None
+    above = grasp + np.array([0.0, 0.0, w.descent_mm])
+    if approach_direction(above, cfg) is None:
+        return None
+    # the lift goes back up to the pre-grasp point: a posture known to be in reach
+    points = {"pregrasp": above, "grasp": grasp, "lift": above}
     goals = {k: goal_from_world(p, line, cfg) for k, p in points.items()}
     return GraspPlan(g, line, points, goals)
 

@@ -22,6 +22,8 @@ REACH_PATH = "reach/path"  # LineStrips2D: the path coarse -> fine -> fine ...
 REACH = (REACH_POINTS, REACH_PATH)  # each gets a flat Clear at every new target
 MAP_NEURONS = "map/neurons"  # Points2D: w_k projected into this camera
 MAP_EDGES = "map/edges"  # LineStrips2D: competitive Hebbian edges between neurons
+CYLINDER_OUTLINE = "cylinder/outline"  # LineStrips2D: the grasp demo's detected silhouette
+CYLINDER_AXIS = "cylinder/axis"  # LineStrips2D: its centre and axis as vision found them
 
 # 3D view of the arm from the simulator's ground truth, world frame, mm, z up
 ARM = "arm"
@@ -31,6 +33,8 @@ ARM_CHAIN = "arm/chain"  # LineStrips3D: mount -> joints -> gripper (when known)
 ARM_TARGET = "arm/target"  # Points3D: the target's gripper position
 ARM_MOUNT = "arm/mount"  # Points3D: the top (shoulder) joint
 ARM_CAMERAS = ("arm/cameras/camera1", "arm/cameras/camera2")  # Pinhole frusta
+ARM_CYLINDER = "arm/cylinder"  # Cylinders3D: the grasp demo's cylinder, ground truth
+ARM_CYLINDER_SEEN = "arm/cylinder_detected"  # LineStrips3D: its axis as the cameras placed it
 
 # time series (Scalars; entities with several series name them in a static SeriesLines)
 ERROR = "plots/error_px"  # after every move: max-norm error, Euclidean error, tolerance

@@ -13,7 +13,9 @@ the coarse and fine moves and the path between them, the error per move;
 StepSummary -> fine moves, tolerance, coarse and final error per step, the gripper's
 trail; NeuralMapEvent -> w_k (x1, y1 in camera 1, x2, y2 in camera 2) and the competitive
 Hebbian edges, every ``view.map_every`` steps; GroundTruthEvent -> lights and gripper
-in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log.
+in 3D, tube temperatures; PressureCommandEvent -> pressures; Note -> text log; the
+grasp demo's CylinderDetection -> the silhouette's outline and axis over each camera's
+frame and the triangulated axis in 3D, CylinderTruth -> the cylinder in 3D.
 
 Modes (``--view MODE``):
 
@@ -72,6 +74,8 @@ from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import OutputError, UsageError
 from softarm_cli.geometry import camera_axes
 from softarm_cli.record.events import (
+    CylinderDetection,
+    CylinderTruth,
     Event,
     GroundTruthEvent,
     Move,
@@ -619,6 +623,10 @@ class RerunView:
             self._summary(event)
         elif isinstance(event, NeuralMapEvent):
             self._neural_map(event)
+        elif isinstance(event, CylinderDetection):
+            self._cylinder_seen(event)
+        elif isinstance(event, CylinderTruth):
+            self._cylinder_truth(event)
         elif isinstance(event, Note):
             self._time(event.step, event.move, event.t_s)
             self._now()
@@ -807,6 +815,43 @@ class RerunView:
             xy = w[:, 2 * i:2 * i + 2]
             self._rows.add("points2d", f"{ent}/{paths.MAP_NEURONS}", xy)
             self._rows.add("strips2d", f"{ent}/{paths.MAP_EDGES}", xy[edges])
+
+    def _cylinder_seen(self, ev: CylinderDetection) -> None:
+        """The grasp demo's detection: outline, centre and axis over each camera's frame,
+        and the triangulated axis in 3D."""
+        self._time(ev.step, ev.move, ev.t_s)
+        for i, (ent, hull) in enumerate(zip(paths.CAMERAS, (ev.outline1_px, ev.outline2_px))):
+            if len(hull) >= 3:
+                ring = np.asarray(list(hull) + [hull[0]], dtype=np.float32)
+                self._rows.add("strips2d", f"{ent}/{paths.CYLINDER_OUTLINE}", [ring])
+            else:
+                self._rows.add("clear", f"{ent}/{paths.CYLINDER_OUTLINE}", None)
+            c, a = np.asarray(ev.centres_px[i], float), np.asarray(ev.axes[i], float)
+            if np.isfinite(c).all() and np.isfinite(a).all():
+                self._rows.add("strips2d", f"{ent}/{paths.CYLINDER_AXIS}",
+                               [np.asarray([c - 25 * a, c + 25 * a], np.float32)])
+            else:
+                self._rows.add("clear", f"{ent}/{paths.CYLINDER_AXIS}", None)
+        if ev.centre_mm is not None and ev.axis is not None:
+            c, a = np.asarray(ev.centre_mm), np.asarray(ev.axis)
+            self._rows.add("strips3d", paths.ARM_CYLINDER_SEEN,
+                           [np.asarray([c - 80 * a, c + 80 * a], np.float32)])
+
+    def _cylinder_truth(self, ev: CylinderTruth) -> None:
+        """The grasp demo's cylinder in the 3D view (ground truth), logged directly: a
+        few rows a trial."""
+        self._time(ev.step, ev.move, ev.t_s)
+        self._now()
+        a = np.asarray(ev.axis, dtype=float)
+        a = a / np.linalg.norm(a)
+        # quaternion (x, y, z, w) turning the cylinder's +z onto its axis
+        v, c = np.cross([0.0, 0.0, 1.0], a), float(a[2])
+        q = np.r_[v, 1.0 + c] if c > -1 + 1e-9 else np.array([1.0, 0.0, 0.0, 0.0])
+        q = q / np.linalg.norm(q)
+        self.rec.log(paths.ARM_CYLINDER, rr.Cylinders3D(
+            lengths=[ev.length_mm], radii=[ev.diameter_mm / 2], centers=[ev.centre_mm],
+            quaternions=[rr.Quaternion(xyzw=q)], colors=[(200, 200, 200)],
+            labels=[ev.label]))
 
     def _ground_truth(self, ev: GroundTruthEvent) -> None:
         self._time(ev.step, ev.move, ev.t_s)

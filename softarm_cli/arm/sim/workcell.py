@@ -163,7 +163,7 @@ class SimWorkcell:
     def _probe_pose(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gripper base (m), axis (unit, out of the palm) and finger travel direction (unit)
         of the probe arm settled at random target pressures: joints 1-3 from the targets'
-        range, joint 4 from the grasp roll range with joint 5 compensating (a pure roll,
+        range less ``place_margin`` at either end, joint 4 from the grasp roll range with joint 5 compensating (a pure roll,
         as the orientation network was trained), redrawn until the fingers' travel leans
         at most ``workcell.max_tilt_deg`` from the horizontal."""
         from softarm_cli.arm.sim.arm import SimArm
@@ -175,7 +175,8 @@ class SimWorkcell:
         home = self.cfg.arm.home_pressure_psi
         pitch_sum = home[3] + home[4]
         for _ in range(100):
-            p = rng.uniform(t.pressure_min_psi, t.pressure_max_psi)
+            lo, hi = np.asarray(t.pressure_min_psi), np.asarray(t.pressure_max_psi)
+            p = rng.uniform(lo + w.place_margin * (hi - lo), hi - w.place_margin * (hi - lo))
             p4 = rng.uniform(g.roll_pressure_min_psi, g.roll_pressure_max_psi)
             self._probe.command([*p, p4, pitch_sum - p4])
             self._probe.settle()
@@ -189,25 +190,28 @@ class SimWorkcell:
         """Put the cylinder on its pedestal for a new trial (the operator's move; blocks for
         a probe settle, ~0.1 s a draw). Returns where it was put, ground truth.
 
-        The cylinder stands where the probe's fingers would close on it, its axis
-        perpendicular to their travel and as upright as that allows (so it leans as the
-        probe's roll), ``grasp_depth_mm`` out from the palm."""
+        The cylinder stands where the probe's fingers would close on it
+        ``grasp_below_top_mm`` below its top, ``grasp_depth_mm`` out from the palm, had
+        they descended ``descent_mm`` from the probe's posture (which is thus the
+        pre-grasp point, known to be reachable); its axis perpendicular to their travel
+        and as upright as that allows (it leans as the probe's roll)."""
         rng = np.random.default_rng(seed)
-        return self._put(*self._probe_pose(rng), reachable)
+        return self._put(*self._probe_pose(rng), reachable, self.cfg.workcell.descent_mm)
 
     def hand_over(self) -> Placement:
         """Put the cylinder between the fingers of the arm as it stands now, as
         :meth:`place` would for a probe there: an operator handing the object to the open
         gripper (physics checks of the grasp itself, without a reach)."""
-        return self._put(*_gripper_frame(self.arm), True)
+        return self._put(*_gripper_frame(self.arm), True, 0.0)
 
-    def _put(self, base, g, travel, reachable: bool) -> Placement:
+    def _put(self, base, g, travel, reachable: bool, below_mm: float) -> Placement:
         w = self.cfg.workcell
         up = np.array([0.0, 0.0, 1.0])
         axis = up - (up @ travel) * travel
         axis /= np.linalg.norm(axis)
         tilt = math.degrees(math.acos(min(1.0, float(axis @ up)))) * (1 if travel[2] >= 0 else -1)
-        centre = base + 1e-3 * w.grasp_depth_mm * g
+        grasp = base + 1e-3 * (w.grasp_depth_mm * g - below_mm * up)
+        centre = grasp - 1e-3 * (0.5 * w.cylinder_length_mm - w.grasp_below_top_mm) * axis
         if not reachable:
             out = np.array([g[0], g[1], 0.0])
             centre = centre + 0.6 * out / np.linalg.norm(out)
