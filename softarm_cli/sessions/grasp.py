@@ -18,9 +18,10 @@ joint 4 (the paper's targets), the reach, then eq. (10) and (3) on both networks
 Errors:
 - position: max-norm |u_target - v| over the four image coordinates, px (eq. 13).
 - orientation, px (:func:`orientation_error_px`): max_i |o_target,i - o_i| times
-  half the target's light separation s (px, the 4-norm of light 2 - light 1 over both
-  cameras). Each light sits s_c/2 from the midpoint along o, so this is how far, in
-  px, a light is from its target place about the midpoint.
+  the target's light separation s (px, the 4-norm of light 2 - light 1 over both
+  cameras): the error of the vector between the lights, o scaled back to the
+  target's length, in px of its worst coordinate (on this plant ~1 px per degree of
+  roll).
 - orientation, deg (:func:`orientation_error_deg`): the angle between the lights'
   line at the target and now, from the simulator's ground truth (world frame); at
   equal position this is the roll error about bb'.
@@ -49,8 +50,9 @@ from softarm_cli.record.events import EventSink, Move, NetworkSnapshot, NeuralMa
 from softarm_cli.record.events import StepSummary, Target
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
 from softarm_cli.sessions.observe import Observer
-from softarm_cli.sessions.position import (MATURE_STEP, MAX_TARGET_ATTEMPTS, Stopped, _lost_fields, _rng_state_json,
-                                           draw_pressures, initial_network, target_generator)
+from softarm_cli.sessions.position import (MATURE_STEP, MAX_TARGET_ATTEMPTS, Stopped,
+                                           draw_pressures, initial_network, lost_fields,
+                                           rng_state_json, target_generator)
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import Sighting
 
@@ -72,13 +74,13 @@ def light_separation_px(seen: Sighting) -> float:
 
 
 def orientation_error_px(o_target, o, separation_px: float) -> float:
-    """Orientation error, px: max_i |o_target,i - o_i| * separation_px / 2.
+    """Orientation error, px: max_i |o_target,i - o_i| * separation_px.
 
     ``o_target``, ``o``: unit 4-vectors between the lights; ``separation_px``: the
-    target's light separation (:func:`light_separation_px`). A light sits half the
-    separation from the midpoint along o, so this is how far a light is from its
-    target place about the midpoint, in px of the worse coordinate."""
-    return 0.5 * float(separation_px) * error_max_px(o_target, o)
+    target's light separation (:func:`light_separation_px`). o times the separation
+    is the vector from light 1 to light 2 in both cameras (px), so this is that
+    vector's error at the target's length, in px of its worst coordinate. Pure."""
+    return float(separation_px) * error_max_px(o_target, o)
 
 
 def orientation_error_deg(target: GroundTruth | None, now: GroundTruth | None) -> float | None:
@@ -100,6 +102,21 @@ def pitch_sum_psi(cfg: Config) -> float:
     """P4 + P5 that the grasp reaches keep: the home posture's (the wrist's pitch), psi."""
     return float(cfg.arm.home_pressure_psi[ORIENTATION_JOINT]
                  + cfg.arm.home_pressure_psi[COMPENSATING_JOINT])
+
+
+def roll_pressure_range(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of joint 4's grasp-target pressure, psi, as 1-element arrays: its home
+    pressure -/+ grasp.roll_span_psi (the config checks that both joints stay allowed)."""
+    home = float(cfg.arm.home_pressure_psi[ORIENTATION_JOINT])
+    span = float(cfg.grasp.roll_span_psi)
+    return np.array([home - span]), np.array([home + span])
+
+
+def _draw_roll(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Random joint-4 pressure of a grasp target and joint 5's compensation, psi (2,)."""
+    lo, hi = roll_pressure_range(cfg)
+    p4 = float(rng.uniform(lo[0], hi[0]))
+    return np.array([p4, pitch_sum_psi(cfg) - p4])
 
 
 def orientation_tolerance(cfg: Config) -> ToleranceConfig:
@@ -158,8 +175,7 @@ def initial_orientation_network(cfg: Config, rng: np.random.Generator,
     o = np.asarray(home_orientation, dtype=float)
     return OrientationMap.initial(orientation_network_config(cfg), rng,
                                   o - g.init_spread, o + g.init_spread,
-                                  np.array([g.roll_pressure_min_psi]),
-                                  np.array([g.roll_pressure_max_psi]))
+                                  *roll_pressure_range(cfg))
 
 
 # ----------------------------------------------------------------------------- one reach
@@ -340,7 +356,8 @@ class GraspSession:
 
     ``nets`` may be None until :meth:`start`, which observes the home posture once and
     builds fresh networks from it. Targets are drawn per step from
-    ``target_generator(cfg.run.seed, t)`` like the position session's."""
+    ``target_generator(targets_seed, t)`` like the position session's. With ``learn``
+    False and ``mature`` True it evaluates (:func:`evaluate`)."""
 
     arm: Arm
     nets: GraspNetworks | None
@@ -351,12 +368,16 @@ class GraspSession:
     stop: Callable[[], bool] = lambda: False
     wall: Callable[[], float] = time.perf_counter
     timer: StageTimer = NO_TIMING
+    targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
+    mature: bool = False  # reach with the mature tolerances whatever the step (evaluation)
     observer: Observer = field(init=False)
     _abandoned_fine: int = field(init=False, default=0)
-    _target_rng: np.random.Generator | None = field(init=False, default=None)
+    _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
+        if self.targets_seed is None:
+            self.targets_seed = self.cfg.run.seed
 
     def _check_stop(self) -> None:
         if self.stop():
@@ -385,11 +406,12 @@ class GraspSession:
         """Random pressures on joints 1-3 (targets range) and joint 4 (grasp range), joint
         5 = P4 + P5 of home minus joint 4 (a pure roll, paper IV-B); the lights there
         are the target, emitted as a Target (blocks)."""
-        obs, g = self.observer, self.cfg.grasp
-        rng = self._target_rng = target_generator(self.cfg.run.seed, t)
+        obs = self.observer
+        if self._draws is None or self._draws[0] != t:  # a redrawn step draws on
+            self._draws = (t, target_generator(self.targets_seed, t))
+        rng = self._draws[1]
         for _ in range(MAX_TARGET_ATTEMPTS):
-            p4 = rng.uniform(g.roll_pressure_min_psi, g.roll_pressure_max_psi)
-            p = np.r_[draw_pressures(self.cfg, rng), p4, pitch_sum_psi(self.cfg) - p4]
+            p = np.r_[draw_pressures(self.cfg, rng), _draw_roll(self.cfg, rng)]
             sent = obs.send_joints(GRASP_JOINTS, p)
             seen = obs.look("target")
             self._check_stop()
@@ -409,13 +431,11 @@ class GraspSession:
         wall0 = self.wall()
         drawn = self.draw_target(t)
         if cfg.targets.start == "random":
-            rng = self._target_rng  # the step's own draws, as the position session's
-            p4 = rng.uniform(cfg.grasp.roll_pressure_min_psi, cfg.grasp.roll_pressure_max_psi)
-            obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), p4,
-                                                pitch_sum_psi(cfg) - p4])
+            rng = self._draws[1]  # the step's own draws, as the position session's
+            obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), _draw_roll(cfg, rng)])
             obs.settle()
-        r = reach(obs, nets, cfg, drawn.goal, step=t, learn=self.learn,
-                  check_stop=self._check_stop)
+        r = reach(obs, nets, cfg, drawn.goal, step=None if self.mature else t,
+                  learn=self.learn, check_stop=self._check_stop)
         if r.lost:
             self._abandoned_fine += r.moves
             return None
@@ -457,7 +477,7 @@ class GraspSession:
             final_error_px=r.position_error_px, final_error_euclid_px=r.position_error_euclid_px,
             final_error_mm=err_mm, fine_moves=r.moves, extra_moves=r.extra_moves,
             capped=r.capped, learning_rate=lr_u, jacobian_updates=r.jacobian_updates,
-            mean_dw_px=mean_dw, wall_s=wall_s, **_lost_fields(lost),
+            mean_dw_px=mean_dw, wall_s=wall_s, **lost_fields(lost),
             abandoned_fine_moves=abandoned,
             orientation_tolerance_px=r.orientation_tolerance_px,
             orientation_coarse_error_px=r.coarse_orientation_error_px,
@@ -469,7 +489,7 @@ class GraspSession:
         """Emit both networks and the session's random state (resumable at t_next)."""
         arrays = self.start().to_arrays()
         arrays["session_next_step"] = np.array(t_next)
-        arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
+        arrays["session_rng_state"] = np.array(rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
                                            arrays, final))
 
@@ -483,40 +503,65 @@ class GraspOutcome:
     lost: int  # reaches given up because the lights were lost
 
 
+def _run_steps(session: GraspSession, first_step: int, last_step: int,
+               on_step: Callable[[StepSummary], None] | None,
+               after_step: Callable[[int], None] | None = None
+               ) -> tuple[int, list[StepSummary], int, bool]:
+    """Steps first_step .. last_step - 1 in order (blocks); a step whose lights were lost is
+    drawn again with a note. Returns (next step, summaries, lost reaches, interrupted)."""
+    summaries: list[StepSummary] = []
+    t, lost = first_step, 0
+    while t < last_step:
+        try:
+            s = session.step(t)
+        except Stopped:
+            return t, summaries, lost, True
+        if s is None:
+            lost += 1
+            session.observer.note(f"step {t}: the lights were lost during the reach; "
+                                  "drawing a new target for the same step")
+            if lost > 10 * (t - first_step + 1) + 50:
+                raise ArmError("the lights are lost on most reaches; check the cameras "
+                               "and the target ranges")
+            continue
+        summaries.append(s)
+        if on_step is not None:
+            on_step(s)
+        t += 1
+        if after_step is not None:
+            after_step(t)
+        if session.stop():
+            return t, summaries, lost, True
+    return t, summaries, lost, False
+
+
+def evaluate(session: GraspSession, targets: int,
+             on_step: Callable[[StepSummary], None] | None = None) -> list[StepSummary]:
+    """Reach ``targets`` fresh grasp targets with learning frozen and the mature
+    tolerances (blocks); returns their summaries."""
+    assert not session.learn and session.mature
+    return _run_steps(session, 0, targets, on_step)[1]
+
+
 def train(session: GraspSession, first_step: int, last_step: int,
           on_step: Callable[[StepSummary], None] | None = None) -> GraspOutcome:
     """Run grasp learning steps first_step .. last_step - 1 (blocks); a step whose lights
     were lost is drawn again. Snapshots every run.snapshot_every steps and a final one,
     also when stopped."""
     every = session.cfg.run.snapshot_every
-    summaries: list[StepSummary] = []
-    t, lost, interrupted = first_step, 0, False
+
+    done = [first_step]  # the next step, also when a step fails
+
+    def snapshot(t_next: int) -> None:
+        done[0] = t_next
+        if (t_next - first_step) % every == 0 and t_next < last_step:
+            session.snapshot(t_next, final=False)
+
     try:
         session.start()
-        while t < last_step:
-            try:
-                s = session.step(t)
-            except Stopped:
-                interrupted = True
-                break
-            if s is None:
-                lost += 1
-                session.observer.note(f"step {t}: the lights were lost during the reach; "
-                                      "drawing a new target for the same step")
-                if lost > 10 * (t - first_step + 1) + 50:
-                    raise ArmError("the lights are lost on most reaches; check the cameras "
-                                   "and the target ranges")
-                continue
-            summaries.append(s)
-            if on_step is not None:
-                on_step(s)
-            t += 1
-            if (t - first_step) % every == 0 and t < last_step:
-                session.snapshot(t, final=False)
-            if session.stop():
-                interrupted = True
-                break
+        t, summaries, lost, interrupted = _run_steps(session, first_step, last_step, on_step,
+                                                     snapshot)
     finally:
         if session.nets is not None:
-            session.snapshot(t, final=True)
+            session.snapshot(done[0], final=True)
     return GraspOutcome(first_step, t, summaries, interrupted, lost)
