@@ -411,7 +411,7 @@ class WorkcellConfig:
                              0.0, 0.45)
     max_tilt_deg: float = _f(12.0, "largest lean of the cylinder's axis from vertical, "
                              "sideways to the arm (the roll the gripper must match)", 1.0, 20.0)
-    wrist_pitch_deg: float = _f(15.0, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
+    wrist_pitch_deg: float = _f(13.8, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
                                 "on the parked arm); sets the approach direction the demo "
                                 "plans with", -45.0, 45.0)
     detect_min_grey: int = _f(58, "grey level from which a pixel may belong to the cylinder's "

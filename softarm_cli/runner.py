@@ -450,7 +450,7 @@ def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: st
             try:
                 arm = make_arm(cfg, seed=seed, workcell=True)
                 try:
-                    cell = make_workcell(cfg, arm)
+                    cell = make_workcell(cfg, arm, lambda rng: demo.placement_pressures(cfg, rng))
                     try:
                         session = demo.DemoSession(arm, cell, nets, cfg,
                                                    FanOut(recorder, live), stop=stop)

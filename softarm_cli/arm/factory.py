@@ -23,8 +23,9 @@ def make_arm(cfg: Config, seed: int = 0, workcell: bool = False) -> Arm:
     raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available; allowed: sim, serial")
 
 
-def make_workcell(cfg: Config, arm: Arm) -> Workcell:
-    """The grasp demo's scene around ``arm`` (built by ``make_arm(..., workcell=True)``).
+def make_workcell(cfg: Config, arm: Arm, draw_pressures=None) -> Workcell:
+    """The grasp demo's scene around ``arm`` (built by ``make_arm(..., workcell=True)``);
+    ``draw_pressures(rng)`` gives the postures (psi) it may put the cylinder at.
 
     Only the simulator has one: it places the cylinder and knows its pose. A real arm
     would need an operator to place the object and a way to judge the grasp without
@@ -32,7 +33,7 @@ def make_workcell(cfg: Config, arm: Arm) -> Workcell:
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim.workcell import SimWorkcell
 
-        return SimWorkcell(arm, cfg)
+        return SimWorkcell(arm, cfg, draw_pressures)
     raise ConfigError(f"`softarm grasp demo` needs the simulated workcell (arm.backend = sim); "
                       f"arm.backend = {cfg.arm.backend!r} has no one to place the cylinder and "
                       "judge the grasp")

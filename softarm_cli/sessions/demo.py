@@ -53,7 +53,8 @@ from softarm_cli.config import Config
 from softarm_cli.geometry import camera_axes, project_pinhole
 from softarm_cli.record.events import (CylinderDetection, CylinderTruth, EventSink,
                                        GraspTrial, GripperCommand)
-from softarm_cli.sessions.grasp import GraspGoal, GraspNetworks, ReachResult, reach
+from softarm_cli.sessions.grasp import (GraspGoal, GraspNetworks, ReachResult, pitch_sum_psi,
+                                        reach, roll_pressure_range)
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
 
@@ -61,6 +62,20 @@ CAUSES = ("cylinder not found", "target unreachable", "lights lost", "tolerance 
           "grasp slipped", "not lifted")
 OUTSIDE_MAP_PX = 40.0  # a goal farther than this from every neuron is outside the map
 CLOSE_S = 0.5  # s the clamp takes to close and squeeze (the fingers move in ~0.1 s)
+
+
+# ----------------------------------------------------------------------------- placing
+def placement_pressures(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Pressures (psi, 5 joints) of a posture well inside the learned workspace, for a
+    workcell to put the cylinder at: joints 1-3 from the targets' range less
+    ``workcell.place_margin`` of it at either end, joint 4 from the grasp targets' roll
+    range and joint 5 compensating it (a pure roll, as the orientation network learnt)."""
+    t, m = cfg.targets, cfg.workcell.place_margin
+    lo, hi = np.asarray(t.pressure_min_psi), np.asarray(t.pressure_max_psi)
+    p = rng.uniform(lo + m * (hi - lo), hi - m * (hi - lo))
+    rlo, rhi = roll_pressure_range(cfg)
+    p4 = float(rng.uniform(rlo[0], rhi[0]))
+    return np.r_[p, p4, pitch_sum_psi(cfg) - p4]
 
 
 # ----------------------------------------------------------------------------- planning

@@ -13,15 +13,16 @@ from softarm_cli.arm.sim import SimArm  # before mujoco: it picks the GL backend
 import mujoco  # noqa: E402, I001
 from softarm_cli.arm.sim.workcell import SimWorkcell
 from softarm_cli.config import load_config
+from softarm_cli.sessions.demo import placement_pressures
 
 
-PRESSURES = [33.6, 46.8, 50.3, 39.0, 37.0]  # inside the targets' and the roll range, psi
+PRESSURES = [33.6, 46.8, 50.3, 38.0, 36.0]  # inside the targets' and the roll range, psi
 
 
 def _at_posture(cfg):
     """An arm with a workcell, settled with its gripper open at PRESSURES."""
     arm = SimArm(cfg, seed=0, workcell=True)
-    cell = SimWorkcell(arm, cfg)
+    cell = SimWorkcell(arm, cfg, lambda rng: placement_pressures(cfg, rng))
     arm.command(PRESSURES)
     arm.settle()
     return arm, cell
@@ -41,10 +42,10 @@ def test_workcell_is_the_protocol_and_only_a_workcell_model_has_contacts():
         names = [plain.model.body(i).name for i in range(plain.model.nbody)]
         assert "cylinder" not in names
         with pytest.raises(Exception, match="no workcell"):
-            SimWorkcell(plain, cfg)
+            SimWorkcell(plain, cfg, None)
     with SimArm(cfg, workcell=True) as arm:
         assert not arm.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
-        cell = SimWorkcell(arm, cfg)
+        cell = SimWorkcell(arm, cfg, lambda rng: placement_pressures(cfg, rng))
         assert isinstance(cell, Workcell)
         assert arm.model.opt.cone == 1  # elliptic
         assert arm.model.opt.impratio == cfg.workcell.impratio

@@ -11,6 +11,7 @@ import pytest
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.arm.sim.workcell import SimWorkcell
 from softarm_cli.config import load_config
+from softarm_cli.sessions.demo import placement_pressures
 from softarm_cli.vision.cylinder import detect_cylinder, locate_cylinder
 
 
@@ -23,7 +24,7 @@ def _locate(cfg, images):
 def test_centre_and_axis_match_the_projection_within_2_px_and_3_deg():
     cfg = load_config()
     with SimArm(cfg, seed=5, workcell=True) as arm:
-        cell = SimWorkcell(arm, cfg)
+        cell = SimWorkcell(arm, cfg, lambda rng: placement_pressures(cfg, rng))
         arm.settle()
         worst_px, worst_deg, worst_mm = 0.0, 0.0, 0.0
         for seed in range(6):

@@ -37,6 +37,7 @@ the gripper's geoms are type 2, the plate affinity 1, the cylinder both).
 from __future__ import annotations
 
 import math
+from typing import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -141,15 +142,19 @@ class SimWorkcell:
     """The ``Workcell`` of a ``SimArm`` built with ``workcell=True``.
 
     ``place`` puts the cylinder where a probe arm (a second, private ``SimArm`` without
-    contacts, same config) holds its gripper at random target pressures: a place the
-    arm can reach, inside the learned workspace. ``reachable=False`` puts it 600 mm
+    contacts, same config) holds its gripper at random pressures from
+    ``draw_pressures`` (the session's rule for postures inside the learned workspace,
+    handed over by the runner: the simulator does not know the networks' ranges): a
+    place the arm can reach. ``reachable=False`` puts it 600 mm
     further out along the arm's reach instead (for the failure path). Ground truth is
     the simulator's state and only ever recorded, never shown to the controller."""
 
-    def __init__(self, arm, cfg: Config) -> None:
+    def __init__(self, arm, cfg: Config,
+                 draw_pressures: Callable[[np.random.Generator], Sequence[float]]) -> None:
         if CYLINDER not in [arm.model.body(i).name for i in range(arm.model.nbody)]:
             raise ArmError("this simulated arm has no workcell; build it with workcell=True")
         self.arm, self.cfg = arm, cfg
+        self._draw = draw_pressures
         m = arm.model
         self._body = m.body(CYLINDER).id
         jnt = m.joint(CYLINDER).id
@@ -162,23 +167,17 @@ class SimWorkcell:
 
     def _probe_pose(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gripper base (m), axis (unit, out of the palm) and finger travel direction (unit)
-        of the probe arm settled at random target pressures: joints 1-3 from the targets'
-        range less ``place_margin`` at either end, joint 4 from the grasp roll range with joint 5 compensating (a pure roll,
-        as the orientation network was trained), redrawn until the fingers' travel leans
-        at most ``workcell.max_tilt_deg`` from the horizontal."""
+        of the probe arm settled at random pressures (``draw_pressures``: postures the
+        networks were trained for), redrawn until the fingers' travel leans at most
+        ``workcell.max_tilt_deg`` from the horizontal."""
         from softarm_cli.arm.sim.arm import SimArm
 
         probe_seed = int(rng.integers(1 << 31))  # drawn always: a seed gives one placement
         if self._probe is None:
             self._probe = SimArm(self.cfg, seed=probe_seed)
-        t, g, w = self.cfg.targets, self.cfg.grasp, self.cfg.workcell
-        home = self.cfg.arm.home_pressure_psi
-        pitch_sum = home[3] + home[4]
+        w = self.cfg.workcell
         for _ in range(100):
-            lo, hi = np.asarray(t.pressure_min_psi), np.asarray(t.pressure_max_psi)
-            p = rng.uniform(lo + w.place_margin * (hi - lo), hi - w.place_margin * (hi - lo))
-            p4 = rng.uniform(g.roll_pressure_min_psi, g.roll_pressure_max_psi)
-            self._probe.command([*p, p4, pitch_sum - p4])
+            self._probe.command(self._draw(rng))
             self._probe.settle()
             base, axis, travel = _gripper_frame(self._probe)
             if abs(math.degrees(math.asin(travel[2]))) <= w.max_tilt_deg:

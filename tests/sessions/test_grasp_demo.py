@@ -1,0 +1,148 @@
+"""End-to-end: `softarm grasp demo` on the real simulated arm with a real (briefly trained)
+`softarm grasp train` recording: every trial recorded in one MCAP that reads back
+(frames, moves, gripper commands, the cylinder's detection and ground truth), replays
+into an .rrd with the cylinder entities, reports its success table; a cylinder put out
+of reach fails with that cause; the planner's goals are the lights' projection."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli.cli import app
+from softarm_cli.config import load_config
+from softarm_cli.record.events import (CylinderDetection, CylinderTruth, GraspTrial,
+                                       GripperCommand, Move, Observation)
+from softarm_cli.record.reader import open_recording
+from softarm_cli.runner import run_grasp_demo
+from softarm_cli.sessions import demo
+from softarm_cli.viz import paths
+from softarm_cli.viz.rrd import read_rrd
+
+runner = CliRunner()
+TRIALS = 2
+
+
+@pytest.fixture(scope="module")
+def grasp_net(tmp_path_factory):
+    out = tmp_path_factory.mktemp("net") / "grasp.mcap"
+    res = runner.invoke(app, ["grasp", "train", "--steps", "40", "--out", str(out)])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo_run(grasp_net, tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo.mcap"
+    res = runner.invoke(app, ["grasp", "demo", "--net", str(grasp_net), "--trials", str(TRIALS),
+                              "--seed", "3", "--out", str(out)])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    return out, res.output
+
+
+@pytest.mark.slow
+def test_every_trial_is_recorded_and_reads_back(demo_run):
+    out, printed = demo_run
+    lines = [ln for ln in printed.splitlines() if ln.startswith("trial")]
+    assert len(lines) == TRIALS
+    assert "grasped " in printed and f"/{TRIALS} (" in printed and "%)" in printed
+    rec = open_recording(out)
+    assert not rec.truncated and rec.run_info["kind"] == "grasp-demo"
+    events = list(rec.events(kinds=(GraspTrial, CylinderDetection, CylinderTruth,
+                                    GripperCommand, Move, Observation)))
+    trials = [e for e in events if isinstance(e, GraspTrial)]
+    assert [t.step for t in trials] == list(range(TRIALS))
+    for t in trials:
+        assert t.success == (t.cause == "")
+        assert t.success or t.cause in demo.CAUSES
+    seen = [e for e in events if isinstance(e, CylinderDetection)]
+    placed = [e for e in events if isinstance(e, CylinderTruth) and e.label == "placed"]
+    assert len(seen) == TRIALS and len(placed) == TRIALS
+    for s, p in zip(seen, placed):
+        # found from the images, through the config's cameras: within ~2 px of the truth
+        assert s.ok and len(s.outline1_px) >= 3 and len(s.outline2_px) >= 3
+        assert np.linalg.norm(np.subtract(s.centre_mm, p.centre_mm)) < 6.0
+    # the cylinder was looked for in frames that are in the file
+    looks = [e for e in events if isinstance(e, Observation) and e.purpose == "cylinder"]
+    assert len(looks) == TRIALS and all(f.shape == (350, 565) for f in looks[0].frames)
+    assert any(isinstance(e, GripperCommand) and not e.closed for e in events)
+    reached = [t for t in trials if t.cause not in ("cylinder not found", "target unreachable")]
+    if reached:
+        assert any(isinstance(e, Move) for e in events)
+
+
+@pytest.mark.slow
+def test_replay_draws_the_cylinder_and_report_gives_the_table(demo_run, tmp_path):
+    out, _ = demo_run
+    rrd = tmp_path / "demo.rrd"
+    res = runner.invoke(app, ["replay", str(out), "--save", str(rrd)])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    contents = read_rrd(rrd)
+    ents = contents.entities()
+    assert paths.ARM_CYLINDER in ents and paths.ARM_CYLINDER_SEEN in ents
+    for cam in paths.CAMERAS:
+        assert f"{cam}/{paths.CYLINDER_OUTLINE}" in ents
+        assert f"{cam}/{paths.CYLINDER_AXIS}" in ents
+    assert len(contents.values(paths.ARM_CYLINDER, "Cylinders3D:centers")) >= TRIALS
+    res = runner.invoke(app, ["report", str(out), "--json"])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    table = json.loads(res.output)
+    assert table["trials"] == TRIALS and len(table["table"]) == TRIALS
+    assert table["successes"] == sum(r["success"] for r in table["table"])
+    assert sum(table["failures"].values()) == TRIALS - table["successes"]
+
+
+@pytest.mark.slow
+def test_a_cylinder_out_of_reach_fails_with_that_cause(grasp_net, tmp_path):
+    result = run_grasp_demo(grasp_net, 2, 5, tmp_path / "far.mcap", None, ["test"],
+                            say=lambda *a: None, warn=lambda *a: None, reachable=False)
+    causes = [r.cause for r in result.outcome.results]
+    assert causes == ["target unreachable", "target unreachable"]
+    trials = list(open_recording(tmp_path / "far.mcap").events(kinds=(GraspTrial,)))
+    assert [t.reachable for t in trials] == [False, False]
+    assert all(not t.success for t in trials)
+
+
+def test_the_plan_puts_the_lights_on_the_line_across_the_axis():
+    from softarm_cli.arm.sim import SimArm
+    from softarm_cli.arm.sim.workcell import SimWorkcell
+
+    cfg = load_config()
+    with SimArm(cfg, workcell=True) as arm:
+        cell = SimWorkcell(arm, cfg, lambda rng: demo.placement_pressures(cfg, rng))
+        placed = [cell.place(seed) for seed in range(8)]
+        cell.close()
+    plans = [demo.plan_grasp(p.centre_mm, p.axis, cfg) for p in placed]
+    assert sum(p is not None for p in plans) >= 6  # the workcell places within reach
+    for p, plan in zip(placed, plans):
+        if plan is None:
+            continue
+        g, line, axis = plan.approach, plan.lights_line, np.asarray(p.axis)
+        assert abs(g @ line) < 1e-9 and abs(axis @ line) < 1e-9
+        above = plan.lights_mm["pregrasp"] - plan.lights_mm["grasp"]
+        assert above == pytest.approx([0.0, 0.0, cfg.workcell.descent_mm])
+        goal = plan.goals["grasp"]
+        assert np.linalg.norm(goal.orientation) == pytest.approx(1.0)
+        assert goal.orientation[0] >= 0 and goal.orientation[2] >= 0  # ordered by x
+    # far beyond the links' reach: no plan
+    assert demo.plan_grasp(np.array([2500.0, 0.0, 900.0]), placed[0].axis, cfg) is None
+
+
+def test_the_approach_matches_the_simulated_gripper_within_2_deg():
+    from softarm_cli.arm.sim import SimArm
+
+    import mujoco
+
+    cfg = load_config()
+    rng = np.random.default_rng(4)
+    with SimArm(cfg) as arm:
+        for _ in range(5):
+            arm.command(demo.placement_pressures(cfg, rng))
+            arm.settle()
+            g = demo.approach_direction(arm.ground_truth().gripper_mm, cfg)
+            mujoco.mj_forward(arm.model, arm.data)
+            true = -arm.data.xmat[arm.model.body("gripper").id].reshape(3, 3)[:, 2]
+            assert np.degrees(np.arccos(np.clip(g @ true, -1, 1))) < 2.0
