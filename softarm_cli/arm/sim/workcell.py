@@ -52,6 +52,7 @@ PLATE = "plate"
 COLUMN = "column"
 PALM_CONTACT = ' contype="2" conaffinity="0"'
 FLOOR_CONTACT = ' contype="0" conaffinity="1"'  # a dropped cylinder lands on the floor
+OUT_OF_REACH_M = 0.5  # an unreachable placement: this much further out (and 0.3 m up: in view)
 _PLATE_HALF = (0.045, 0.045, 0.008)  # m: the plate the cylinder stands on
 _COLUMN_HALF = (0.03, 0.03, 1.0)  # m: reaches below the floor whatever the plate's height
 _PAD_HALF = (0.012, 0.003, 0.03)  # m: width, thickness, height of a finger pad
@@ -145,8 +146,9 @@ class SimWorkcell:
     contacts, same config) holds its gripper at random pressures from
     ``draw_pressures`` (the session's rule for postures inside the learned workspace,
     handed over by the runner: the simulator does not know the networks' ranges): a
-    place the arm can reach. ``reachable=False`` puts it 600 mm
-    further out along the arm's reach instead (for the failure path). Ground truth is
+    place the arm can reach. ``reachable=False`` puts it
+    OUT_OF_REACH_M further out along the arm's reach and 300 mm higher instead, beyond
+    the links' reach yet in both cameras' view (for the failure path). Ground truth is
     the simulator's state and only ever recorded, never shown to the controller."""
 
     def __init__(self, arm, cfg: Config,
@@ -213,7 +215,7 @@ class SimWorkcell:
         centre = grasp - 1e-3 * (0.5 * w.cylinder_length_mm - w.grasp_below_top_mm) * axis
         if not reachable:
             out = np.array([g[0], g[1], 0.0])
-            centre = centre + 0.6 * out / np.linalg.norm(out)
+            centre = centre + OUT_OF_REACH_M * out / np.linalg.norm(out) + [0.0, 0.0, 0.3]
         half = 0.5e-3 * w.cylinder_length_mm
         d = self.arm.data
         q = _quat_z_to(axis)
