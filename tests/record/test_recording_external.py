@@ -86,7 +86,7 @@ def test_json_channels_follow_their_schemas_and_the_arm_clock(run_file, run_even
             assert message.log_time == message.publish_time == int(t * 1e9)
             topic_counts[channel.topic] = topic_counts.get(channel.topic, 0) + 1
     for cls, topic in JSON_TOPICS.items():
-        assert topic_counts[topic] == sum(isinstance(e, cls) for e in run_events), topic
+        assert topic_counts.get(topic, 0) == sum(isinstance(e, cls) for e in run_events), topic
 
 
 def test_ground_truth_schema_says_it_is_never_seen_by_the_controller():
@@ -129,8 +129,9 @@ def test_rerun_mcap_check_passes(run_file, rerun_exe):
     assert out.returncode == 0, out.stdout + out.stderr
     rows = [ln.split() for ln in out.stdout.splitlines()
             if re.match(r"^\S+\s+\d+\s+\d+\s+/", ln)]
+    # a training run: every topic but the grasp demo's has messages
     assert {r[3] for r in rows} == set(topics.CAMERA_TOPICS) | {
-        t for t in JSON_TOPICS.values()}
+        t for t in JSON_TOPICS.values() if t not in topics.DEMO_TOPICS}
     assert all(r[0] == "ok" for r in rows), out.stdout
 
 

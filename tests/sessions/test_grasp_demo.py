@@ -7,6 +7,7 @@ of reach fails with that cause; the planner's goals are the lights' projection."
 from __future__ import annotations
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
@@ -16,11 +17,13 @@ from softarm_cli.cli import app
 from softarm_cli.config import load_config
 from softarm_cli.record.events import (CylinderDetection, CylinderTruth, GraspTrial,
                                        GripperCommand, Move, Observation)
+from softarm_cli.record import topics
 from softarm_cli.record.reader import open_recording
 from softarm_cli.runner import run_grasp_demo
 from softarm_cli.sessions import demo
 from softarm_cli.viz import paths
 from softarm_cli.viz.rrd import read_rrd
+from softarm_cli.viz.view import rerun_executable
 
 runner = CliRunner()
 TRIALS = 2
@@ -93,6 +96,13 @@ def test_replay_draws_the_cylinder_and_report_gives_the_table(demo_run, tmp_path
     assert table["trials"] == TRIALS and len(table["table"]) == TRIALS
     assert table["successes"] == sum(r["success"] for r in table["table"])
     assert sum(table["failures"].values()) == TRIALS - table["successes"]
+    exe = rerun_executable()
+    if exe is not None:  # Rerun's own MCAP reader accepts every channel, the demo's too
+        check = subprocess.run([exe, "mcap", "check", str(out)], capture_output=True, text=True,
+                               timeout=120)
+        assert check.returncode == 0, check.stdout + check.stderr
+        for topic in topics.DEMO_TOPICS:
+            assert any(ln.startswith("ok") and topic in ln for ln in check.stdout.splitlines())
 
 
 @pytest.mark.slow
