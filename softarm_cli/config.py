@@ -435,6 +435,11 @@ class WorkcellConfig:
     descent_mm: float = _f(70.0, "pre-grasp point this far above the grasp; the fingers descend "
                            "from there to straddle the cylinder, and lift back to it", 20.0,
                            300.0)
+    orientation_tolerance_px: float = _f(4.0, "the demo's orientation tolerance, px (~1 px per "
+                                         "deg of roll): the pads close on the cylinder within "
+                                         "a few degrees; the grasp plan's lights' line is only "
+                                         "as good as its approach direction (~1-2 deg)",
+                                         0.1, 100.0)
     hold_s: float = _f(2.0, "hold after the lift, full physics", 0.1, 60.0)
     success_lift_mm: float = _f(50.0, "a grasp succeeds with the cylinder this far above its "
                                 "start after the hold", 1.0, 300.0)

@@ -41,6 +41,7 @@ The session gets the arm through an ``Observer`` and the scene through the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -53,8 +54,14 @@ from softarm_cli.config import Config
 from softarm_cli.geometry import camera_axes, project_pinhole
 from softarm_cli.record.events import (CylinderDetection, CylinderTruth, EventSink,
                                        GraspTrial, GripperCommand)
-from softarm_cli.sessions.grasp import (GraspGoal, GraspNetworks, ReachResult, pitch_sum_psi,
-                                        reach, roll_pressure_range)
+from softarm_cli.control.network import tolerance_px
+from softarm_cli.control.schedules import error_max_px
+from softarm_cli.sessions.fine import fine_loop
+from softarm_cli.sessions.grasp import (GraspFineTarget, GraspGoal, GraspNetworks, ReachResult,
+                                        orientation_error_px, pitch_sum_psi, reach,
+                                        roll_pressure_range)
+from softarm_cli.sessions.position import MATURE_STEP
+from softarm_cli.vision.lights import Sighting
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
 
@@ -62,6 +69,10 @@ CAUSES = ("cylinder not found", "target unreachable", "lights lost", "tolerance 
           "grasp slipped", "not lifted")
 OUTSIDE_MAP_PX = 40.0  # a goal farther than this from every neuron is outside the map
 CLOSE_S = 0.5  # s the clamp takes to close and squeeze (the fingers move in ~0.1 s)
+ASIDE_DEG = 25.0  # the first move of a trial goes this far aside of the pre-grasp point
+ASIDE_UP_MM = 20.0  # and this much higher
+PATH_STEP_MM = 25.0  # the descent and the lift: waypoints at most this far apart
+WAYPOINT_TOLERANCE_PX = 3.0  # position tolerance at a waypoint (the last one: tol of eq. 13)
 
 
 # ----------------------------------------------------------------------------- placing
@@ -234,6 +245,10 @@ class DemoSession:
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink)
+        # the demo's orientation tolerance (the reach's mature one is the [grasp] floor)
+        g = dataclasses.replace(self.cfg.grasp,
+                                tolerance_floor_px=self.cfg.workcell.orientation_tolerance_px)
+        self._reach_cfg = dataclasses.replace(self.cfg, grasp=g)
 
     def _truth(self, trial: int, label: str) -> CylinderPose:
         pose = self.workcell.cylinder_pose()
@@ -263,6 +278,24 @@ class DemoSession:
             tuple(s.axis or nan2 for s in fix.sightings), s1.outline_px, s2.outline_px,
             fix.centre_mm, fix.axis, fix.residual_mm))
         return fix
+
+    def _aside(self, plan: GraspPlan) -> tuple[np.ndarray, np.ndarray] | None:
+        """The pre-grasp point turned ASIDE_DEG about the vertical through the mount (towards
+        the middle of the workspace first), and ASIDE_UP_MM higher: where the first, coarse
+        move of a trial goes, and the lights' line turned with it. None when neither side
+        is inside the learned map."""
+        p = plan.lights_mm["pregrasp"]
+        first = -1.0 if math.atan2(p[1], p[0]) > 0 else 1.0
+        for sign in (first, -first):
+            a = math.radians(sign * ASIDE_DEG)
+            rot = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0],
+                            [0.0, 0.0, 1.0]])
+            q = rot @ p + np.array([0.0, 0.0, ASIDE_UP_MM])
+            line = rot @ plan.lights_line
+            if (approach_direction(q, self.cfg) is not None
+                    and not self._outside_map(goal_from_world(q, line, self.cfg))):
+                return q, line
+        return None
 
     def _outside_map(self, goal: GraspGoal) -> bool:
         w = np.asarray(self.nets.position.w)
@@ -297,13 +330,29 @@ class DemoSession:
             if plan is None or any(self._outside_map(g) for g in plan.goals.values()):
                 state["cause"] = "target unreachable"
                 return
-            for name in ("pregrasp", "grasp"):
-                if not self._reach(plan.goals[name], state):
-                    return
+            # swing out beside the cylinder, not through it: from the parked posture the
+            # fingers rise from below and inside, where the cylinder stands
+            aside = self._aside(plan)
+            if aside is None:
+                state["cause"] = "target unreachable"
+                return
+            seen = self._reach(goal_from_world(*aside, self.cfg), state)
+            if seen is None:
+                return
+            seen = self._fine_path(aside, (plan.lights_mm["pregrasp"], plan.lights_line), seen,
+                                   state)
+            self._truth(trial, "pregrasp")
+            if seen is None:
+                return
+            seen = self._fine_path((plan.lights_mm["pregrasp"], plan.lights_line),
+                                   (plan.lights_mm["grasp"], plan.lights_line), seen, state)
+            if seen is None:
+                return
             self._gripper(trial, True)
             obs.rest(CLOSE_S)
             self._truth(trial, "closed")
-            self._reach(plan.goals["lift"], state, judge=False)
+            self._fine_path((plan.lights_mm["grasp"], plan.lights_line),
+                            (plan.lights_mm["lift"], plan.lights_line), seen, state, judge=False)
             lifted = self._truth(trial, "lifted")
             before = np.subtract(lifted.centre_mm, self.arm.ground_truth().gripper_mm) \
                 if self.arm.ground_truth() is not None else None
@@ -331,17 +380,54 @@ class DemoSession:
         obs.emit(event)
         return TrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
 
-    def _reach(self, goal: GraspGoal, state: dict, judge: bool = True) -> bool:
-        r: ReachResult = reach(self.observer, self.nets, self.cfg, goal, step=None, learn=False)
+    def _reach(self, goal: GraspGoal, state: dict) -> Sighting | None:
+        """A reach with a coarse move (``sessions/grasp.reach``); the last sighting, or None
+        with the cause in ``state``."""
+        r: ReachResult = reach(self.observer, self.nets, self._reach_cfg, goal, step=None,
+                               learn=False)
         state["moves"] += 1 + r.moves
         state["pos"], state["ori"] = r.position_error_px, r.orientation_error_px
         if r.lost:
             state["cause"] = "lights lost"
-            return False
-        if judge and not r.reached:
+            return None
+        if not r.reached:
             state["cause"] = "tolerance not met"
-            return False
-        return True
+            return None
+        return r.seen
+
+    def _fine_path(self, start, end, seen: Sighting, state: dict,
+                   judge: bool = True) -> Sighting | None:
+        """From ``start`` to ``end`` ((the lights' midpoint, mm, and their line), world) by
+        fine moves only,
+        through waypoints at most ``PATH_STEP_MM`` apart: relative moves with the learnt
+        Jacobians, never the coarse move's jump (its error of ~8 px, ~25 mm, would put the
+        fingers into the cylinder). The last sighting, or None with the cause in
+        ``state`` (``judge``: also when the end is not reached within the tolerances)."""
+        (p0, l0), (p1, l1) = ((np.asarray(p, float), np.asarray(ln, float)) for p, ln in (start, end))
+        n = max(1, math.ceil(np.linalg.norm(p1 - p0) / PATH_STEP_MM))
+        tol_u = tolerance_px(MATURE_STEP, self.cfg.tolerance)
+        tol_o = self.cfg.workcell.orientation_tolerance_px
+        for k in range(1, n + 1):
+            line = l0 + (l1 - l0) * k / n
+            goal = goal_from_world(p0 + (p1 - p0) * k / n, line / np.linalg.norm(line), self.cfg)
+            last = k == n
+            target = GraspFineTarget(
+                self.nets, goal.u, goal.orientation, self.nets.position.ranking(goal.u),
+                self.nets.orientation.ranking(goal.orientation),
+                tol_u if last else WAYPOINT_TOLERANCE_PX, tol_o, goal.separation_px, False)
+            out = fine_loop(self.observer, self.cfg.fine, target, seen, lambda: None)
+            state["moves"] += out.moves
+            state["pos"] = error_max_px(goal.u, out.seen.u)
+            state["ori"] = orientation_error_px(goal.orientation, out.seen.orientation,
+                                                goal.separation_px)
+            if out.lost:
+                state["cause"] = "lights lost"
+                return None
+            seen = out.seen
+            if judge and last and out.capped:
+                state["cause"] = "tolerance not met"
+                return None
+        return seen
 
 
 @dataclass
