@@ -14,21 +14,27 @@ One trial (:meth:`DemoSession.trial`):
    geometry (Table I link lengths, the mount, the wrist's pitch at the grasp reaches'
    P4 + P5, ``workcell.wrist_pitch_deg``); the lights' line, perpendicular to both g and
    the cylinder's axis (paper IV: roll about bb' until the fingers close across the
-   axis); the lights' midpoint at the grasp (cylinder centre minus the lights' lever
-   along g), at the pre-grasp point (``approach_mm`` further back along g) and at the
-   lift (``lift_mm`` higher). Each is projected into both cameras (the same pinhole
+   axis); the lights' midpoint at the grasp (the point ``grasp_below_top_mm`` under the
+   cylinder's top, minus the lights' lever along g) and at the pre-grasp point
+   ``descent_mm`` above it. Each is projected into both cameras (the same pinhole
    model as the lights) as a goal u (px) and orientation o (unit 4-vector). A point the
    arm's links cannot reach, or a goal far outside the learned map (no neuron within
    ``OUTSIDE_MAP_PX``), is "target unreachable";
-4. reach the pre-grasp goal, then the grasp goal (the descent: the fingers come down
-   on both sides of the cylinder; the gripper reaches out nearly horizontally, so it
-   cannot come in along its own axis, where the links would have to fold beyond their
-   range), with the learned
-   networks, coarse then fine moves (``sessions/grasp.reach``, mature tolerances, no
-   learning). A reach that ends outside either tolerance is "tolerance not met"; a
-   reach that loses the lights, "lights lost";
-5. close the clamp (GripperCommand), wait ``CLOSE_S``; reach the lift goal with the
-   cylinder held; hold ``workcell.hold_s`` (full physics); judge from the workcell:
+4. swing out to a point ``ASIDE_DEG`` aside of the pre-grasp point (about the vertical
+   through the mount) and a little higher, with the learned networks: coarse then fine
+   moves (``sessions/grasp.reach``, mature position tolerance, the demo's orientation
+   tolerance ``workcell.orientation_tolerance_px``, no learning). From the parked
+   posture the fingers rise from below and inside, where the cylinder stands, and the
+   coarse move lands ~8 px (~25 mm) off; aside of it neither hits it. Then fine moves
+   only (the learnt Jacobians; relative moves, no coarse jump), through waypoints at
+   most ``PATH_STEP_MM`` apart: round to the pre-grasp point and down onto the grasp
+   point (the fingers come down on both sides of the cylinder; the gripper reaches out
+   nearly horizontally, so it cannot come in along its own axis, where the links would
+   have to fold beyond their range). A reach that ends outside either tolerance is
+   "tolerance not met"; one that loses the lights, "lights lost";
+5. close the clamp (GripperCommand), wait ``CLOSE_S``; fine moves back up to the
+   pre-grasp point with the cylinder held (the lift, ``descent_mm``); hold
+   ``workcell.hold_s`` (full physics); judge from the workcell:
    both pads touching and the cylinder at least ``success_lift_mm`` above its start,
    else "grasp slipped" (pads lost it) or "not lifted" (held, too low). Slip is the
    cylinder's displacement relative to the lights' midpoint (rigid on the gripper) over
