@@ -133,12 +133,13 @@ class Rig:
 
 @contextmanager
 def arm_and_view(cfg: Config, view: str | None, name: str, fallback: Path, *, seed: int,
-                 say: Say = print, force: bool = False) -> Iterator[Rig]:
-    """Build the live view (if any), then the arm; on leaving, however it is left, close
-    the view and then the arm (which puts it in its safe state). Blocks while building."""
+                 say: Say = print, force: bool = False, workcell: bool = False) -> Iterator[Rig]:
+    """Build the live view (if any), then the arm (``workcell``: with the grasp demo's
+    scene); on leaving, however it is left, close the view and then the arm (which puts
+    it in its safe state). Blocks while building."""
     live = make_view(view, cfg, name, fallback, say=say, force=force)
     try:
-        arm = make_arm(cfg, seed=seed)
+        arm = make_arm(cfg, seed=seed, workcell=workcell)
     except BaseException:
         if live is not None:
             live.close()
@@ -177,15 +178,22 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     """(config, network, snapshot, recording) of a recording's final network (or, with a
     warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
     ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
+    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+
+
+def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides,
+                       fresh_sections=()):
+    """(config, snapshot, recording): a recording's config and one network snapshot."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
-    cfg = _recorded_config(rec, run, overrides)
+    cfg = _recorded_config(rec, run, overrides, fresh_sections)
     snap = rec.load_snapshot(which)
     if warn is not None:
         for w in rec.warnings:
             warn(w)
-    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+    return cfg, snap, rec
 
 
 def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
@@ -195,15 +203,9 @@ def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None =
     position and the orientation network together. Raises ControllerError for a
     recording without an orientation network (a `softarm train` one). ``overrides``
     (``--set`` items) change the recorded config. Blocks on reading."""
-    from softarm_cli.record.reader import open_recording
     from softarm_cli.sessions.grasp import GraspNetworks
 
-    rec = open_recording(run)
-    cfg = _recorded_config(rec, run, overrides, fresh_sections)
-    snap = rec.load_snapshot(which)
-    if warn is not None:
-        for w in rec.warnings:
-            warn(w)
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides, fresh_sections)
     return cfg, GraspNetworks.from_arrays(cfg, snap.arrays), snap, rec
 
 
@@ -230,6 +232,44 @@ def _check_out(out: Path | None, cfg: Config) -> None:
     output.refuse_existing(out, "the recording", hint="recordings are never overwritten; "
                            "choose another --out")
     output.prepare_folder(out, "the recording")
+
+
+@dataclass
+class _Recorded:
+    """A run being recorded: where, on which rig, into which sink (recording + live
+    view); ``removed`` is set on leaving when it held no learning step."""
+
+    out: Path
+    rig: Rig
+    sink: EventSink
+    removed: bool = False
+
+
+@contextmanager
+def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
+              prefix: str = "train", say: Say = print, force: bool = False,
+              workcell: bool = False) -> Iterator[_Recorded]:
+    """Create the recording, then the live view and the arm; the body runs the session
+    into ``sink``. On a normal exit the recording is closed before a served viewer is
+    held; after a failure it keeps what reached the disk. Either way a recording
+    without a learning step is removed with its .rrd (``removed``). Blocks."""
+    recorder = _create_recording(cfg, out, info, prefix)
+    out = recorder.path
+    rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
+    try:
+        with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
+                          say=say, force=force, workcell=workcell) as rig:
+            if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                rrd.append(rig.live.mode.path)
+            run = _Recorded(out, rig, FanOut(recorder, rig.live))
+            yield run
+            recorder.close()  # the recording is complete before anyone waits on the viewer
+            if recorder.steps_written:
+                _hold(rig.live, stop, say)
+    except BaseException:
+        _abandon(recorder, rrd)
+        raise
+    run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
 
 
 @dataclass
@@ -335,37 +375,22 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
         fresh = net is None
         if fresh:
             net = initial_network(cfg, rng)
-        recorder = _create_recording(cfg, out, info)
-        out = recorder.path
-        rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
-        try:
-            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                              say=say, force=force) as rig:
-                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                    rrd.append(rig.live.mode.path)
-                sink = FanOut(recorder, rig.live)
-                session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
-                                          start=cfg.targets.start, stop=stop)
-                if fresh and cfg.network.init_targets > 0:
-                    session.net = initial_network(cfg, rng,
-                                                  session.observe_targets(cfg.network.init_targets))
-                if resume is not None and not resume_at(session.observer, point.history,
-                                                        first_step, point.move, rest_s,
-                                                        str(resume), stop):
-                    outcome = TrainOutcome(first_step, first_step, [], True, 0)
-                elif progress_factory is not None:
-                    with progress_factory(last_step, first_step) as bar:
-                        outcome = train(session, first_step, last_step, on_step=bar.update)
-                else:
-                    outcome = train(session, first_step, last_step, on_step=on_step)
-                recorder.close()  # the recording is complete before anyone waits on the viewer
-                if recorder.steps_written:
-                    _hold(rig.live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
-        return TrainRun(out, outcome, removed)
+        with _recorded(cfg, out, info, view, stop, say=say, force=force) as run:
+            session = PositionSession(run.rig.arm, net, cfg, run.sink, rng, learn=True,
+                                      start=cfg.targets.start, stop=stop)
+            if fresh and cfg.network.init_targets > 0:
+                session.net = initial_network(cfg, rng,
+                                              session.observe_targets(cfg.network.init_targets))
+            if resume is not None and not resume_at(session.observer, point.history,
+                                                    first_step, point.move, rest_s,
+                                                    str(resume), stop):
+                outcome = TrainOutcome(first_step, first_step, [], True, 0)
+            elif progress_factory is not None:
+                with progress_factory(last_step, first_step) as bar:
+                    outcome = train(session, first_step, last_step, on_step=bar.update)
+            else:
+                outcome = train(session, first_step, last_step, on_step=on_step)
+        return TrainRun(run.out, outcome, run.removed)
 
 
 @dataclass
@@ -388,29 +413,15 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
         check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
         info = run_info("grasp-train", argv, cfg.run.seed)
         rng = np.random.default_rng(cfg.run.seed)
-        recorder = _create_recording(cfg, out, info, prefix="grasp")
-        out = recorder.path
-        rrd: list[Path] = []
-        try:
-            with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                              say=say, force=force) as rig:
-                if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                    rrd.append(rig.live.mode.path)
-                session = grasp.GraspSession(rig.arm, None, cfg, FanOut(recorder, rig.live),
-                                             rng, learn=True, stop=stop)
-                if progress_factory is not None:
-                    with progress_factory(last_step, 0) as bar:
-                        outcome = grasp.train(session, 0, last_step, on_step=bar.update)
-                else:
-                    outcome = grasp.train(session, 0, last_step)
-                recorder.close()
-                if recorder.steps_written:
-                    _hold(rig.live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
-        return GraspTrainRun(out, outcome, removed)
+        with _recorded(cfg, out, info, view, stop, prefix="grasp", say=say, force=force) as run:
+            session = grasp.GraspSession(run.rig.arm, None, cfg, run.sink, rng, learn=True,
+                                         stop=stop)
+            if progress_factory is not None:
+                with progress_factory(last_step, 0) as bar:
+                    outcome = grasp.train(session, 0, last_step, on_step=bar.update)
+            else:
+                outcome = grasp.train(session, 0, last_step)
+        return GraspTrainRun(run.out, outcome, run.removed)
 
 
 @dataclass
@@ -440,35 +451,15 @@ def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: st
         check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
         info = run_info("grasp-demo", argv, seed)
         info["network"] = str(net)
-        recorder = _create_recording(cfg, out, info, prefix="demo")
-        out = recorder.path
-        rrd: list[Path] = []
-        try:
-            live = make_view(view, cfg, out.stem, out.with_suffix(".rrd"), say=say, force=force)
-            if getattr(getattr(live, "mode", None), "kind", None) == "save":
-                rrd.append(live.mode.path)
+        with _recorded(cfg, out, info, view, stop, prefix="demo", say=say, force=force,
+                       workcell=True) as run:
+            cell = make_workcell(cfg, run.rig.arm, lambda rng: demo.placement_pressures(cfg, rng))
             try:
-                arm = make_arm(cfg, seed=seed, workcell=True)
-                try:
-                    cell = make_workcell(cfg, arm, lambda rng: demo.placement_pressures(cfg, rng))
-                    try:
-                        session = demo.DemoSession(arm, cell, nets, cfg,
-                                                   FanOut(recorder, live), stop=stop)
-                        outcome = demo.run_demo(session, trials, seed, reachable, on_trial)
-                    finally:
-                        cell.close()
-                finally:
-                    arm.close()
+                session = demo.DemoSession(run.rig.arm, cell, nets, cfg, run.sink, stop=stop)
+                outcome = demo.run_demo(session, trials, seed, reachable, on_trial)
             finally:
-                if live is not None:
-                    live.close()
-            recorder.close()
-            if recorder.steps_written:
-                _hold(live, stop, say)
-        except BaseException:
-            _abandon(recorder, rrd)
-            raise
-        return GraspDemoRun(out, outcome, net)
+                cell.close()
+        return GraspDemoRun(run.out, outcome, net)
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:
@@ -494,32 +485,49 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
                  progress_factory=None, say: Say = print, warm_up: int = 0,
                  rest_s: float = 0.0, warn: Say = print, force: bool = False,
                  overrides=()) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen.
-    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    """Reach ``targets`` fresh targets with the recording's final network, learning frozen
+    (a grasp run's: both networks, position and orientation targets). ``overrides``
+    (``--set`` items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
-    if _is_grasp(run):
-        if warm_up or rest_s or start != "target":
-            raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
-                             f"{run} is a `softarm grasp train` run")
-        return _evaluate_grasp(run, targets, seed, view, progress_factory, say, warn, force,
-                               overrides)
+    grasp_run = _is_grasp(run)
+    if grasp_run and (warm_up or rest_s or start != "target"):
+        raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
+                         f"{run} is a `softarm grasp train` run")
     with stop_on_signals() as stop:
-        cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+        rng = np.random.default_rng(seed)
+        if grasp_run:  # both networks, fresh grasp targets, the mature tolerances
+            from softarm_cli.sessions import grasp
+
+            cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return grasp.GraspSession(arm, nets, cfg, sink, rng, learn=False, stop=stop,
+                                          targets_seed=seed, mature=True)
+
+            def go(session, on_step):
+                return grasp.evaluate(session, targets, on_step=on_step)
+        else:
+            cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+
+            def make(arm, sink):
+                return PositionSession(arm, net, cfg, sink, rng, learn=False, start=start,
+                                       stop=stop, targets_seed=seed)
+
+            def go(session, on_step):
+                return evaluate(session, targets, on_step=on_step, warm_up=warm_up,
+                                rest_s=rest_s)
         name = f"{run.stem}-evaluate"
         fallback = run.with_name(name + ".rrd")
         check_view(view, cfg, fallback, force)
         with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
-            sink = FanOut(ListSink(), rig.live)
-            session = PositionSession(rig.arm, net, cfg, sink, np.random.default_rng(seed),
-                                      learn=False, start=start, stop=stop, targets_seed=seed)
+            session = make(rig.arm, FanOut(ListSink(), rig.live))
             if progress_factory is None:
-                result = evaluate(session, targets, warm_up=warm_up, rest_s=rest_s)
+                result = go(session, None)
             else:
                 with progress_factory(warm_up + targets, 0) as bar:
-                    result = evaluate(session, targets, on_step=bar.update, warm_up=warm_up,
-                                      rest_s=rest_s)
+                    result = go(session, bar.update)
             _hold(rig.live, stop, say)
             return result
 
@@ -529,31 +537,6 @@ def _is_grasp(run: Path) -> bool:
     from softarm_cli.record.reader import open_recording
 
     return open_recording(run).run_info.get("kind") == "grasp-train"
-
-
-def _evaluate_grasp(run: Path, targets: int, seed: int, view: str | None, progress_factory,
-                    say: Say, warn: Say, force: bool, overrides) -> list:
-    """`softarm evaluate` of a grasp run: fresh grasp targets (position and orientation)
-    with both networks frozen and the mature tolerances. Blocks."""
-    from softarm_cli.record.events import ListSink
-    from softarm_cli.sessions import grasp
-
-    with stop_on_signals() as stop:
-        cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
-        name = f"{run.stem}-evaluate"
-        fallback = run.with_name(name + ".rrd")
-        check_view(view, cfg, fallback, force)
-        with arm_and_view(cfg, view, name, fallback, seed=seed, say=say, force=force) as rig:
-            session = grasp.GraspSession(rig.arm, nets, cfg, FanOut(ListSink(), rig.live),
-                                         np.random.default_rng(seed), learn=False, stop=stop,
-                                         targets_seed=seed, mature=True)
-            if progress_factory is None:
-                result = grasp.evaluate(session, targets)
-            else:
-                with progress_factory(targets, 0) as bar:
-                    result = grasp.evaluate(session, targets, on_step=bar.update)
-            _hold(rig.live, stop, say)
-            return result
 
 
 # ----------------------------------------------------------------------------- arm pose
