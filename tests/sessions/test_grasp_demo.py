@@ -26,13 +26,14 @@ from softarm_cli.viz.rrd import read_rrd
 from softarm_cli.viz.view import rerun_executable
 
 runner = CliRunner()
-TRIALS = 2
+TRIALS = 3
+NET_STEPS = 120  # a briefly trained network: ~1 min here
 
 
 @pytest.fixture(scope="module")
 def grasp_net(tmp_path_factory):
     out = tmp_path_factory.mktemp("net") / "grasp.mcap"
-    res = runner.invoke(app, ["grasp", "train", "--steps", "40", "--out", str(out)])
+    res = runner.invoke(app, ["grasp", "train", "--steps", str(NET_STEPS), "--out", str(out)])
     assert res.exit_code == 0, res.output + str(res.exception)
     return out
 
@@ -41,7 +42,7 @@ def grasp_net(tmp_path_factory):
 def demo_run(grasp_net, tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "demo.mcap"
     res = runner.invoke(app, ["grasp", "demo", "--net", str(grasp_net), "--trials", str(TRIALS),
-                              "--seed", "3", "--out", str(out)])
+                              "--seed", "2", "--out", str(out)])
     assert res.exit_code == 0, res.output + str(res.exception)
     return out, res.output
 
@@ -103,6 +104,25 @@ def test_replay_draws_the_cylinder_and_report_gives_the_table(demo_run, tmp_path
         assert check.returncode == 0, check.stdout + check.stderr
         for topic in topics.DEMO_TOPICS:
             assert any(ln.startswith("ok") and topic in ln for ln in check.stdout.splitlines())
+
+
+@pytest.mark.slow
+def test_a_briefly_trained_network_grasps_and_holds(demo_run):
+    out, _ = demo_run
+    events = list(open_recording(out).events(kinds=(GraspTrial, CylinderTruth)))
+    trials = [e for e in events if isinstance(e, GraspTrial)]
+    assert sum(t.success for t in trials) >= 1, [t.cause for t in trials]
+    for t in trials:
+        if not t.success:
+            continue
+        held = [e for e in events if isinstance(e, CylinderTruth) and e.step == t.step
+                and e.label == "held"][0]
+        placed = [e for e in events if isinstance(e, CylinderTruth) and e.step == t.step
+                  and e.label == "placed"][0]
+        assert held.pads_touching == (True, True)
+        assert held.centre_mm[2] - placed.centre_mm[2] >= 50.0
+        assert t.lift_mm == pytest.approx(held.centre_mm[2] - placed.centre_mm[2])
+        assert 0.0 <= t.slip_mm < 2.0  # over the 2 s hold, relative to the gripper
 
 
 @pytest.mark.slow

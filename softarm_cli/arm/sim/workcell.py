@@ -177,6 +177,10 @@ class SimWorkcell:
         probe_seed = int(rng.integers(1 << 31))  # drawn always: a seed gives one placement
         if self._probe is None:
             self._probe = SimArm(self.cfg, seed=probe_seed)
+            # one posture of the workspace first: straight from home, the tubes' hysteresis
+            # leaves the arm lower than it stands at the same pressures later on
+            self._probe.command(self._draw(np.random.default_rng(probe_seed)))
+            self._probe.settle()
         w = self.cfg.workcell
         for _ in range(100):
             self._probe.command(self._draw(rng))
