@@ -27,7 +27,7 @@ from softarm_cli.viz.view import rerun_executable
 
 runner = CliRunner()
 TRIALS = 3
-NET_STEPS = 120  # a briefly trained network: ~1 min here
+NET_STEPS = 150  # a briefly trained network: ~1.5 min here
 
 
 @pytest.fixture(scope="module")
