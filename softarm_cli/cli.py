@@ -335,12 +335,15 @@ def _demo_report(rec, as_json: bool) -> None:
         return
     ui.console.print(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
                      f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}", highlight=False)
+    def f(x, width: int, digits: int) -> str:
+        return f"{'-':>{width}}" if x is None else f"{x:{width}.{digits}f}"
+
     for r in result["table"]:
         ui.console.print(f"{r['trial']:5d} {r['seed']:6d}  "
-                         f"{'ok' if r['success'] else r['cause']:19s} {r['lift_mm']:8.1f} "
-                         f"{r['slip_mm']:8.2f} {r['moves']:5d} {r['position_error_px']:6.2f} "
-                         f"{r['orientation_error_px']:6.2f} {r['detection_error_mm']:8.2f}",
-                         highlight=False)
+                         f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
+                         f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
+                         f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
+                         f"{f(r['detection_error_mm'], 8, 2)}", highlight=False)
     k, n = result["successes"], result["trials"]
     ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)", highlight=False)
     summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",

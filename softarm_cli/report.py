@@ -558,12 +558,16 @@ def demo_report(rec) -> dict:
     from softarm_cli.record.events import GraspTrial
 
     trials = list(rec.events(kinds=(GraspTrial,)))
+
+    def num(x: float) -> float | None:  # JSON has no NaN: "not measured" is null
+        return float(x) if np.isfinite(x) else None
+
     rows = [{"trial": t.step, "seed": t.seed, "success": t.success,
-             "cause": t.cause or "-", "lift_mm": t.lift_mm, "slip_mm": t.slip_mm,
+             "cause": t.cause or "-", "lift_mm": num(t.lift_mm), "slip_mm": num(t.slip_mm),
              "pads_touching": list(t.pads_touching), "moves": t.moves,
-             "position_error_px": t.position_error_px,
-             "orientation_error_px": t.orientation_error_px,
-             "detection_error_mm": t.detection_error_mm} for t in trials]
+             "position_error_px": num(t.position_error_px),
+             "orientation_error_px": num(t.orientation_error_px),
+             "detection_error_mm": num(t.detection_error_mm)} for t in trials]
     k, n = sum(t.success for t in trials), len(trials)
     causes: dict[str, int] = {}
     for t in trials:
