@@ -176,3 +176,14 @@ def test_the_approach_matches_the_simulated_gripper_within_2_deg():
             mujoco.mj_forward(arm.model, arm.data)
             true = -arm.data.xmat[arm.model.body("gripper").id].reshape(3, 3)[:, 2]
             assert np.degrees(np.arccos(np.clip(g @ true, -1, 1))) < 2.0
+
+
+@pytest.mark.slow
+def test_a_real_arm_is_refused_in_one_line(grasp_net, tmp_path):
+    out = tmp_path / "serial.mcap"
+    res = runner.invoke(app, ["grasp", "demo", "--net", str(grasp_net), "--out", str(out),
+                              "--set", "arm.backend=serial"])
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and "simulated workcell" in err, err
+    assert "Traceback" not in res.output and not out.exists()
