@@ -190,6 +190,49 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
     _print_run(result, 100, grasp=True)
 
 
+@grasp_app.command("demo")
+@friendly
+def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
+                                                  help="a `softarm grasp train` recording "
+                                                       "(default: the newest grasp-*.mcap in "
+                                                       "run.out_dir)"),
+               trials: int = typer.Option(20, "--trials", min=1, help="grasp trials"),
+               seed: int = typer.Option(1, "--seed", min=0, help="seed of the placements"),
+               out: Optional[Path] = typer.Option(None, "--out",
+                                                  help="recording to write (.mcap)"),
+               view: Optional[str] = ViewOpt, force: bool = ForceOpt,
+               set_: Optional[List[str]] = SetOpt) -> None:
+    """Find a cylinder with both cameras, grasp it with the learned networks, lift and hold it;
+    prints the success rate and every failure's cause."""
+    from softarm_cli import runner, ui
+
+    if net is None:
+        net = _newest_grasp_run()
+    _existing(net)
+
+    def said(r) -> None:
+        state = "ok" if r.success else f"FAILED: {r.cause}"
+        ui.console.print(f"trial {r.trial:3d}  {state:32s}  lift {r.lift_mm:6.1f} mm  "
+                         f"slip {r.slip_mm:5.2f} mm", highlight=False)
+
+    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.console.print,
+                                   warn=_warn, force=force, overrides=list(set_ or []),
+                                   on_trial=said)
+    done = result.outcome.results
+    k, n = result.outcome.successes, len(done)
+    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}",
+                     highlight=False)
+
+
+def _newest_grasp_run() -> Path:
+    folder = Path(load_config().run.out_dir)
+    runs = sorted(folder.glob("grasp-*.mcap"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise UsageError(f"no `softarm grasp train` recording in {folder}/; run `softarm grasp "
+                         "train` first or give --net RUN.mcap")
+    return runs[-1]
+
+
 # ----------------------------------------------------------------------------- evaluate
 @app.command()
 @friendly
@@ -232,8 +275,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 # ----------------------------------------------------------------------------- report
 @app.command("report")
 @friendly
-def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train` or "
-                                          "`softarm grasp train`"),
+def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`, `softarm "
+                                                  "grasp train` or `softarm grasp demo`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
                                                   "(default: RUN-report/ beside the recording)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
@@ -241,11 +284,14 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
                    "moves over the steps both made")) -> None:
     """Draw the paper's figures 7, 8 and 9 (and 11 for a grasp run) from a recording and
-    summarise it."""
+    summarise it (for a grasp demo recording: its success table)."""
     from softarm_cli import report, ui
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(_existing(run))
+    if compare is None and report.is_demo(rec):
+        _demo_report(rec, as_json)
+        return
     base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
     # the comparison first: it refuses two runs without shared steps before any figure
@@ -275,6 +321,35 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
             ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
             ui.console.print(f"wrote {p}")
+
+
+def _demo_report(rec, as_json: bool) -> None:
+    """`softarm report DEMO.mcap`: the grasp demo's success table."""
+    from softarm_cli import report, ui
+
+    result = report.demo_report(rec)
+    for w in rec.warnings:
+        _warn(w)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    ui.console.print(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
+                     f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}", highlight=False)
+    def f(x, width: int, digits: int) -> str:
+        return f"{'-':>{width}}" if x is None else f"{x:{width}.{digits}f}"
+
+    for r in result["table"]:
+        ui.console.print(f"{r['trial']:5d} {r['seed']:6d}  "
+                         f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
+                         f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
+                         f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
+                         f"{f(r['detection_error_mm'], 8, 2)}", highlight=False)
+    k, n = result["successes"], result["trials"]
+    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)", highlight=False)
+    summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",
+                                            "detection_error_mm") if result[key]}
+    if summary:
+        ui.console.print(ui.dict_table(summary, "grasp demo"))
 
 
 # ----------------------------------------------------------------------------- replay

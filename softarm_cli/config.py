@@ -404,6 +404,61 @@ class EmulatorConfig:
 
 
 @dataclass(frozen=True)
+class WorkcellConfig:
+    """`softarm grasp demo`: the cylinder, its pedestal, the gripper's clamp and the contacts.
+
+    Only a grasp scene builds these into the simulator (the position experiment has no
+    contacts at all). Contact values after mujoco_menagerie's robotiq_2f85 and
+    MetaWorld's pick-place (shared/reference/grasp-serial-notes.md)."""
+
+    cylinder_diameter_mm: float = _f(44.0, "diameter of the cylinder to grasp", 20.0, 70.0)
+    cylinder_length_mm: float = _f(120.0, "length of the cylinder to grasp", 40.0, 200.0)
+    cylinder_mass_kg: float = _f(0.3, "mass of the cylinder", 0.01, 2.0)
+    cylinder_grey: float = _f(0.95, "diffuse grey of the cylinder (0-1; rendered well below the "
+                              "lights' vision.threshold, well above the arm's grey)", 0.3, 0.95)
+    pedestal_grey: float = _f(0.12, "diffuse grey of the pedestal (0-1; darker than the cylinder)",
+                              0.0, 0.5)
+    place_margin: float = _f(0.2, "the cylinder is placed where the arm reaches at target "
+                             "pressures this fraction of each joint's targets range away from "
+                             "either end (inside the learned workspace, not at its edge)",
+                             0.0, 0.45)
+    max_tilt_deg: float = _f(12.0, "largest lean of the cylinder's axis from vertical, "
+                             "sideways to the arm (the roll the gripper must match)", 1.0, 20.0)
+    wrist_pitch_deg: float = _f(13.8, "the wrist's pitch at the grasp reaches' P4 + P5 (measured "
+                                "on the parked arm); sets the approach direction the demo "
+                                "plans with", -45.0, 45.0)
+    detect_min_grey: int = _f(58, "grey level from which a pixel may belong to the cylinder's "
+                              "silhouette (above the arm and pedestal, below the lights)", 1, 254)
+    detect_min_area_px: int = _f(40, "smallest silhouette that counts as the cylinder", 1)
+    detect_min_elongation: float = _f(1.3, "a silhouette rounder than this (length / width) is "
+                                      "an occluded cylinder", 1.0, 20.0)
+    friction: float = _f(1.0, "sliding friction of pads, cylinder and pedestal", 0.1, 3.0)
+    torsional_friction: float = _f(0.01, "torsional friction (condim 4 on the cylinder)",
+                                   0.0, 0.5)
+    solref_time_s: float = _f(0.004, "contact solref time constant (at least 2x plant.timestep_s)",
+                              0.0005, 0.1)
+    impratio: float = _f(10.0, "friction-to-normal impedance ratio (elliptic cones)", 1.0, 100.0)
+    noslip_iterations: int = _f(3, "noslip solver iterations against creep of a held object",
+                                0, 50)
+    clamp_force_n: float = _f(25.0, "force of each finger of the pneumatic clamp", 1.0, 200.0)
+    grasp_depth_mm: float = _f(85.0, "cylinder axis distance from the gripper base (palm) at the "
+                               "grasp, along the gripper axis", 50.0, 140.0)
+    grasp_below_top_mm: float = _f(30.0, "the fingers close this far below the cylinder's top "
+                                   "(along its axis)", 10.0, 100.0)
+    descent_mm: float = _f(70.0, "pre-grasp point this far above the grasp; the fingers descend "
+                           "from there to straddle the cylinder, and lift back to it", 20.0,
+                           300.0)
+    orientation_tolerance_px: float = _f(4.0, "the demo's orientation tolerance, px (~1 px per "
+                                         "deg of roll): the pads close on the cylinder within "
+                                         "a few degrees; the grasp plan's lights' line is only "
+                                         "as good as its approach direction (~1-2 deg)",
+                                         0.1, 100.0)
+    hold_s: float = _f(2.0, "hold after the lift, full physics", 0.1, 60.0)
+    success_lift_mm: float = _f(50.0, "a grasp succeeds with the cylinder this far above its "
+                                "start after the hold", 1.0, 300.0)
+
+
+@dataclass(frozen=True)
 class Config:
     run: RunConfig = field(default_factory=RunConfig)
     arm: ArmConfig = field(default_factory=ArmConfig)
@@ -432,6 +487,7 @@ class Config:
     view: ViewConfig = field(default_factory=ViewConfig)
     record: RecordConfig = field(default_factory=RecordConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    workcell: WorkcellConfig = field(default_factory=WorkcellConfig)
 
 
 # ------------------------------------------------------------------------- machinery
@@ -598,6 +654,19 @@ def _validate_whole(cfg: Config, source: str) -> None:
             raise ConfigError(f"{source}: {name}.look_at_mm {list(cam.look_at_mm)} is "
                               f"{sight:g} mm from {name}.position_mm: the camera has no line "
                               f"of sight; put them at least {CAMERA_MIN_SIGHT_MM:g} mm apart")
+    w = cfg.workcell
+    if w.success_lift_mm > w.descent_mm:
+        raise ConfigError(f"{source}: workcell.success_lift_mm = {w.success_lift_mm:g} exceeds "
+                          f"workcell.descent_mm = {w.descent_mm:g}: the lift goes back up to the "
+                          "pre-grasp point, so no grasp could succeed")
+    if w.grasp_below_top_mm > w.cylinder_length_mm / 2:
+        raise ConfigError(f"{source}: workcell.grasp_below_top_mm = {w.grasp_below_top_mm:g} is "
+                          "more than half of workcell.cylinder_length_mm: the grasp would be "
+                          "below the cylinder's middle")
+    if w.solref_time_s < 2 * cfg.plant.timestep_s:
+        raise ConfigError(f"{source}: workcell.solref_time_s = {w.solref_time_s:g} s is less than "
+                          f"twice plant.timestep_s = {cfg.plant.timestep_s:g} s: MuJoCo's contacts "
+                          "need a time constant of at least two time steps")
     if cfg.emulator.lines not in (1, 5):
         raise ConfigError(f"{source}: emulator.lines = {cfg.emulator.lines}: allowed 1 (one shared "
                           "line) or 5 (one per unit)")
@@ -656,13 +725,18 @@ def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
 
 
 def config_from_toml(text: str, source: str = "<recorded config>",
-                     overrides: typing.Sequence[str] = ()) -> Config:
+                     overrides: typing.Sequence[str] = (),
+                     fresh_sections: typing.Sequence[str] = ()) -> Config:
     """Load a configuration from TOML text (as recorded in an MCAP's metadata), with
-    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`)."""
+    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`).
+    ``fresh_sections``: tables of the text that are ignored and take the defaults (plus
+    overrides) instead: the grasp demo's ``workcell`` is the demo's, not the training's."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    for name in fresh_sections:
+        data.pop(name, None)
     _apply_overrides(data, overrides)
     return config_from_dict(data, source + (" with --set" if overrides else ""))
 

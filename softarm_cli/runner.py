@@ -139,12 +139,13 @@ class Rig:
 
 @contextmanager
 def arm_and_view(cfg: Config, view: str | None, name: str, fallback: Path, *, seed: int,
-                 say: Say = print, force: bool = False) -> Iterator[Rig]:
-    """Build the live view (if any), then the arm; on leaving, however it is left, close
-    the view and then the arm (which puts it in its safe state). Blocks while building."""
+                 say: Say = print, force: bool = False, workcell: bool = False) -> Iterator[Rig]:
+    """Build the live view (if any), then the arm (``workcell``: with the grasp demo's
+    scene); on leaving, however it is left, close the view and then the arm (which puts
+    it in its safe state). Blocks while building."""
     live = make_view(view, cfg, name, fallback, say=say, force=force)
     try:
-        arm = make_arm(cfg, seed=seed)
+        arm = make_arm(cfg, seed=seed, workcell=workcell)
     except BaseException:
         if live is not None:
             live.close()
@@ -170,10 +171,12 @@ def _hold(view: EventSink | None, stop: StopFlag, say: Say = print) -> None:
 
 
 # ----------------------------------------------------------------------------- recordings
-def _recorded_config(rec, path: Path, overrides=()) -> Config:
+def _recorded_config(rec, path: Path, overrides=(), fresh_sections=()) -> Config:
     """The config a recording ran with, with ``--set``-style ``overrides`` (e.g. the arm
-    to use); refuses one without (never the defaults)."""
-    return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides)
+    to use); refuses one without (never the defaults). ``fresh_sections`` take the
+    defaults instead of the recorded values (see ``config_from_toml``)."""
+    return config_from_toml(rec.config_toml, f"{path} (recorded config)", overrides,
+                            fresh_sections)
 
 
 def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
@@ -185,12 +188,13 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
 
 
-def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides):
+def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides,
+                       fresh_sections=()):
     """(config, snapshot, recording): a recording's config and one network snapshot."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
-    cfg = _recorded_config(rec, run, overrides)
+    cfg = _recorded_config(rec, run, overrides, fresh_sections)
     snap = rec.load_snapshot(which)
     if warn is not None:
         for w in rec.warnings:
@@ -199,7 +203,7 @@ def _recorded_snapshot(run: Path, which: str | int, warn: Say | None, overrides)
 
 
 def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None = None,
-                       overrides=()):
+                       overrides=(), fresh_sections=()):
     """(config, GraspNetworks, snapshot, recording) of a `softarm grasp train` recording's
     final network (or, with a warning naming its step, the last intact one): the
     position and the orientation network together. Raises ControllerError for a
@@ -207,7 +211,7 @@ def load_grasp_trained(run: Path, which: str | int = "final", warn: Say | None =
     (``--set`` items) change the recorded config. Blocks on reading."""
     from softarm_cli.sessions.grasp import GraspNetworks
 
-    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides)
+    cfg, snap, rec = _recorded_snapshot(run, which, warn, overrides, fresh_sections)
     return cfg, GraspNetworks.from_arrays(cfg, snap.arrays), snap, rec
 
 
@@ -250,8 +254,8 @@ class _Recorded:
 
 @contextmanager
 def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
-              prefix: str = "train", say: Say = print, force: bool = False
-              ) -> Iterator[_Recorded]:
+              prefix: str = "train", say: Say = print, force: bool = False,
+              workcell: bool = False) -> Iterator[_Recorded]:
     """Create the recording, then the live view and the arm; the body runs the session
     into ``sink``. On a normal exit the recording is closed before a served viewer is
     held; after a failure it keeps what reached the disk. Either way a recording
@@ -261,7 +265,7 @@ def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop:
     rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
     try:
         with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                          say=say, force=force) as rig:
+                          say=say, force=force, workcell=workcell) as rig:
             if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
                 rrd.append(rig.live.mode.path)
             run = _Recorded(out, rig, FanOut(recorder, rig.live))
@@ -427,6 +431,44 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
             else:
                 outcome = grasp.train(session, 0, last_step)
         return GraspTrainRun(run.out, outcome, run.removed)
+
+
+@dataclass
+class GraspDemoRun:
+    out: Path
+    outcome: object  # sessions.demo.DemoOutcome
+    net: Path
+
+
+def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: str | None,
+                   argv: list[str], say: Say = print, warn: Say = print, force: bool = False,
+                   overrides=(), on_trial=None, reachable: bool = True) -> GraspDemoRun:
+    """`softarm grasp demo`: ``trials`` grasps of a cylinder the cameras find, with the
+    final networks of the `softarm grasp train` recording ``net``, all recorded into
+    ``out``. ``reachable=False`` places every cylinder out of the arm's reach (the
+    failure path). Blocks until done or stopped."""
+    from softarm_cli.arm.factory import make_workcell
+    from softarm_cli.sessions import demo
+
+    with stop_on_signals() as stop:
+        # the arm, cameras and networks as trained; the workcell is the demo's own
+        cfg, nets, _, _ = load_grasp_trained(net, warn=warn, overrides=overrides,
+                                             fresh_sections=("workcell",))
+        if cfg.arm.backend != "sim":
+            make_workcell(cfg, None)  # refuses with the reason, before anything is built
+        _check_out(out, cfg)
+        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
+        info = run_info("grasp-demo", argv, seed)
+        info["network"] = str(net)
+        with _recorded(cfg, out, info, view, stop, prefix="demo", say=say, force=force,
+                       workcell=True) as run:
+            cell = make_workcell(cfg, run.rig.arm, lambda rng: demo.placement_pressures(cfg, rng))
+            try:
+                session = demo.DemoSession(run.rig.arm, cell, nets, cfg, run.sink, stop=stop)
+                outcome = demo.run_demo(session, trials, seed, reachable, on_trial)
+            finally:
+                cell.close()
+        return GraspDemoRun(run.out, outcome, net)
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:

@@ -17,8 +17,8 @@ as if it had been written on the caller's thread. The queue holds at most
 the session slows the session down instead of filling memory.
 
 Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in progress
-and flushes the file object) after every StepSummary, and ``emit(StepSummary)``
-returns only when that flush is done, so a process that is killed loses at most the
+and flushes the file object) after every StepSummary (and every grasp demo trial's GraspTrial), and
+``emit(StepSummary)`` returns only when that flush is done, so a process that is killed loses at most the
 learning step in progress; ``open_recording`` reads such a file back through its
 non-seeking fallback. ``flush()`` and snapshots wait the same way; ``close()`` writes
 everything still queued, then the summary. It does not fsync: a killed process keeps
@@ -73,6 +73,10 @@ JSON_TOPICS: dict[type, str] = {
     ev.StepSummary: topics.STEP,
     ev.NeuralMapEvent: topics.NEURAL_MAP,
     ev.Note: topics.NOTE,
+    ev.CylinderDetection: topics.CYLINDER,
+    ev.CylinderTruth: topics.CYLINDER_TRUTH,
+    ev.GripperCommand: topics.GRIPPER,
+    ev.GraspTrial: topics.GRASP_TRIAL,
 }
 
 SNAPSHOT_MEDIA_TYPE = "application/x-npz"
@@ -169,7 +173,7 @@ class McapRecorder:
         self._failed: RecordingError | None = None  # set by whichever thread hit it
         self._reported = False  # the failure has been raised to the caller
         self._sequence = 0
-        self.steps_written = 0  # StepSummaries whose chunk reached the OS
+        self.steps_written = 0  # StepSummaries (GraspTrials) whose chunk reached the OS
         self.last_step: int | None = None  # the step of the last of them
         self.busy_s = 0.0  # wall seconds the writer thread spent writing (for benchmarks)
         try:
@@ -224,7 +228,7 @@ class McapRecorder:
             self._submit(self._observation(event))
         elif cls is ev.NetworkSnapshot:
             self._submit(self._snapshot(event), wait=True)
-        elif cls is ev.StepSummary:
+        elif cls is ev.StepSummary or cls is ev.GraspTrial:
             self._submit(functools.partial(self._step_done, self._json(event), int(event.step)),
                          wait=True)
         else:

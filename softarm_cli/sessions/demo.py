@@ -1,0 +1,461 @@
+"""`softarm grasp demo`: find a cylinder with the cameras, reach it with the learned
+networks, grasp it, lift it and hold it.
+
+One trial (:meth:`DemoSession.trial`):
+
+1. park: the home pressures, gripper open; the workcell places the cylinder
+   (``Workcell.place``; its ground truth is recorded as a CylinderTruth, never used);
+2. look from the parked posture, before the arm reaches over the cylinder (the arm's
+   links would hide part of it), and find it in both frames
+   (``vision/cylinder.py``): centre and axis, triangulated through the config's
+   cameras. Not found in either camera: "cylinder not found";
+3. plan, in the world frame, from that detection only (:func:`plan_grasp`): the
+   approach direction g, the gripper's axis at the grasp, from the arm's nominal
+   geometry (Table I link lengths, the mount, the wrist's pitch at the grasp reaches'
+   P4 + P5, ``workcell.wrist_pitch_deg``); the lights' line, perpendicular to both g and
+   the cylinder's axis (paper IV: roll about bb' until the fingers close across the
+   axis); the lights' midpoint at the grasp (the point ``grasp_below_top_mm`` under the
+   cylinder's top, minus the lights' lever along g) and at the pre-grasp point
+   ``descent_mm`` above it. Each is projected into both cameras (the same pinhole
+   model as the lights) as a goal u (px) and orientation o (unit 4-vector). A point the
+   arm's links cannot reach, or a goal far outside the learned map (no neuron within
+   ``OUTSIDE_MAP_PX``), is "target unreachable";
+4. swing out to a point ``ASIDE_DEG`` aside of the pre-grasp point (about the vertical
+   through the mount) and a little higher, with the learned networks: coarse then fine
+   moves (``sessions/grasp.reach``, mature position tolerance, the demo's orientation
+   tolerance ``workcell.orientation_tolerance_px``, no learning). From the parked
+   posture the fingers rise from below and inside, where the cylinder stands, and the
+   coarse move lands ~8 px (~25 mm) off; aside of it neither hits it. Then fine moves
+   only (the learnt Jacobians; relative moves, no coarse jump), through waypoints at
+   most ``PATH_STEP_MM`` apart: round to the pre-grasp point and down onto the grasp
+   point (the fingers come down on both sides of the cylinder; the gripper reaches out
+   nearly horizontally, so it cannot come in along its own axis, where the links would
+   have to fold beyond their range). A reach that ends outside either tolerance is
+   "tolerance not met"; one that loses the lights, "lights lost";
+5. close the clamp (GripperCommand), wait ``CLOSE_S``; fine moves back up to the
+   pre-grasp point with the cylinder held (the lift, ``descent_mm``); hold
+   ``workcell.hold_s`` (full physics); judge from the workcell:
+   both pads touching and the cylinder at least ``success_lift_mm`` above its start,
+   else "grasp slipped" (pads lost it) or "not lifted" (held, too low). Slip is the
+   cylinder's displacement relative to the lights' midpoint (rigid on the gripper) over
+   the hold, mm;
+6. open the gripper and park again (the cylinder drops; the next trial places it anew).
+
+The session gets the arm through an ``Observer`` and the scene through the
+``Workcell`` protocol; it never imports a backend. Everything blocks on the arm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from softarm_cli.arm.protocol import Arm, CylinderPose, Workcell
+from softarm_cli.config import Config
+from softarm_cli.geometry import camera_axes, project_pinhole
+from softarm_cli.record.events import (CylinderDetection, CylinderTruth, EventSink,
+                                       GraspTrial, GripperCommand)
+from softarm_cli.control.network import tolerance_px
+from softarm_cli.control.schedules import error_max_px
+from softarm_cli.sessions.fine import fine_loop
+from softarm_cli.sessions.grasp import (GraspFineTarget, GraspGoal, GraspNetworks, ReachResult,
+                                        orientation_error_px, pitch_sum_psi, reach,
+                                        roll_pressure_range)
+from softarm_cli.sessions.position import MATURE_STEP
+from softarm_cli.vision.lights import Sighting
+from softarm_cli.sessions.observe import Observer
+from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
+
+CAUSES = ("cylinder not found", "target unreachable", "lights lost", "tolerance not met",
+          "grasp slipped", "not lifted")
+OUTSIDE_MAP_PX = 40.0  # a goal farther than this from every neuron is outside the map
+CLOSE_S = 0.5  # s the clamp takes to close and squeeze (the fingers move in ~0.1 s)
+ASIDE_DEG = 25.0  # the first move of a trial goes this far aside of the pre-grasp point
+ASIDE_UP_MM = 20.0  # and this much higher
+PATH_STEP_MM = 25.0  # the descent and the lift: waypoints at most this far apart
+WAYPOINT_TOLERANCE_PX = 3.0  # position tolerance at a waypoint (the last one: tol of eq. 13)
+
+
+# ----------------------------------------------------------------------------- placing
+def placement_pressures(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """Pressures (psi, 5 joints) of a posture well inside the learned workspace, for a
+    workcell to put the cylinder at: joints 1-3 from the targets' range less
+    ``workcell.place_margin`` of it at either end, joint 4 from the grasp targets' roll
+    range and joint 5 compensating it (a pure roll, as the orientation network learnt)."""
+    t, m = cfg.targets, cfg.workcell.place_margin
+    lo, hi = np.asarray(t.pressure_min_psi), np.asarray(t.pressure_max_psi)
+    p = rng.uniform(lo + m * (hi - lo), hi - m * (hi - lo))
+    rlo, rhi = roll_pressure_range(cfg)
+    p4 = float(rng.uniform(rlo[0], rhi[0]))
+    return np.r_[p, p4, pitch_sum_psi(cfg) - p4]
+
+
+# ----------------------------------------------------------------------------- planning
+@dataclass(frozen=True)
+class GraspPlan:
+    """World-frame plan of one grasp (mm), and its goals in the images."""
+
+    approach: np.ndarray  # g, unit: the gripper's axis at the grasp, out of the palm
+    lights_line: np.ndarray  # unit, perpendicular to g and to the cylinder's axis
+    lights_mm: dict  # "pregrasp", "grasp", "lift" -> lights' midpoint (3,)
+    goals: dict  # the same keys -> GraspGoal
+
+
+def _planar_ik(r: float, z: float, cfg: Config) -> float | None:
+    """Cumulative pitch (rad, from straight down) of the wrist link whose lights' midpoint
+    is at (r, z) mm in the arm's vertical plane, relative to joint 2's pivot; None when
+    the links cannot reach it within their ranges. Elbow bent forward (joint 3 > 0), as
+    in the workspace. The wrist's own pitch is fixed (``workcell.wrist_pitch_deg``), so
+    the unknown is one angle: phi = q2 + q3 + q4 where the upper and lower arm reach the
+    wrist joint at the lever's distance back from the lights along phi. A root of
+    that one equation, found on a 1 deg grid and refined by bisection."""
+    pl, w = cfg.plant, cfg.workcell
+    l2, l3 = pl.upper_arm_length_mm, pl.lower_arm_length_mm
+    lever = pl.wrist_length_mm - cfg.lights.offset_mm
+    q4 = math.radians(w.wrist_pitch_deg)
+    lim2, lim3 = (math.radians(pl.joint_range_deg[j]) for j in (1, 2))
+
+    def residual(phi: float) -> float | None:
+        jr, jz = r - lever * math.sin(phi), z + lever * math.cos(phi)
+        c3 = (jr * jr + jz * jz - l2 * l2 - l3 * l3) / (2 * l2 * l3)
+        if not -1.0 <= c3 <= 1.0:
+            return None
+        q3 = math.acos(c3)
+        q2 = math.atan2(jr, -jz) - math.atan2(l3 * math.sin(q3), l2 + l3 * math.cos(q3))
+        if abs(q2) > lim2 or q3 > lim3:
+            return None
+        return q2 + q3 + q4 - phi
+
+    grid = [math.radians(d) for d in range(0, 151)]
+    values = [residual(p) for p in grid]
+    for (p0, f0), (p1, f1) in zip(zip(grid, values), zip(grid[1:], values[1:])):
+        if f0 is None or f1 is None or (f0 > 0) == (f1 > 0):
+            continue
+        for _ in range(40):
+            mid = 0.5 * (p0 + p1)
+            fm = residual(mid)
+            if fm is None:
+                break
+            if (fm > 0) == (f0 > 0):
+                p0, f0 = mid, fm
+            else:
+                p1 = mid
+        return 0.5 * (p0 + p1)
+    return None
+
+
+def approach_direction(lights_mm, cfg: Config) -> np.ndarray | None:
+    """The gripper's axis (unit, world) when its lights' midpoint is at ``lights_mm``,
+    from the arm's nominal geometry; None out of the links' reach."""
+    p = np.asarray(lights_mm, dtype=float)
+    pl = cfg.plant
+    z2 = pl.mount_height_mm - pl.shoulder_length_mm
+    az = math.atan2(p[1], p[0])
+    phi = _planar_ik(math.hypot(p[0], p[1]), p[2] - z2, cfg)
+    if phi is None:
+        return None
+    return np.array([math.sin(phi) * math.cos(az), math.sin(phi) * math.sin(az), -math.cos(phi)])
+
+
+def goal_from_world(lights_mm, line, cfg: Config) -> GraspGoal:
+    """The image goal of a lights' midpoint and line (world): u (px), o (unit 4-vector,
+    lights ordered by x in each camera, as vision gives it) and their separation (px)."""
+    half = 0.5 * cfg.lights.separation_mm * np.asarray(line, dtype=float)
+    pts = np.array([np.asarray(lights_mm) - half, np.asarray(lights_mm) + half])
+    u, d = [], []
+    for cam in (cfg.camera1, cfg.camera2):
+        px = project_pinhole(pts, cam.position_mm, camera_axes(cam.position_mm, cam.look_at_mm),
+                             cam.fovy_deg, cam.width_px, cam.height_px)
+        a, b = sorted(map(tuple, px))
+        u += [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2]
+        d += [b[0] - a[0], b[1] - a[1]]
+    d = np.asarray(d)
+    sep = float(np.linalg.norm(d))
+    return GraspGoal(np.asarray(u), d / sep, sep)
+
+
+def _approach_at_grasp(centre, lever: float, cfg: Config) -> np.ndarray | None:
+    """g such that g is the approach direction with the lights at centre - lever * g: a
+    fixed point, iterated from a few first guesses (pointing out and 0-70 deg down)."""
+    az = math.atan2(centre[1], centre[0])
+    for down in (45.0, 20.0, 70.0, 0.0):
+        t = math.radians(down)
+        g = np.array([math.cos(t) * math.cos(az), math.cos(t) * math.sin(az), -math.sin(t)])
+        for _ in range(30):
+            new = approach_direction(centre - lever * g, cfg)
+            if new is None:
+                break
+            if np.linalg.norm(new - g) < 1e-7:
+                return new
+            g = new
+    return None
+
+
+def plan_grasp(centre_mm, axis, cfg: Config) -> GraspPlan | None:
+    """The plan for a cylinder at ``centre_mm`` with unit ``axis`` (from vision); None when
+    a point of it is out of the links' reach (see the module docstring)."""
+    w = cfg.workcell
+    a = np.asarray(axis, dtype=float)
+    # where the fingers close: grasp_below_top_mm under the top, on the axis
+    c = np.asarray(centre_mm, dtype=float) + (0.5 * w.cylinder_length_mm
+                                              - w.grasp_below_top_mm) * a
+    lever = cfg.lights.offset_mm + w.grasp_depth_mm
+    g = _approach_at_grasp(c, lever, cfg)
+    if g is None:
+        return None
+    line = np.cross(g, a)
+    n = float(np.linalg.norm(line))
+    if n < 1e-6:
+        return None
+    line /= n
+    grasp = c - lever * g
+    above = grasp + np.array([0.0, 0.0, w.descent_mm])
+    if approach_direction(above, cfg) is None:
+        return None
+    # the lift goes back up to the pre-grasp point: a posture known to be in reach
+    points = {"pregrasp": above, "grasp": grasp, "lift": above}
+    goals = {k: goal_from_world(p, line, cfg) for k, p in points.items()}
+    return GraspPlan(g, line, points, goals)
+
+
+# ----------------------------------------------------------------------------- the session
+@dataclass(frozen=True)
+class TrialResult:
+    """What one trial did (the GraspTrial event holds the same)."""
+
+    trial: int
+    success: bool
+    cause: str
+    lift_mm: float
+    slip_mm: float
+    event: GraspTrial = field(repr=False)
+
+
+@dataclass
+class DemoSession:
+    """`softarm grasp demo` on ``arm`` with ``workcell`` and trained ``nets`` (blocks)."""
+
+    arm: Arm
+    workcell: Workcell
+    nets: GraspNetworks
+    cfg: Config
+    sink: EventSink
+    stop: Callable[[], bool] = lambda: False
+    wall: Callable[[], float] = time.perf_counter
+    observer: Observer = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.observer = Observer(self.arm, self.cfg, self.sink)
+        # the demo's orientation tolerance (the reach's mature one is the [grasp] floor)
+        g = dataclasses.replace(self.cfg.grasp,
+                                tolerance_floor_px=self.cfg.workcell.orientation_tolerance_px)
+        self._reach_cfg = dataclasses.replace(self.cfg, grasp=g)
+
+    def _truth(self, trial: int, label: str) -> CylinderPose:
+        pose = self.workcell.cylinder_pose()
+        w = self.cfg.workcell
+        self.observer.emit(CylinderTruth(trial, self.observer.move, pose.t_s, label,
+                                         pose.centre_mm, pose.axis, w.cylinder_diameter_mm,
+                                         w.cylinder_length_mm, self.workcell.pads_touching()))
+        return pose
+
+    def _gripper(self, trial: int, closed: bool) -> None:
+        self.arm.set_gripper(closed)
+        self.observer.emit(GripperCommand(trial, self.observer.move, self.arm.now(), closed))
+
+    def _detect(self, trial: int) -> CylinderFix:
+        w = self.cfg.workcell
+        self.observer.look("cylinder")
+        frames = self.observer.last_frames
+        fix = locate_cylinder(frames.images, (self.cfg.camera1, self.cfg.camera2),
+                              w.detect_min_grey, self.cfg.vision.threshold,
+                              w.detect_min_area_px, w.detect_min_elongation)
+        nan2 = (math.nan, math.nan)
+        s1, s2 = fix.sightings
+        self.observer.emit(CylinderDetection(
+            trial, self.observer.move - 1, frames.t_s, fix.ok, fix.reason,
+            tuple(s.status for s in fix.sightings),
+            tuple(s.centre_px or nan2 for s in fix.sightings),
+            tuple(s.axis or nan2 for s in fix.sightings), s1.outline_px, s2.outline_px,
+            fix.centre_mm, fix.axis, fix.residual_mm))
+        return fix
+
+    def _aside(self, plan: GraspPlan) -> tuple[np.ndarray, np.ndarray] | None:
+        """The pre-grasp point turned ASIDE_DEG about the vertical through the mount (towards
+        the middle of the workspace first), and ASIDE_UP_MM higher: where the first, coarse
+        move of a trial goes, and the lights' line turned with it. None when neither side
+        is inside the learned map."""
+        p = plan.lights_mm["pregrasp"]
+        first = -1.0 if math.atan2(p[1], p[0]) > 0 else 1.0
+        for sign in (first, -first):
+            a = math.radians(sign * ASIDE_DEG)
+            rot = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0],
+                            [0.0, 0.0, 1.0]])
+            q = rot @ p + np.array([0.0, 0.0, ASIDE_UP_MM])
+            line = rot @ plan.lights_line
+            if (approach_direction(q, self.cfg) is not None
+                    and not self._outside_map(goal_from_world(q, line, self.cfg))):
+                return q, line
+        return None
+
+    def _outside_map(self, goal: GraspGoal) -> bool:
+        w = np.asarray(self.nets.position.w)
+        return float(np.min(np.linalg.norm(w - goal.u, axis=1))) > OUTSIDE_MAP_PX
+
+    def park(self, trial: int) -> None:
+        """Home pressures, gripper open, settled (blocks)."""
+        self._gripper(trial, False)
+        self.observer.send(self.cfg.arm.home_pressure_psi)
+        self.observer.settle()
+
+    def trial(self, trial: int, seed: int, reachable: bool = True) -> TrialResult:
+        """One trial (module docstring); emits its events and a GraspTrial (blocks)."""
+        obs, w = self.observer, self.cfg.workcell
+        obs.step = trial
+        wall0 = self.wall()
+        self.park(trial)
+        self.workcell.place(seed, reachable)
+        start = self._truth(trial, "placed")
+        fix = self._detect(trial)
+        state = {"cause": "", "lift": math.nan, "slip": math.nan, "moves": 0,
+                 "pos": math.nan, "ori": math.nan, "pads": (False, False)}
+        det_err = (float(np.linalg.norm(np.subtract(fix.centre_mm, start.centre_mm)))
+                   if fix.ok else math.nan)
+
+        def run() -> None:
+            if not fix.ok:
+                state["cause"] = "cylinder not found"
+                obs.note(f"trial {trial}: cylinder not found ({fix.reason})")
+                return
+            plan = plan_grasp(fix.centre_mm, fix.axis, self.cfg)
+            if plan is None or any(self._outside_map(g) for g in plan.goals.values()):
+                state["cause"] = "target unreachable"
+                return
+            # swing out beside the cylinder, not through it: from the parked posture the
+            # fingers rise from below and inside, where the cylinder stands
+            aside = self._aside(plan)
+            if aside is None:
+                state["cause"] = "target unreachable"
+                return
+            seen = self._reach(goal_from_world(*aside, self.cfg), state)
+            if seen is None:
+                return
+            seen = self._fine_path(aside, (plan.lights_mm["pregrasp"], plan.lights_line), seen,
+                                   state)
+            self._truth(trial, "pregrasp")
+            if seen is None:
+                return
+            seen = self._fine_path((plan.lights_mm["pregrasp"], plan.lights_line),
+                                   (plan.lights_mm["grasp"], plan.lights_line), seen, state)
+            if seen is None:
+                return
+            self._gripper(trial, True)
+            obs.rest(CLOSE_S)
+            self._truth(trial, "closed")
+            self._fine_path((plan.lights_mm["grasp"], plan.lights_line),
+                            (plan.lights_mm["lift"], plan.lights_line), seen, state, judge=False)
+            lifted = self._truth(trial, "lifted")
+            before = np.subtract(lifted.centre_mm, self.arm.ground_truth().gripper_mm) \
+                if self.arm.ground_truth() is not None else None
+            obs.rest(w.hold_s)
+            held = self._truth(trial, "held")
+            truth = self.arm.ground_truth()
+            if before is not None and truth is not None:
+                after = np.subtract(held.centre_mm, truth.gripper_mm)
+                state["slip"] = float(np.linalg.norm(after - before))
+            state["pads"] = self.workcell.pads_touching()
+            state["lift"] = float(held.centre_mm[2] - start.centre_mm[2])
+            if not all(state["pads"]):
+                state["cause"] = "grasp slipped"
+            elif state["lift"] < w.success_lift_mm:
+                state["cause"] = "not lifted"
+
+        run()
+        self.park(trial)
+        if not state["cause"] and not all(state["pads"]):
+            state["cause"] = "grasp slipped"
+        ok = state["cause"] == ""
+        event = GraspTrial(trial, obs.move, self.arm.now(), seed, reachable, ok, state["cause"],
+                           state["lift"], state["slip"], tuple(state["pads"]), state["pos"],
+                           state["ori"], state["moves"], det_err, self.wall() - wall0)
+        obs.emit(event)
+        return TrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
+
+    def _reach(self, goal: GraspGoal, state: dict) -> Sighting | None:
+        """A reach with a coarse move (``sessions/grasp.reach``); the last sighting, or None
+        with the cause in ``state``."""
+        r: ReachResult = reach(self.observer, self.nets, self._reach_cfg, goal, step=None,
+                               learn=False)
+        state["moves"] += 1 + r.moves
+        state["pos"], state["ori"] = r.position_error_px, r.orientation_error_px
+        if r.lost:
+            state["cause"] = "lights lost"
+            return None
+        if not r.reached:
+            state["cause"] = "tolerance not met"
+            return None
+        return r.seen
+
+    def _fine_path(self, start, end, seen: Sighting, state: dict,
+                   judge: bool = True) -> Sighting | None:
+        """From ``start`` to ``end`` ((the lights' midpoint, mm, and their line), world) by
+        fine moves only,
+        through waypoints at most ``PATH_STEP_MM`` apart: relative moves with the learnt
+        Jacobians, never the coarse move's jump (its error of ~8 px, ~25 mm, would put the
+        fingers into the cylinder). The last sighting, or None with the cause in
+        ``state`` (``judge``: also when the end is not reached within the tolerances)."""
+        (p0, l0), (p1, l1) = ((np.asarray(p, float), np.asarray(ln, float)) for p, ln in (start, end))
+        n = max(1, math.ceil(np.linalg.norm(p1 - p0) / PATH_STEP_MM))
+        tol_u = tolerance_px(MATURE_STEP, self.cfg.tolerance)
+        tol_o = self.cfg.workcell.orientation_tolerance_px
+        for k in range(1, n + 1):
+            line = l0 + (l1 - l0) * k / n
+            goal = goal_from_world(p0 + (p1 - p0) * k / n, line / np.linalg.norm(line), self.cfg)
+            last = k == n
+            target = GraspFineTarget(
+                self.nets, goal.u, goal.orientation, self.nets.position.ranking(goal.u),
+                self.nets.orientation.ranking(goal.orientation),
+                tol_u if last else WAYPOINT_TOLERANCE_PX, tol_o, goal.separation_px, False)
+            out = fine_loop(self.observer, self.cfg.fine, target, seen, lambda: None)
+            state["moves"] += out.moves
+            state["pos"] = error_max_px(goal.u, out.seen.u)
+            state["ori"] = orientation_error_px(goal.orientation, out.seen.orientation,
+                                                goal.separation_px)
+            if out.lost:
+                state["cause"] = "lights lost"
+                return None
+            seen = out.seen
+            if judge and last and out.capped:
+                state["cause"] = "tolerance not met"
+                return None
+        return seen
+
+
+@dataclass
+class DemoOutcome:
+    results: list[TrialResult]
+    interrupted: bool
+
+    @property
+    def successes(self) -> int:
+        return sum(r.success for r in self.results)
+
+
+def run_demo(session: DemoSession, trials: int, seed: int, reachable: bool = True,
+             on_trial: Callable[[TrialResult], None] | None = None) -> DemoOutcome:
+    """``trials`` trials, the i-th placing the cylinder with seed ``seed * 1000 + i``
+    (blocks); stops early when ``session.stop()`` says so."""
+    results: list[TrialResult] = []
+    for i in range(trials):
+        if session.stop():
+            return DemoOutcome(results, True)
+        r = session.trial(i, seed * 1000 + i, reachable)
+        results.append(r)
+        if on_trial is not None:
+            on_trial(r)
+    return DemoOutcome(results, False)
