@@ -17,9 +17,10 @@ as if it had been written on the caller's thread. The queue holds at most
 the session slows the session down instead of filling memory.
 
 Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in progress
-and flushes the file object) after every StepSummary (and every grasp demo trial's GraspTrial), and
-``emit(StepSummary)`` returns only when that flush is done, so a process that is killed loses at most the
-learning step in progress; ``open_recording`` reads such a file back through its
+and flushes the file object) after every StepSummary (and every grasp demo trial's
+GraspTrial), and ``emit(StepSummary)`` returns only when that flush is done, so a
+process that is killed loses at most the learning step in progress; ``open_recording``
+reads such a file back through its
 non-seeking fallback. ``flush()`` and snapshots wait the same way; ``close()`` writes
 everything still queued, then the summary. It does not fsync: a killed process keeps
 what reached the OS, only a power cut can lose more. A write that fails (the disk is
