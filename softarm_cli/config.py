@@ -299,6 +299,40 @@ class NetworkConfig:
                                "targets", 0.0, 1000.0)
 
 
+CONTROLLER_KINDS = ("neural-map", "neural-map+", "broyden", "table")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Which controller position control learns with (control/controller.py), and the
+    settings of the kinds other than the paper's neural map ([network] holds those).
+
+    neural-map+ is the paper's map with three components, each switched off by its
+    key's off value: a babbling start, a learning-rate floor and secant fine moves."""
+
+    kind: str = _f("neural-map", "position controller: the paper's neural map, neural-map+ "
+                   "(the map with the plus_* components), broyden (one global Jacobian, "
+                   "Broyden's rule) or table (locally weighted regression over a memory)",
+                   choices=CONTROLLER_KINDS)
+    plus_init_targets: int = _f(200, "neural-map+: w starts at this many observed target "
+                                "positions (babbling; 0: the paper's random start)", 0, 100_000)
+    plus_rate_floor: float = _f(0.05, "neural-map+: the time factor of eq. (4) never falls "
+                                "below this, so the map keeps tracking the plant (0: the "
+                                "paper's, which decays towards 0)", 0.0, 1.0)
+    plus_secant: bool = _f(True, "neural-map+: within a reach, Broyden's rule corrects the "
+                           "reach's Jacobian after every fine move (false: eq. 8 alone)")
+    broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "
+                             "update", 0.0, 1.0)
+    table_memory: int = _f(4000, "table: (u, P) pairs kept; the oldest is overwritten "
+                           "beyond this (brute-force search: cost O(memory) a fit)", 10,
+                           1_000_000)
+    table_neighbours: int = _f(24, "table: nearest pairs in each locally weighted fit",
+                               6, 10_000)
+    table_ridge: float = _f(1.0, "table: weight (in pairs) of the prior Jacobian in each "
+                            "fit, so that a fit over few or collinear pairs stays defined",
+                            0.0, 1e6)
+
+
 @dataclass(frozen=True)
 class ToleranceConfig:
     """Eq. (13): tol(t) = floor + amplitude * exp(-t^2 / time_scale), max-norm in px."""
@@ -377,6 +411,7 @@ class Config:
     lights: LightsConfig = field(default_factory=LightsConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
     tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
     fine: FineMoveConfig = field(default_factory=FineMoveConfig)
     targets: TargetsConfig = field(default_factory=TargetsConfig)

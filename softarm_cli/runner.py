@@ -29,14 +29,14 @@ from softarm_cli import output
 from softarm_cli.arm.factory import make_arm
 from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config, config_from_toml, dump_toml
-from softarm_cli.control.network import NeuralMap
+from softarm_cli.control.controller import (Controller, babble_targets, controller_from_arrays,
+                                            initial_controller)
 from softarm_cli.errors import OutputError, RecordingError, UsageError
 from softarm_cli.record.events import EventSink, FanOut
 from softarm_cli.sessions.position import (
     PositionSession,
     TrainOutcome,
     evaluate,
-    initial_network,
     rng_from_snapshot,
     train,
 )
@@ -172,9 +172,10 @@ def _recorded_config(rec, path: Path, overrides=()) -> Config:
 
 def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
                  overrides=()):
-    """(config, network, snapshot, recording) of a recording's final network (or, with a
-    warning naming its step, the last intact one). ``warn`` gets the reader's warnings;
-    ``overrides`` (``--set`` items) change the recorded config, e.g. which arm."""
+    """(config, controller, snapshot, recording) of a recording's final controller (or,
+    with a warning naming its step, the last intact one), of the recorded
+    ``controller.kind``. ``warn`` gets the reader's warnings; ``overrides`` (``--set``
+    items) change the recorded config, e.g. which arm."""
     from softarm_cli.record.reader import open_recording
 
     rec = open_recording(run)
@@ -183,7 +184,7 @@ def load_trained(run: Path, which: str | int = "final", warn: Say | None = None,
     if warn is not None:
         for w in rec.warnings:
             warn(w)
-    return cfg, NeuralMap.from_arrays(cfg.network, snap.arrays), snap, rec
+    return cfg, controller_from_arrays(cfg, snap.arrays), snap, rec
 
 
 def _create_recording(cfg: Config, out: Path | None, info: dict):
@@ -224,7 +225,7 @@ class ResumePoint:
     the snapshot, its step and move, and the arm's history up to it (sessions/resume.py)."""
 
     cfg: Config
-    net: NeuralMap
+    net: Controller
     rng: np.random.Generator
     step: int  # the first step the resumed run makes
     move: int
@@ -292,7 +293,7 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
     _check_rest(rest_s)
     with stop_on_signals() as stop:
         first_step = 0
-        net: NeuralMap | None = None
+        net: Controller | None = None
         rng = np.random.default_rng(cfg.run.seed)
         if resume is not None:
             point = resume_point(resume, at_step, warn=warn)
@@ -313,7 +314,7 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
             info["rest_s"] = str(float(rest_s))
         fresh = net is None
         if fresh:
-            net = initial_network(cfg, rng)
+            net = initial_controller(cfg, rng)
         recorder = _create_recording(cfg, out, info)
         out = recorder.path
         rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
@@ -325,9 +326,9 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
                 sink = FanOut(recorder, rig.live)
                 session = PositionSession(rig.arm, net, cfg, sink, rng, learn=True,
                                           start=cfg.targets.start, stop=stop)
-                if fresh and cfg.network.init_targets > 0:
-                    session.net = initial_network(cfg, rng,
-                                                  session.observe_targets(cfg.network.init_targets))
+                if fresh and babble_targets(cfg) > 0:
+                    session.use(initial_controller(
+                        cfg, rng, session.observe_targets(babble_targets(cfg))))
                 if resume is not None and not resume_at(session.observer, point.history,
                                                         first_step, point.move, rest_s,
                                                         str(resume), stop):

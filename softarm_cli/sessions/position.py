@@ -39,7 +39,9 @@ import numpy as np
 
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
-from softarm_cli.control.network import NeuralMap, Ranking, learning_rate, tolerance_px
+from softarm_cli.control.controller import Controller, Reach
+from softarm_cli.control.network import NeuralMap, tolerance_px
+from softarm_cli.control.neural import MapController, build_map
 from softarm_cli.control.schedules import error_euclid_px, error_max_px
 from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
@@ -77,27 +79,9 @@ def target_generator(seed: int, step: int) -> np.random.Generator:
 
 def initial_network(cfg: Config, rng: np.random.Generator,
                     seen_px: np.ndarray | None = None) -> NeuralMap:
-    """A fresh network, P uniform over the target pressure range (psi).
-
-    Without ``seen_px``, w is uniform over the central half of each camera image; with
-    target positions already observed ((K, 4) px), w starts at randomly chosen ones
-    plus ``network.init_spread_px`` of noise, and the Jacobians' scale follows their
-    spread. Only visual positions are used: the network still never sees a pressure."""
-    p_lo = np.asarray(cfg.targets.pressure_min_psi)
-    p_hi = np.asarray(cfg.targets.pressure_max_psi)
-    if seen_px is None:
-        w, h = cfg.camera1.width_px, cfg.camera1.height_px
-        w2, h2 = cfg.camera2.width_px, cfg.camera2.height_px
-        vis_lo = np.array([0.25 * w, 0.25 * h, 0.25 * w2, 0.25 * h2])
-        vis_hi = np.array([0.75 * w, 0.75 * h, 0.75 * w2, 0.75 * h2])
-        return NeuralMap.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
-    seen = np.asarray(seen_px, dtype=float).reshape(-1, 4)
-    vis_lo, vis_hi = seen.min(axis=0), seen.max(axis=0)
-    vis_hi = np.maximum(vis_hi, vis_lo + 1.0)  # a degenerate sample still gives a box
-    net = NeuralMap.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
-    pick = rng.integers(len(seen), size=len(net.w))
-    net.w[:] = seen[pick] + rng.normal(0.0, cfg.network.init_spread_px, size=net.w.shape)
-    return net
+    """A fresh paper's map (control.neural.build_map); ``seen_px`` (K, 4) px: babbled
+    target positions for w to start at."""
+    return build_map(cfg, rng, seen_px)
 
 
 @dataclass(frozen=True)
@@ -112,7 +96,7 @@ class DrawnTarget:
 class CoarseOutcome:
     """The coarse move of eq. (6): what was sent, where the arm went, how far off."""
 
-    ranking: Ranking  # the target's ranking, used by the fine moves and learning too
+    reach: Reach  # the controller's reach for this target, used by the fine moves too
     sent_psi: np.ndarray  # (3,) the pressures actually sent (clipped, quantised)
     seen: Sighting
     error_px: float
@@ -123,12 +107,11 @@ class CoarseOutcome:
 class PositionTarget:
     """The position session's :class:`~softarm_cli.sessions.fine.FineTarget`: the
     target u (px), reached when the max-norm error is under tol(t) (eq. 13); fine
-    moves by eq. (8) over the target's ranking, Jacobians learnt by eq. (11) when
-    ``learn_jacobians``."""
+    moves from the controller's reach (eq. 8 for the map), which learns from every
+    move (eq. 11 for the map) when ``learn_jacobians``."""
 
-    net: NeuralMap
+    reach: Reach
     u: np.ndarray
-    ranking: Ranking
     tolerance_px: float
     learn_jacobians: bool
     joints: tuple[int, ...] = POSITION_JOINTS
@@ -137,23 +120,24 @@ class PositionTarget:
         return _errors(self.u, seen)
 
     def correction(self, seen: Sighting) -> np.ndarray:
-        return self.net.fine(self.u, np.asarray(seen.u, dtype=float), self.ranking)
+        return self.reach.correction(np.asarray(seen.u, dtype=float))
 
     def learn(self, dp_psi: np.ndarray, before: Sighting, after: Sighting) -> bool:
-        dv = np.asarray(after.u, dtype=float) - np.asarray(before.u, dtype=float)
-        return self.learn_jacobians and self.net.learn_jacobian(self.ranking, dp_psi, dv)
+        return self.reach.moved(dp_psi, np.asarray(before.u, dtype=float),
+                                np.asarray(after.u, dtype=float), self.learn_jacobians)
 
 
 @dataclass
 class PositionSession:
-    """Drives the arm towards targets with a NeuralMap; learns unless ``learn`` is False.
+    """Drives the arm towards targets with a controller (control/controller.py; a bare
+    NeuralMap is the paper's); learns unless ``learn`` is False.
 
     One step has the phases of the paper: :meth:`draw_target`, :meth:`coarse_move`,
     the fine loop (:func:`~softarm_cli.sessions.fine.fine_loop`) and
     :meth:`learn_position`. ``timer`` is told the stage of everything it does."""
 
     arm: Arm
-    net: NeuralMap
+    net: Controller | NeuralMap
     cfg: Config
     sink: EventSink
     rng: np.random.Generator
@@ -164,13 +148,21 @@ class PositionSession:
     timer: StageTimer = NO_TIMING
     targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
     observer: Observer = field(init=False)
+    controller: Controller = field(init=False)
     _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
     _abandoned_fine: int = field(init=False, default=0)  # fine moves of reaches given up
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink, self.timer)
+        self.use(self.net)
         if self.targets_seed is None:
             self.targets_seed = self.cfg.run.seed
+
+    def use(self, controller: Controller | NeuralMap) -> None:
+        """Learn and reach with ``controller`` from now on (a NeuralMap: the paper's)."""
+        self.net = controller
+        self.controller = (MapController(self.cfg, controller)
+                           if isinstance(controller, NeuralMap) else controller)
 
     def _target_rng(self) -> np.random.Generator:
         """This step's target generator; every reach of the step draws on from it."""
@@ -228,31 +220,26 @@ class PositionSession:
         None when the lights were lost (blocks)."""
         obs = self.observer
         with self.timer("learning"):
-            ranking = self.net.ranking(u)
-            p_bar = self.net.coarse(u, ranking)
+            reach = self.controller.coarse(u)
         before = obs.commanded_joints(POSITION_JOINTS)  # the target's or the random posture's
-        sent = obs.send_joints(POSITION_JOINTS, p_bar)
+        sent = obs.send_joints(POSITION_JOINTS, reach.pressures_psi)
         seen = obs.look("coarse")
         self._check_stop()
         if not seen.ok:
             return None
+        with self.timer("learning"):
+            reach.started(sent, np.asarray(seen.u, dtype=float), self.learn)
         err, euc = _errors(u, seen)
         obs.emit(Move(obs.step, obs.move - 1, self.arm.now(), "coarse", 0,
                       tuple(map(float, sent)), tuple(map(float, sent - before)),
                       tuple(map(float, seen.u)), err, euc, tol, err <= tol))
-        return CoarseOutcome(ranking, sent, seen, err, euc)
+        return CoarseOutcome(reach, sent, seen, err, euc)
 
-    def learn_position(self, t: int, u: np.ndarray, coarse: CoarseOutcome) -> float:
-        """Phase 4: eq. (10) and (3) from the coarse move, and the topology; returns the
-        mean |dw| (px), 0 when not learning."""
-        if not self.learn:
-            return 0.0
+    def learn_position(self, t: int, coarse: CoarseOutcome) -> float:
+        """Phase 4: the end of the reach: for the map eq. (10) and (3) from the coarse
+        move, and the topology; returns the mean |dw| (px), 0 when not learning."""
         with self.timer("learning"):
-            # the pressures actually sent (clipped, quantised) produced v_coarse
-            stats = self.net.learn_position(u, np.asarray(coarse.seen.u, dtype=float),
-                                            coarse.sent_psi, coarse.ranking, t)
-            self.net.update_topology(coarse.ranking)
-        return stats.mean_dw_px
+            return self.controller.finish(coarse.reach, t, self.learn)
 
     def step(self, t: int, tolerance_step: int | None = None) -> StepSummary | None:
         """One learning (or evaluation) step at time t; None when the lights were lost.
@@ -266,17 +253,17 @@ class PositionSession:
         coarse = self.coarse_move(target.u, tol)
         if coarse is None:
             return None
-        reach = PositionTarget(self.net, target.u, coarse.ranking, tol, self.learn)
+        reach = PositionTarget(coarse.reach, target.u, tol, self.learn)
         fine = fine_loop(obs, cfg.fine, reach, coarse.seen, self._check_stop)
         if fine.lost:
             self._abandoned_fine += fine.moves
             return None
-        mean_dw = self.learn_position(t, target.u, coarse)
+        mean_dw = self.learn_position(t, coarse)
         summary = self._summary(t, tol, target, coarse, fine, mean_dw, self.wall() - wall0)
         obs.emit(summary)
-        if self.learn:
-            obs.emit(NeuralMapEvent(t, obs.move - 1, self.arm.now(),
-                                    self.net.w.astype(np.float32).copy(), self.net.edges()))
+        state = self.controller.map_state() if self.learn else None
+        if state is not None:  # only the maps have one to show
+            obs.emit(NeuralMapEvent(t, obs.move - 1, self.arm.now(), *state))
         return summary
 
     def _summary(self, t: int, tol: float, target: DrawnTarget, coarse: CoarseOutcome,
@@ -293,14 +280,14 @@ class PositionSession:
             coarse_error_px=coarse.error_px, final_error_px=fine.error_px,
             final_error_euclid_px=fine.error_euclid_px, final_error_mm=err_mm,
             fine_moves=fine.moves, extra_moves=fine.extra_moves, capped=fine.capped,
-            learning_rate=learning_rate(t, self.cfg.network.gamma) if self.learn else 0.0,
+            learning_rate=self.controller.learning_rate(t) if self.learn else 0.0,
             jacobian_updates=fine.updates, mean_dw_px=mean_dw, wall_s=wall_s,
             **_lost_fields(lost), abandoned_fine_moves=abandoned)
 
     # ------------------------------------------------------------------ snapshots
     def snapshot(self, t_next: int, final: bool) -> None:
         """Emit the network and the session's random state so a run can resume at t_next."""
-        arrays = dict(self.net.to_arrays())
+        arrays = dict(self.controller.to_arrays())
         arrays["session_next_step"] = np.array(t_next)
         arrays["session_rng_state"] = np.array(_rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),

@@ -1,0 +1,129 @@
+"""Uncalibrated visual servoing: one global image Jacobian learnt by Broyden's rule
+(Hosoda and Asada 1994; Jägersand, Fuentes and Nelson 1997), the "broyden" controller.
+
+The controller holds one inverse image Jacobian J (3 x 4, psi/px) for the whole
+workspace and the last posture it commanded: pressures P_last (psi) and where the
+lights were seen there, v_last (px). It has no map, so a target starts from that
+posture: the coarse move is one Jacobian step P_last + J (u - v_last), and the fine
+moves are J (u - v). After every move (the coarse move relative to P_last, every
+fine and extra move) Broyden's rule J += rate (dP - J dv) dv^T / |dv|^2 makes J map
+the observed dv onto the dP that produced it. The target's own pressures, which the
+arm holds before the coarse move, are never used.
+
+The state is J, P_last and v_last (NaN until a posture was seen) and a count of
+updates. Pure numpy, no I/O, no clock; nothing blocks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softarm_cli.config import Config
+from softarm_cli.control.controller import pressure_box, random_jacobian, secant_update
+from softarm_cli.errors import ControllerError
+
+_KEYS = ("J", "p_last", "v_last", "updates")
+
+
+class BroydenReach:
+    """A reach with the global Jacobian: remembers the posture it moved from."""
+
+    def __init__(self, ctrl: "BroydenController", u: np.ndarray) -> None:
+        self.ctrl = ctrl
+        self.u = np.asarray(u, dtype=float)
+        self.pressures_psi = ctrl.coarse_pressures(self.u)
+        self._p = ctrl.p_last.copy()
+        self._v = ctrl.v_last.copy()
+
+    def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
+        sent = np.asarray(sent_psi, dtype=float)
+        v = np.asarray(v, dtype=float)
+        if learn:  # from the posture the controller commanded before: not the target's
+            self.ctrl.update(sent - self._p, v - self._v)
+        self._p, self._v = sent, v
+        self.ctrl.at(sent, v)
+
+    def correction(self, v: np.ndarray) -> np.ndarray:
+        return self.ctrl.J @ (self.u - np.asarray(v, dtype=float))
+
+    def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
+              learn: bool) -> bool:
+        dP = np.asarray(dP, dtype=float)
+        v_after = np.asarray(v_after, dtype=float)
+        self._p = self._p + dP
+        self._v = v_after
+        self.ctrl.at(self._p, v_after)
+        return learn and self.ctrl.update(dP, v_after - np.asarray(v_before, dtype=float))
+
+
+class BroydenController:
+    """The :class:`~softarm_cli.control.controller.Controller` of kind "broyden"."""
+
+    kind = "broyden"
+
+    def __init__(self, cfg: Config, J: np.ndarray, p_last: np.ndarray, v_last: np.ndarray,
+                 updates: int = 0) -> None:
+        self.cfg = cfg
+        self.J = np.array(J, dtype=float).reshape(3, 4)
+        self.p_last = np.array(p_last, dtype=float).reshape(3)
+        self.v_last = np.array(v_last, dtype=float).reshape(4)
+        self.updates = int(updates)
+        self.rate = cfg.controller.broyden_rate
+        self.min_dv = cfg.network.min_dv_px
+
+    @classmethod
+    def initial(cls, cfg: Config, rng: np.random.Generator) -> "BroydenController":
+        """J random of the neural map's initial magnitude (controller.random_jacobian),
+        P_last the middle of the target pressure range, v_last not yet seen."""
+        lo, hi = pressure_box(cfg)
+        return cls(cfg, random_jacobian(cfg, rng), 0.5 * (lo + hi), np.full(4, np.nan))
+
+    @classmethod
+    def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "BroydenController":
+        missing = [k for k in _KEYS if k not in arrays]
+        if missing:
+            raise ControllerError(f"broyden snapshot lacks {', '.join(missing)}; expected "
+                                  f"{', '.join(_KEYS)} (was it recorded by another "
+                                  "controller.kind?)")
+        shapes = {k: np.shape(arrays[k]) for k in ("J", "p_last", "v_last")}
+        if shapes != {"J": (3, 4), "p_last": (3,), "v_last": (4,)}:
+            raise ControllerError(f"broyden snapshot has shapes {shapes}; expected J (3, 4), "
+                                  "p_last (3,), v_last (4,)")
+        if not np.all(np.isfinite(arrays["J"])) or not np.all(np.isfinite(arrays["p_last"])):
+            raise ControllerError("broyden snapshot: J or p_last holds non-finite values")
+        return cls(cfg, arrays["J"], arrays["p_last"], arrays["v_last"],
+                   int(np.asarray(arrays["updates"])))
+
+    def coarse_pressures(self, u: np.ndarray) -> np.ndarray:
+        """P_last + J (u - v_last) psi; P_last before any posture was seen."""
+        if not np.all(np.isfinite(self.v_last)):
+            return self.p_last.copy()
+        return self.p_last + self.J @ (np.asarray(u, dtype=float) - self.v_last)
+
+    def update(self, dP: np.ndarray, dv: np.ndarray) -> bool:
+        """Broyden's rule with dP psi and dv px; False (nothing changed) when |dv| is
+        under network.min_dv_px or not finite."""
+        ok = secant_update(self.J, dP, dv, self.rate, self.min_dv)
+        self.updates += int(ok)
+        return ok
+
+    def at(self, p: np.ndarray, v: np.ndarray) -> None:
+        """The arm was last sent to ``p`` psi and seen at ``v`` px: the next start."""
+        self.p_last = np.array(p, dtype=float)
+        self.v_last = np.array(v, dtype=float)
+
+    def coarse(self, u: np.ndarray) -> BroydenReach:
+        return BroydenReach(self, u)
+
+    def finish(self, reach: BroydenReach, t: int, learn: bool) -> float:
+        return 0.0  # every move was learnt from as it was made
+
+    def learning_rate(self, t: int) -> float:
+        return self.rate
+
+    def map_state(self) -> None:
+        return None
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"J": self.J.copy(), "p_last": self.p_last.copy(),
+                "v_last": self.v_last.copy(), "updates": np.array(self.updates, dtype=np.int64)}

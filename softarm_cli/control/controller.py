@@ -1,0 +1,157 @@
+"""The position controller interface (issue 11): what the position session asks of any
+controller, and the factory that builds one of ``controller.kind``.
+
+A reach for a target u (px) goes through a controller in four calls:
+
+- :meth:`Controller.coarse`: the coarse move, pressures P (psi) for u, as a
+  :class:`Reach` that remembers what the fine moves and learning of this target need;
+- :meth:`Reach.correction`: the fine move dP (psi) from the last observed position v
+  (px), through the controller's Jacobian (psi/px) near u;
+- :meth:`Reach.started`: what the coarse move did: the pressures sent (psi, after
+  clipping) and the position observed there (px);
+- :meth:`Reach.moved`: after every fine or extra move, the change it made (dP psi,
+  v before and after, px); the controller learns from it when learning is on;
+- :meth:`Controller.finish`: the reach is over (tolerance met or capped); learning
+  from the coarse move (eq. 10 and 3 for the maps) when learning is on.
+
+Nothing ever sees the target's own pressures (the paper's rule): the coarse move's
+observation is learnt from relative to what the controller itself commanded.
+
+Pure: numpy only, no I/O, no clock; nothing blocks. The state is saved as named
+arrays (:meth:`Controller.to_arrays`) and rebuilt by :func:`controller_from_arrays`
+with the recorded config, which names the kind.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from softarm_cli.config import Config
+
+
+class Reach(Protocol):
+    """One target's reach, made by :meth:`Controller.coarse` (mutable, used once)."""
+
+    u: np.ndarray  # (4,) the target, px
+    pressures_psi: np.ndarray  # (3,) the coarse move the controller asks for, psi
+
+    def correction(self, v: np.ndarray) -> np.ndarray:
+        """The fine move dP (3,) psi that should bring the lights from ``v`` (px) to u."""
+
+    def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
+        """The coarse move sent ``sent_psi`` (3,) psi (after clipping) and the lights were
+        seen at ``v`` (4,) px; learns from it when ``learn`` (never relative to the
+        target's pressures, which the arm held before it)."""
+
+    def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
+              learn: bool) -> bool:
+        """A fine or extra move changed the pressures by ``dP`` (3,) psi (as sent) and the
+        lights from ``v_before`` to ``v_after`` (4,) px; learns from it when ``learn``.
+        True when something was updated."""
+
+
+class Controller(Protocol):
+    """A position controller: target lights u (px) -> pressures of joints 1-3 (psi)."""
+
+    kind: str  # one of config.CONTROLLER_KINDS
+
+    def coarse(self, u: np.ndarray) -> Reach:
+        """The coarse move for target ``u`` (4,) px."""
+
+    def finish(self, reach: Reach, t: int, learn: bool) -> float:
+        """The reach is over (at learning step ``t``); learn from its coarse move when
+        ``learn``. Returns the mean |dw| px of the map's neurons (0 without a map)."""
+
+    def learning_rate(self, t: int) -> float:
+        """The time factor of the controller's learning at step ``t`` (1 = full)."""
+
+    def map_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(w (N, 4) px, edges (E, 2)) of a neural map for views, None without a map."""
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The complete state as named arrays (copies), for a snapshot."""
+
+
+def initial_controller(cfg: Config, rng: np.random.Generator,
+                       seen_px: np.ndarray | None = None) -> Controller:
+    """A fresh controller of ``cfg.controller.kind``; ``seen_px`` ((K, 4) px): target
+    positions observed by babbling, for the kinds that start from them (the maps)."""
+    from softarm_cli.control import broyden, neural, table
+
+    kind = cfg.controller.kind
+    if kind in ("neural-map", "neural-map+"):
+        return neural.MapController.initial(cfg, rng, seen_px)
+    if kind == "broyden":
+        return broyden.BroydenController.initial(cfg, rng)
+    return table.TableController.initial(cfg, rng)
+
+
+def controller_from_arrays(cfg: Config, arrays: dict[str, np.ndarray]) -> Controller:
+    """The controller saved by ``to_arrays`` under the config it ran with; raises
+    ControllerError when the arrays do not fit (missing, malformed, another size)."""
+    from softarm_cli.control import broyden, neural, table
+
+    kind = cfg.controller.kind
+    if kind in ("neural-map", "neural-map+"):
+        return neural.MapController.from_arrays(cfg, arrays)
+    if kind == "broyden":
+        return broyden.BroydenController.from_arrays(cfg, arrays)
+    return table.TableController.from_arrays(cfg, arrays)
+
+
+def babble_targets(cfg: Config) -> int:
+    """How many target positions to observe before learning starts (0: none): the
+    neural map's ``network.init_targets``, neural-map+'s ``controller.plus_init_targets``."""
+    if cfg.controller.kind == "neural-map":
+        return cfg.network.init_targets
+    if cfg.controller.kind == "neural-map+":
+        return cfg.controller.plus_init_targets
+    return 0
+
+
+def pressure_box(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """The target pressure range of joints 1-3 (psi): where the controllers start."""
+    return (np.asarray(cfg.targets.pressure_min_psi, dtype=float),
+            np.asarray(cfg.targets.pressure_max_psi, dtype=float))
+
+
+def visual_box(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """The central half of each camera image (px), the paper's start for w."""
+    w, h = cfg.camera1.width_px, cfg.camera1.height_px
+    w2, h2 = cfg.camera2.width_px, cfg.camera2.height_px
+    return (np.array([0.25 * w, 0.25 * h, 0.25 * w2, 0.25 * h2]),
+            np.array([0.75 * w, 0.75 * h, 0.75 * w2, 0.75 * h2]))
+
+
+def random_jacobian(cfg: Config, rng: np.random.Generator) -> np.ndarray:
+    """One (3, 4) psi/px Jacobian of the neural map's initial kind (NeuralMap.initial):
+    entry (i, j) jacobian_init_scale * span(P_i) / span(u_j) times a factor uniform in
+    [0.5, 1.5] with a random sign. The start of the kinds that learn one Jacobian."""
+    plo, phi = pressure_box(cfg)
+    vlo, vhi = visual_box(cfg)
+    ratio = (phi - plo)[:, None] / (vhi - vlo)[None, :]
+    magnitude = rng.uniform(0.5, 1.5, size=ratio.shape)
+    sign = np.where(rng.random(size=ratio.shape) < 0.5, -1.0, 1.0)
+    return cfg.network.jacobian_init_scale * ratio * magnitude * sign
+
+
+def secant_update(J: np.ndarray, dP: np.ndarray, dv: np.ndarray, rate: float,
+                  min_dv: float) -> bool:
+    """Broyden's rule on an inverse image Jacobian J (M, D) psi/px, in place:
+    J += rate (dP - J dv) dv^T / |dv|^2, so that afterwards J dv = dP when rate = 1.
+    Skipped (False) when |dv| < ``min_dv`` px or anything is not finite."""
+    dP = np.asarray(dP, dtype=float)
+    dv = np.asarray(dv, dtype=float)
+    with np.errstate(all="ignore"):
+        if not (np.all(np.isfinite(dP)) and np.all(np.isfinite(dv))):
+            return False
+        n2 = float(dv @ dv)
+        if not n2 > 0.0 or np.sqrt(n2) < min_dv:
+            return False
+        new = J + rate * np.outer(dP - J @ dv, dv) / n2
+    if not np.all(np.isfinite(new)):
+        return False
+    J[:] = new
+    return True

@@ -1,0 +1,164 @@
+"""Memory-based learning (Atkeson, Moore and Schaal: locally weighted regression), the
+"table" controller.
+
+Every observed pair (u, P) is stored: the lights' position u (px) after a move and
+the pressures P (psi) the controller sent for it (the coarse move's and every fine
+and extra move's; never a target's, which the controller did not command). For a
+target u* the ``table_neighbours`` nearest stored u are fitted with a weighted
+linear model P(u) = a + B (u - u*), Gaussian weights e^{-d^2 / 2h^2} with h the
+distance of the farthest of them, and a ridge of ``table_ridge`` pairs' weight that
+pulls B towards a prior Jacobian (a random one of the map's initial magnitude) so a
+fit over few or collinear pairs stays defined. The coarse move is a, the fine-move
+Jacobian is B (psi/px), refitted after every move so it uses the pairs the reach
+itself just added.
+
+Cost: a brute-force nearest-neighbour search over a memory capped at
+``table_memory`` pairs (the oldest overwritten first), O(memory) per fit; a k-d tree
+would pay off only for memories far beyond the ~4000 pairs of a 1500-step run.
+Before 6 pairs are stored the coarse move is the middle of the target pressure range.
+Pure numpy, no I/O, no clock; nothing blocks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softarm_cli.config import Config
+from softarm_cli.control.controller import pressure_box, random_jacobian
+from softarm_cli.errors import ControllerError
+
+MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
+_KEYS = ("mem_u", "mem_P", "next_slot", "prior_jacobian")
+
+
+class TableReach:
+    """A reach through the memory: the fit around the target, refitted after moves."""
+
+    def __init__(self, ctrl: "TableController", u: np.ndarray) -> None:
+        self.ctrl = ctrl
+        self.u = np.asarray(u, dtype=float)
+        self.pressures_psi, self.jacobian = ctrl.fit(self.u)
+        self._p: np.ndarray | None = None
+
+    def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
+        self._p = np.asarray(sent_psi, dtype=float)
+        if learn:
+            self.ctrl.store(v, self._p)
+            _, self.jacobian = self.ctrl.fit(self.u)
+
+    def correction(self, v: np.ndarray) -> np.ndarray:
+        return self.jacobian @ (self.u - np.asarray(v, dtype=float))
+
+    def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
+              learn: bool) -> bool:
+        self._p = self._p + np.asarray(dP, dtype=float)
+        if not learn or not self.ctrl.store(v_after, self._p):
+            return False
+        _, self.jacobian = self.ctrl.fit(self.u)
+        return True
+
+
+class TableController:
+    """The :class:`~softarm_cli.control.controller.Controller` of kind "table"."""
+
+    kind = "table"
+
+    def __init__(self, cfg: Config, mem_u: np.ndarray, mem_P: np.ndarray, next_slot: int,
+                 prior_jacobian: np.ndarray) -> None:
+        c = cfg.controller
+        self.cfg = cfg
+        self.capacity = c.table_memory
+        self.k = c.table_neighbours
+        self.ridge = c.table_ridge
+        mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
+        mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
+        if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
+            raise ValueError(f"memory of {len(mem_u)} positions and {len(mem_P)} pressures "
+                             f"for controller.table_memory = {self.capacity}")
+        self.mem_u = np.zeros((self.capacity, 4))
+        self.mem_P = np.zeros((self.capacity, 3))
+        self.size = len(mem_u)
+        self.mem_u[: self.size] = mem_u
+        self.mem_P[: self.size] = mem_P
+        self.next_slot = int(next_slot) % self.capacity
+        self.prior = np.array(prior_jacobian, dtype=float).reshape(3, 4)
+        lo, hi = pressure_box(cfg)
+        self._middle = 0.5 * (lo + hi)
+
+    @classmethod
+    def initial(cls, cfg: Config, rng: np.random.Generator) -> "TableController":
+        """An empty memory and a random prior Jacobian (controller.random_jacobian)."""
+        return cls(cfg, np.zeros((0, 4)), np.zeros((0, 3)), 0, random_jacobian(cfg, rng))
+
+    @classmethod
+    def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "TableController":
+        missing = [k for k in _KEYS if k not in arrays]
+        if missing:
+            raise ControllerError(f"table snapshot lacks {', '.join(missing)}; expected "
+                                  f"{', '.join(_KEYS)} (was it recorded by another "
+                                  "controller.kind?)")
+        for k in ("mem_u", "mem_P", "prior_jacobian"):
+            if not np.all(np.isfinite(np.asarray(arrays[k], dtype=float))):
+                raise ControllerError(f"table snapshot: {k} holds non-finite values")
+        try:
+            return cls(cfg, arrays["mem_u"], arrays["mem_P"], int(np.asarray(arrays["next_slot"])),
+                       arrays["prior_jacobian"])
+        except ValueError as exc:
+            raise ControllerError(f"table snapshot does not fit the configuration: {exc}") from None
+
+    def store(self, u: np.ndarray, P: np.ndarray) -> bool:
+        """Keep the pair (u px, P psi), over the oldest when the memory is full; False
+        (nothing stored) when either is not finite."""
+        u = np.asarray(u, dtype=float)
+        P = np.asarray(P, dtype=float)
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(P))):
+            return False
+        self.mem_u[self.next_slot] = u
+        self.mem_P[self.next_slot] = P
+        self.next_slot = (self.next_slot + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        return True
+
+    def fit(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a (3,) psi, B (3, 4) psi/px): the locally weighted linear fit at ``u`` px."""
+        if self.size < MIN_PAIRS:
+            return self._middle.copy(), self.prior.copy()
+        mu, mp = self.mem_u[: self.size], self.mem_P[: self.size]
+        diff = mu - u
+        d2 = np.einsum("ij,ij->i", diff, diff)
+        k = min(self.k, self.size)
+        near = np.argpartition(d2, k - 1)[:k]
+        near = near[np.lexsort((near, d2[near]))]  # deterministic order for equal distances
+        h2 = max(float(d2[near].max()), 1.0)  # px^2: the farthest neighbour's distance
+        wt = np.exp(-0.5 * d2[near] / h2)
+        X = np.hstack([np.ones((k, 1)), diff[near]])  # (k, 5)
+        Y = mp[near]  # (k, 3)
+        # ridge: the prior slope counts as ``ridge`` pairs at distance h in every direction
+        reg = self.ridge * h2 * np.diag([0.0, 1.0, 1.0, 1.0, 1.0])
+        prior = np.vstack([np.zeros((1, 3)), self.prior.T])  # (5, 3)
+        lhs = X.T @ (wt[:, None] * X) + reg
+        rhs = X.T @ (wt[:, None] * Y) + reg @ prior
+        try:
+            beta = np.linalg.solve(lhs + 1e-9 * np.eye(5), rhs)
+        except np.linalg.LinAlgError:
+            return mp[near[0]].copy(), self.prior.copy()
+        if not np.all(np.isfinite(beta)):
+            return mp[near[0]].copy(), self.prior.copy()
+        return beta[0].copy(), beta[1:].T.copy()
+
+    def coarse(self, u: np.ndarray) -> TableReach:
+        return TableReach(self, u)
+
+    def finish(self, reach: TableReach, t: int, learn: bool) -> float:
+        return 0.0  # every pair was stored as it was observed
+
+    def learning_rate(self, t: int) -> float:
+        return 1.0
+
+    def map_state(self) -> None:
+        return None
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"mem_u": self.mem_u[: self.size].copy(), "mem_P": self.mem_P[: self.size].copy(),
+                "next_slot": np.array(self.next_slot, dtype=np.int64),
+                "prior_jacobian": self.prior.copy()}
