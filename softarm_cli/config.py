@@ -307,8 +307,9 @@ class ControllerConfig:
     """Which controller position control learns with (control/controller.py), and the
     settings of the kinds other than the paper's neural map ([network] holds those).
 
-    neural-map+ is the paper's map with three components, each switched off by its
-    key's off value: a babbling start, a learning-rate floor and secant fine moves."""
+    neural-map+ is the paper's map with four components, each switched off by its
+    key's off value: a babbling start, an annealed neighbourhood, a learning-rate
+    floor and secant fine moves."""
 
     kind: str = _f("neural-map", "position controller: the paper's neural map, neural-map+ "
                    "(the map with the plus_* components), broyden (one global Jacobian, "
@@ -319,6 +320,13 @@ class ControllerConfig:
     plus_rate_floor: float = _f(0.05, "neural-map+: the time factor of eq. (4) never falls "
                                 "below this, so the map keeps tracking the plant (0: the "
                                 "paper's, which decays towards 0)", 0.0, 1.0)
+    plus_anneal_steps: int = _f(500, "neural-map+: over this many steps the rank scales of "
+                                "learning (network.sigma) and averaging (network.alpha_scale) "
+                                "shrink geometrically to plus_sigma_end (0: the paper's fixed "
+                                "scales)", 0, 10_000_000)
+    plus_sigma_end: float = _f(1.0, "neural-map+: the learning neighbourhood's rank scale "
+                               "after the annealing (the averaging's shrinks by the same "
+                               "factor)", 0.01, 1000.0)
     plus_secant: bool = _f(True, "neural-map+: within a reach, Broyden's rule corrects the "
                            "reach's Jacobian after every fine move (false: eq. 8 alone)")
     broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "

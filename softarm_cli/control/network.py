@@ -113,17 +113,7 @@ class NeuralMap:
         self.w, self.P, self.A = w, P, A
         self.n_neurons, self.dim_in, self.dim_out = n, d, m
 
-        weights = np.exp(-np.arange(n) / cfg.sigma)
-        n_weight = int(np.count_nonzero(weights >= cfg.weight_cutoff))
-        #: ranks whose neighbourhood weight e^{-r/sigma} counts (learning updates them)
-        self.n_update = max(n_weight, 1)
-        #: ranks averaged in the coarse and fine moves: r = 0..S
-        self.n_average = min(cfg.average_ranks + 1, n)
-        #: ranks a :meth:`ranking` returns
-        self.n_ranks = min(n, max(self.n_average, self.n_update))
-        self._neigh = weights[: self.n_update].copy()
-        alpha = np.exp(-np.arange(self.n_average) / cfg.alpha_scale)
-        self._alpha = alpha / alpha.sum()
+        self.set_scales(cfg.sigma, cfg.alpha_scale)
 
         self._adj: list[dict[int, int]] = [dict() for _ in range(n)]
         if edges is not None:
@@ -139,6 +129,22 @@ class NeuralMap:
             if k not in self.counters:
                 raise ValueError(f"unknown counter {k!r}; known: {', '.join(_COUNTERS)}")
             self.counters[k] = int(v)
+
+    def set_scales(self, sigma: float, alpha_scale: float) -> None:
+        """The rank scales of the learning neighbourhood e^{-r/sigma} (eq. 4) and of the
+        averaging alpha(r) = e^{-r/alpha_scale} (eq. 6, 8); the config's at start."""
+        n, cfg = self.n_neurons, self.cfg
+        weights = np.exp(-np.arange(n) / sigma)
+        n_weight = int(np.count_nonzero(weights >= cfg.weight_cutoff))
+        #: ranks whose neighbourhood weight e^{-r/sigma} counts (learning updates them)
+        self.n_update = max(n_weight, 1)
+        #: ranks averaged in the coarse and fine moves: r = 0..S
+        self.n_average = min(cfg.average_ranks + 1, n)
+        #: ranks a :meth:`ranking` returns
+        self.n_ranks = min(n, max(self.n_average, self.n_update))
+        self._neigh = weights[: self.n_update].copy()
+        alpha = np.exp(-np.arange(self.n_average) / alpha_scale)
+        self._alpha = alpha / alpha.sum()
 
     # ---------------------------------------------------------------- construction
 

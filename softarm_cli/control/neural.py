@@ -6,11 +6,15 @@ says: coarse move eq. (6), fine moves eq. (8), eq. (11) after every fine move, e
 
 "neural-map+" aims at the two shortfalls the paper reports (about 2 fine moves with
 "rather widely spaced" neurons; fine moves up from 2 to 10 after an hour's pause,
-when learning had stopped). Three components, each a [controller] key:
+when learning had stopped). Four components, each a [controller] key:
 
 - ``plus_init_targets``: a babbling start, w at that many observed target positions,
   so that all neurons sit on the workspace and take part (the paper's random start
   leaves about half of them off it);
+- ``plus_anneal_steps``, ``plus_sigma_end``: an annealed neighbourhood (the neural
+  gas's own schedule, Martinetz and Schulten): the rank scales of learning and of
+  averaging shrink from the paper's 5 to ``plus_sigma_end``, so that each neuron ends
+  up with a local model of its own part of the workspace rather than a blend;
 - ``plus_rate_floor``: the time factor of eq. (4) never falls below the floor, so
   the map keeps learning, and tracks a plant that drifts, after the schedule ends;
 - ``plus_secant``: second-order fine moves: within a reach the averaged Jacobian of
@@ -28,18 +32,34 @@ from softarm_cli.config import Config
 from softarm_cli.control.controller import pressure_box, secant_update, visual_box
 from softarm_cli.control.network import NeuralMap, Ranking, learning_rate
 
+#: neural-map+'s snapshot key: the step its annealed scales were set for
+PLUS_STEP_KEY = "plus_annealed_to"
 #: the secant of a fine move shorter than this (px) is mostly camera noise: not used
 SECANT_MIN_DV_PX = 1.0
 
 
 class PlusMap(NeuralMap):
-    """A NeuralMap whose eq. (4) time factor never falls below ``rate_floor``."""
+    """A NeuralMap whose eq. (4) time factor never falls below ``rate_floor`` and whose
+    rank scales shrink over ``anneal_steps`` steps to ``sigma_end`` (:meth:`anneal`)."""
 
     rate_floor = 0.0
+    anneal_steps = 0
+    sigma_end = 1.0
+    annealed_to = 0  # the step the scales are set for
 
     def time_factor(self, t: int) -> float:
         """max(e^{-sqrt(t)/gamma}, rate_floor)."""
         return max(learning_rate(t, self.cfg.gamma), self.rate_floor)
+
+    def anneal(self, t: int) -> None:
+        """Set the scales of step ``t``: sigma (sigma_end / sigma)^min(t / anneal_steps, 1),
+        alpha_scale shrunk by the same factor (the neural gas's annealed neighbourhood,
+        Martinetz and Schulten; the paper keeps both at 5)."""
+        self.annealed_to = int(t)
+        if self.anneal_steps <= 0:
+            return
+        f = (self.sigma_end / self.cfg.sigma) ** min(t / self.anneal_steps, 1.0)
+        self.set_scales(self.cfg.sigma * f, self.cfg.alpha_scale * f)
 
 
 def build_map(cfg: Config, rng: np.random.Generator, seen_px: np.ndarray | None = None,
@@ -103,7 +123,9 @@ class MapController:
         self.net = net
         self.secant = self.kind == "neural-map+" and cfg.controller.plus_secant
         if isinstance(net, PlusMap):
-            net.rate_floor = cfg.controller.plus_rate_floor
+            c = cfg.controller
+            net.rate_floor = c.plus_rate_floor
+            net.anneal_steps, net.sigma_end = c.plus_anneal_steps, c.plus_sigma_end
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
@@ -112,7 +134,10 @@ class MapController:
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "MapController":
-        return cls(cfg, _map_class(cfg).from_arrays(cfg.network, arrays))
+        ctrl = cls(cfg, _map_class(cfg).from_arrays(cfg.network, arrays))
+        if isinstance(ctrl.net, PlusMap):
+            ctrl.net.anneal(int(np.asarray(arrays.get(PLUS_STEP_KEY, 0))))
+        return ctrl
 
     def coarse(self, u: np.ndarray) -> MapReach:
         return MapReach(self, u, self.net.ranking(u))
@@ -124,6 +149,8 @@ class MapController:
         stats = self.net.learn_position(reach.u, reach.v_coarse, reach.sent_coarse,
                                         reach.ranking, t)
         self.net.update_topology(reach.ranking)
+        if isinstance(self.net, PlusMap):
+            self.net.anneal(t + 1)
         return stats.mean_dw_px
 
     def learning_rate(self, t: int) -> float:
@@ -133,7 +160,10 @@ class MapController:
         return self.net.w.astype(np.float32).copy(), self.net.edges()
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return self.net.to_arrays()
+        arrays = self.net.to_arrays()
+        if isinstance(self.net, PlusMap):
+            arrays[PLUS_STEP_KEY] = np.array(self.net.annealed_to, dtype=np.int64)
+        return arrays
 
 
 def _map_class(cfg: Config) -> type[NeuralMap]:
