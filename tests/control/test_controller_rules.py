@@ -1,0 +1,204 @@
+"""The learning rules of the controllers behind controller.kind, on small hand-computed
+cases: Broyden's rule, the broyden controller's coarse move from its last posture, the
+table's locally weighted fit and its capped memory, and neural-map+'s learning-rate
+floor, annealed neighbourhood and secant fine moves."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from softarm_cli.config import load_config
+from softarm_cli.control.broyden import BroydenController
+from softarm_cli.control.controller import initial_controller, secant_update
+from softarm_cli.control.neural import MapController, PlusMap
+from softarm_cli.control.table import MIN_PAIRS, TableController
+
+
+def _cfg(*sets: str):
+    return load_config(None, list(sets))
+
+
+# ------------------------------------------------------------------ Broyden's rule
+def test_broyden_rule_makes_the_jacobian_map_the_observed_change():
+    J = np.zeros((3, 4))
+    # dv along the first coordinate: only that column learns, dP / |dv|
+    assert secant_update(J, np.array([1.0, 2.0, 3.0]), np.array([2.0, 0, 0, 0]), 1.0, 0.3)
+    np.testing.assert_allclose(J[:, 0], [0.5, 1.0, 1.5])
+    np.testing.assert_allclose(J[:, 1:], 0.0)
+    # a second step along another direction keeps what the first taught (orthogonal dv)
+    dv = np.array([0.0, 0.0, 4.0, 0.0])
+    assert secant_update(J, np.array([4.0, 0.0, -4.0]), dv, 1.0, 0.3)
+    np.testing.assert_allclose(J @ dv, [4.0, 0.0, -4.0])
+    np.testing.assert_allclose(J[:, 0], [0.5, 1.0, 1.5])
+
+
+def test_broyden_rule_rate_and_skips():
+    J = np.ones((3, 4))
+    dv = np.array([1.0, 1.0, 0.0, 0.0])  # J dv = 2 in every row; |dv|^2 = 2
+    assert secant_update(J, np.array([4.0, 2.0, 0.0]), dv, 0.5, 0.3)
+    # J += 0.5 (dP - J dv) dv^T / 2: rows change by 0.5, 0, -0.5 in columns 0 and 1
+    np.testing.assert_allclose(J[:, 0], [1.5, 1.0, 0.5])
+    np.testing.assert_allclose(J[:, 2:], 1.0)
+    before = J.copy()
+    assert not secant_update(J, np.ones(3), np.array([0.1, 0, 0, 0]), 1.0, 0.3)  # |dv| < min
+    assert not secant_update(J, np.array([np.nan, 0, 0]), np.ones(4), 1.0, 0.3)
+    np.testing.assert_array_equal(J, before)
+
+
+def test_broyden_controller_starts_from_its_last_posture_and_learns_every_move():
+    cfg = _cfg("controller.kind=broyden")
+    J = np.zeros((3, 4))
+    J[0, 0] = 0.1
+    ctrl = BroydenController(cfg, J, p_last=[30.0, 40.0, 50.0], v_last=[100.0, 100, 200, 200])
+    u = np.array([110.0, 100, 200, 200])
+    reach = ctrl.coarse(u)
+    # one Jacobian step from the last posture: 30 + 0.1 * 10
+    np.testing.assert_allclose(reach.pressures_psi, [31.0, 40.0, 50.0])
+    # the coarse move went to 32 psi and the lights moved by (5, 0, 2, 0) px: Broyden's
+    # rule against the controller's own last posture (never the target's pressures)
+    reach.started(np.array([32.0, 40.0, 50.0]), np.array([105.0, 100, 202, 200]), learn=True)
+    dP, dv = np.array([2.0, 0, 0]), np.array([5.0, 0, 2, 0])
+    expected = J + np.outer(dP - J @ dv, dv) / (dv @ dv)
+    np.testing.assert_allclose(ctrl.J, expected)
+    np.testing.assert_allclose(ctrl.J @ dv, dP)
+    assert ctrl.updates == 1
+    # fine move: J (u - v)
+    np.testing.assert_allclose(reach.correction(np.array([105.0, 100, 202, 200])),
+                               ctrl.J @ np.array([5.0, 0, -2, 0]))
+    # a fine move: learnt, and the posture follows the pressures sent
+    assert reach.moved(np.array([1.0, 0, 0]), np.array([105.0, 100, 202, 200]),
+                       np.array([108.0, 100, 202, 201]), learn=True)
+    np.testing.assert_allclose(ctrl.p_last, [33.0, 40.0, 50.0])
+    np.testing.assert_allclose(ctrl.v_last, [108.0, 100, 202, 201])
+    # frozen: the Jacobian stays, the posture still follows
+    frozen = ctrl.J.copy()
+    assert not reach.moved(np.array([1.0, 1, 0]), np.array([108.0, 100, 202, 201]),
+                           np.array([111.0, 103, 202, 201]), learn=False)
+    np.testing.assert_array_equal(ctrl.J, frozen)
+    np.testing.assert_allclose(ctrl.p_last, [34.0, 41.0, 50.0])
+
+
+def test_a_fresh_broyden_controller_first_sends_the_middle_of_the_target_range():
+    cfg = _cfg("controller.kind=broyden")
+    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    mid = 0.5 * (np.array(cfg.targets.pressure_min_psi) + np.array(cfg.targets.pressure_max_psi))
+    np.testing.assert_allclose(ctrl.coarse(np.array([300.0, 200, 300, 200])).pressures_psi, mid)
+
+
+# ------------------------------------------------------------------ table (LWR)
+B_TRUE = np.array([[0.1, 0.0, 0.2, 0.0], [0.0, -0.3, 0.0, 0.1], [0.05, 0.05, 0.05, 0.05]])
+
+
+def _linear(u: np.ndarray) -> np.ndarray:
+    return np.array([20.0, 30.0, 40.0]) + B_TRUE @ u
+
+
+def test_table_fit_recovers_a_linear_plant_exactly():
+    cfg = _cfg("controller.kind=table", "controller.table_ridge=0",
+               "controller.table_neighbours=12")
+    ctrl = TableController.initial(cfg, np.random.default_rng(1))
+    rng = np.random.default_rng(2)
+    for u in rng.uniform(100, 140, size=(30, 4)):
+        assert ctrl.store(u, _linear(u))
+    target = np.array([120.0, 118, 125, 121])
+    a, B = ctrl.fit(target)
+    np.testing.assert_allclose(a, _linear(target), atol=1e-6)
+    np.testing.assert_allclose(B, B_TRUE, atol=1e-6)
+
+
+def test_table_ridge_pulls_a_thin_fit_towards_the_prior_jacobian():
+    cfg = _cfg("controller.kind=table", "controller.table_ridge=1e6")
+    ctrl = TableController.initial(cfg, np.random.default_rng(1))
+    # too few pairs: the middle of the target range and the prior
+    a, B = ctrl.fit(np.zeros(4))
+    np.testing.assert_allclose(a, 0.5 * (np.array(cfg.targets.pressure_min_psi)
+                                         + np.array(cfg.targets.pressure_max_psi)))
+    np.testing.assert_array_equal(B, ctrl.prior)
+    # all pairs at one posture (collinear): the slope is the prior's, the level theirs
+    for i in range(MIN_PAIRS + 2):
+        ctrl.store(np.array([100.0, 100, 100, 100]) + 1e-3 * i, np.array([30.0, 35, 50]))
+    a, B = ctrl.fit(np.array([100.0, 100, 100, 100]))
+    np.testing.assert_allclose(B, ctrl.prior, rtol=1e-3)
+    np.testing.assert_allclose(a, [30.0, 35, 50], atol=1e-2)
+
+
+def test_table_memory_is_capped_and_overwrites_the_oldest():
+    cfg = _cfg("controller.kind=table", "controller.table_memory=10")
+    ctrl = TableController.initial(cfg, np.random.default_rng(1))
+    for i in range(12):
+        ctrl.store(np.full(4, float(i)), np.full(3, float(i)))
+    assert ctrl.size == 10 and ctrl.next_slot == 2
+    assert sorted(ctrl.mem_u[:, 0].tolist()) == [float(i) for i in range(2, 12)]
+    assert not ctrl.store(np.full(4, np.nan), np.zeros(3))
+    again = TableController.from_arrays(cfg, ctrl.to_arrays())
+    np.testing.assert_array_equal(again.mem_u, ctrl.mem_u)
+    assert again.next_slot == 2
+
+
+def test_table_stores_the_pressures_the_reach_sent():
+    cfg = _cfg("controller.kind=table")
+    ctrl = TableController.initial(cfg, np.random.default_rng(1))
+    reach = ctrl.coarse(np.array([300.0, 200, 300, 200]))
+    reach.started(np.array([30.0, 40, 50]), np.array([310.0, 205, 290, 200]), learn=True)
+    reach.moved(np.array([1.0, -2, 0.5]), np.array([310.0, 205, 290, 200]),
+                np.array([305.0, 203, 295, 200]), learn=True)
+    assert ctrl.size == 2
+    np.testing.assert_allclose(ctrl.mem_P[:2], [[30.0, 40, 50], [31.0, 38, 50.5]])
+    np.testing.assert_allclose(ctrl.mem_u[1], [305.0, 203, 295, 200])
+    reach.moved(np.array([1.0, 0, 0]), np.array([305.0, 203, 295, 200]),
+                np.array([306.0, 203, 295, 200]), learn=False)
+    assert ctrl.size == 2  # frozen: nothing stored
+
+
+# ------------------------------------------------------------------ neural-map+
+def test_plus_rate_floor_and_annealed_scales():
+    cfg = _cfg("controller.kind=neural-map+", "controller.plus_rate_floor=0.05",
+               "controller.plus_anneal_steps=400", "controller.plus_sigma_end=1.25")
+    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    net = ctrl.net
+    assert isinstance(net, PlusMap)
+    assert net.time_factor(0) == 1.0
+    assert net.time_factor(1500) == 0.05  # e^{-sqrt(1500)/9} = 0.013 is below the floor
+    assert net.time_factor(100) == pytest.approx(math.exp(-10 / 9))
+    # sigma 5 -> 1.25 geometrically: sqrt(5 * 1.25) = 2.5 halfway, 1.25 from step 400 on
+    for t, sigma in ((0, 5.0), (200, 2.5), (400, 1.25), (900, 1.25)):
+        net.anneal(t)
+        assert net._neigh[1] / net._neigh[0] == pytest.approx(math.exp(-1 / sigma))
+        # the averaging scale (alpha_scale = 5 = sigma) shrinks by the same factor
+        assert net._alpha[1] / net._alpha[0] == pytest.approx(math.exp(-1 / sigma))
+    # the annealed step survives a snapshot
+    again = MapController.from_arrays(cfg, ctrl.to_arrays())
+    assert again.net.annealed_to == 900 and again.net.n_update == net.n_update
+
+
+def test_plus_secant_fine_moves_follow_what_the_last_move_did():
+    cfg = _cfg("controller.kind=neural-map+")
+    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    u = ctrl.net.w[0].copy()
+    reach = ctrl.coarse(u)
+    np.testing.assert_allclose(reach.jacobian, ctrl.net.mean_jacobian(reach.ranking))
+    dP, dv = np.array([1.0, -0.5, 0.25]), np.array([3.0, -1.0, 2.0, 0.5])
+    reach.moved(dP, u, u + dv, learn=False)
+    np.testing.assert_allclose(reach.jacobian @ dv, dP)  # the secant through the move
+    v = u + np.array([1.0, 2.0, -1.0, 0.0])
+    np.testing.assert_allclose(reach.correction(v), reach.jacobian @ (u - v))
+    # off: eq. (8) over the map
+    off = _cfg("controller.kind=neural-map+", "controller.plus_secant=false")
+    ctrl2 = initial_controller(off, np.random.default_rng(0))
+    reach2 = ctrl2.coarse(u)
+    assert reach2.jacobian is None
+    np.testing.assert_allclose(reach2.correction(v), ctrl2.net.fine(u, v, reach2.ranking))
+
+
+def test_neural_map_kind_is_the_papers_map_unchanged():
+    cfg = _cfg()
+    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    assert type(ctrl.net).__name__ == "NeuralMap" and not ctrl.secant
+    assert ctrl.learning_rate(1500) == pytest.approx(math.exp(-math.sqrt(1500) / 9))
+    u = ctrl.net.w[3] + 2.0
+    reach = ctrl.coarse(u)
+    np.testing.assert_array_equal(reach.pressures_psi, ctrl.net.coarse(u, reach.ranking))
+    assert "plus_annealed_to" not in ctrl.to_arrays()

@@ -1,0 +1,115 @@
+"""Every controller.kind behind the one Controller interface, on the real simulated arm.
+
+The contract (each kind): a reach gives finite pressures and fine moves, learning
+changes what the kind learns and a frozen session changes none of it, the state
+survives a snapshot and refuses another kind's; the CLI's train, report, evaluate and
+train --resume work for each kind from the recordings alone. And each kind learns:
+over a short real run at a fixed tolerance its fine moves per target fall.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from softarm_cli.arm.sim import SimArm
+from softarm_cli.cli import app
+from softarm_cli.config import CONTROLLER_KINDS, load_config
+from softarm_cli.control.controller import controller_from_arrays, initial_controller
+from softarm_cli.errors import ControllerError
+from softarm_cli.record.events import ListSink, NeuralMapEvent, StepSummary
+from softarm_cli.record.reader import open_recording
+from softarm_cli.sessions.position import PositionSession, train
+
+#: what each kind learns (the arrays a frozen session must leave alone)
+LEARNT = {"neural-map": ("w", "P", "A"), "neural-map+": ("w", "P", "A"),
+          "broyden": ("J",), "table": ("mem_u", "mem_P")}
+# short runs: fine moves from the first step, a small babble for neural-map+
+SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "controller.plus_init_targets=20",
+         "fine.max_moves=10"]
+
+
+def _session(kind: str, seed: int, learn: bool = True, ctrl=None):
+    cfg = load_config(None, [f"controller.kind={kind}", *SHORT])
+    rng = np.random.default_rng(seed)
+    arm = SimArm(cfg, seed=seed)
+    sink = ListSink()
+    ctrl = initial_controller(cfg, rng) if ctrl is None else ctrl
+    return cfg, arm, sink, PositionSession(arm, ctrl, cfg, sink, rng, learn=learn)
+
+
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_every_kind_keeps_the_controller_contract(kind):
+    cfg, arm, sink, session = _session(kind, 5)
+    try:
+        ctrl = session.controller
+        assert ctrl.kind == kind
+        u = np.array([300.0, 250.0, 330.0, 240.0])
+        reach = ctrl.coarse(u)
+        assert reach.pressures_psi.shape == (3,) and np.all(np.isfinite(reach.pressures_psi))
+        dp = reach.correction(u + 5.0)
+        assert dp.shape == (3,) and np.all(np.isfinite(dp))
+        before = {k: np.copy(v) for k, v in ctrl.to_arrays().items()}
+        outcome = train(session, 0, 12)
+        assert len(outcome.summaries) == 12
+        after = ctrl.to_arrays()
+        assert any(not np.array_equal(before[k], after[k]) for k in LEARNT[kind]), "nothing learnt"
+        # the map kinds show their map every step; the others have none to show
+        maps = sum(isinstance(e, NeuralMapEvent) for e in sink.events)
+        assert maps == (12 if kind.startswith("neural-map") else 0)
+        # the state survives a snapshot: the same coarse move from the restored one
+        again = controller_from_arrays(cfg, {k: np.copy(v) for k, v in after.items()})
+        np.testing.assert_array_equal(again.coarse(u).pressures_psi, ctrl.coarse(u).pressures_psi)
+        # frozen: a few more reaches change nothing that is learnt
+        frozen = PositionSession(arm, again, cfg, ListSink(), np.random.default_rng(1),
+                                 learn=False)
+        for t in range(3):
+            frozen.step(100 + t)
+        final = again.to_arrays()
+        for k in LEARNT[kind]:
+            np.testing.assert_array_equal(final[k], after[k])
+    finally:
+        arm.close()
+    # another kind's snapshot is refused with a ControllerError, not a crash
+    other = "table" if kind != "table" else "broyden"
+    with pytest.raises(ControllerError):
+        controller_from_arrays(load_config(None, [f"controller.kind={other}"]), after)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+def test_every_kind_cuts_the_fine_moves_over_a_short_run(kind):
+    cfg, arm, _, session = _session(kind, 3)
+    try:
+        outcome = train(session, 0, 150)
+    finally:
+        arm.close()
+    fine = np.array([s.fine_moves for s in outcome.summaries])
+    assert fine[-40:].mean() < 0.6 * fine[:40].mean(), (fine[:40].mean(), fine[-40:].mean())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["neural-map+", "broyden", "table"])
+def test_train_report_evaluate_and_resume_work_for_every_kind(kind, tmp_path, train_run):
+    sets = [f"controller.kind={kind}", "run.snapshot_every=4", *SHORT]
+    run = train_run(tmp_path / "run.mcap", 8, *sets)
+    rec = open_recording(run)
+    assert len(list(rec.events(kinds=(StepSummary,)))) == 8
+    runner = CliRunner()
+    res = runner.invoke(app, ["report", str(run), "--json", "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    report = json.loads(res.output)
+    assert report["headline"]["steps"] == 8
+    # only the maps record their neurons
+    assert (report["active_neurons"] is None) == (not kind.startswith("neural-map"))
+    res = runner.invoke(app, ["evaluate", str(run), "--targets", "2", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["targets"] == 2
+    res = runner.invoke(app, ["train", "--resume", str(run), "--at-step", "4", "--steps", "6",
+                              "--out", str(tmp_path / "resumed.mcap")])
+    assert res.exit_code == 0, res.output
+    resumed = [s.step for s in open_recording(tmp_path / "resumed.mcap").events(kinds=(StepSummary,))]
+    assert resumed == [4, 5]
