@@ -324,17 +324,21 @@ class ControllerConfig:
                                 "learning (network.sigma) and averaging (network.alpha_scale) "
                                 "shrink geometrically to plus_sigma_end (0: the paper's fixed "
                                 "scales)", 0, 10_000_000)
-    plus_sigma_end: float = _f(1.0, "neural-map+: the learning neighbourhood's rank scale "
+    plus_sigma_end: float = _f(2.0, "neural-map+: the learning neighbourhood's rank scale "
                                "after the annealing (the averaging's shrinks by the same "
                                "factor)", 0.01, 1000.0)
     plus_secant: bool = _f(True, "neural-map+: within a reach, Broyden's rule corrects the "
                            "reach's Jacobian after every fine move (false: eq. 8 alone)")
+    max_step_psi: float = _f(5.0, "broyden and table: a coarse or fine move changes no "
+                             "pressure by more than this from where it starts (a trust "
+                             "region: a poor early Jacobian would otherwise throw the lights "
+                             "out of view)", 0.1, 100.0)
     broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "
                              "update", 0.0, 1.0)
     table_memory: int = _f(4000, "table: (u, P) pairs kept; the oldest is overwritten "
                            "beyond this (brute-force search: cost O(memory) a fit)", 10,
                            1_000_000)
-    table_neighbours: int = _f(24, "table: nearest pairs in each locally weighted fit",
+    table_neighbours: int = _f(64, "table: nearest pairs in each locally weighted fit",
                                6, 10_000)
     table_ridge: float = _f(1.0, "table: weight (in pairs) of the prior Jacobian in each "
                             "fit, so that a fit over few or collinear pairs stays defined",

@@ -5,7 +5,8 @@ The controller holds one inverse image Jacobian J (3 x 4, psi/px) for the whole
 workspace and the last posture it commanded: pressures P_last (psi) and where the
 lights were seen there, v_last (px). It has no map, so a target starts from that
 posture: the coarse move is one Jacobian step P_last + J (u - v_last), and the fine
-moves are J (u - v). After every move (the coarse move relative to P_last, every
+moves are J (u - v), every step limited to ``controller.max_step_psi`` per joint (a
+trust region, as such servoing loops use: the early Jacobian is poor). After every move (the coarse move relative to P_last, every
 fine and extra move) Broyden's rule J += rate (dP - J dv) dv^T / |dv|^2 makes J map
 the observed dv onto the dP that produced it. The target's own pressures, which the
 arm holds before the coarse move, are never used.
@@ -19,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from softarm_cli.config import Config
-from softarm_cli.control.controller import pressure_box, random_jacobian, secant_update
+from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
+                                            secant_update)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("J", "p_last", "v_last", "updates")
@@ -44,7 +46,7 @@ class BroydenReach:
         self.ctrl.at(sent, v)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        return self.ctrl.J @ (self.u - np.asarray(v, dtype=float))
+        return limit_step(self.ctrl.J @ (self.u - np.asarray(v, dtype=float)), self.ctrl.max_step)
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:
@@ -69,6 +71,7 @@ class BroydenController:
         self.v_last = np.array(v_last, dtype=float).reshape(4)
         self.updates = int(updates)
         self.rate = cfg.controller.broyden_rate
+        self.max_step = cfg.controller.max_step_psi
         self.min_dv = cfg.network.min_dv_px
 
     @classmethod
@@ -95,10 +98,12 @@ class BroydenController:
                    int(np.asarray(arrays["updates"])))
 
     def coarse_pressures(self, u: np.ndarray) -> np.ndarray:
-        """P_last + J (u - v_last) psi; P_last before any posture was seen."""
+        """P_last + J (u - v_last) psi, the step limited to controller.max_step_psi;
+        P_last before any posture was seen."""
         if not np.all(np.isfinite(self.v_last)):
             return self.p_last.copy()
-        return self.p_last + self.J @ (np.asarray(u, dtype=float) - self.v_last)
+        step = self.J @ (np.asarray(u, dtype=float) - self.v_last)
+        return self.p_last + limit_step(step, self.max_step)
 
     def update(self, dP: np.ndarray, dv: np.ndarray) -> bool:
         """Broyden's rule with dP psi and dv px; False (nothing changed) when |dv| is

@@ -155,3 +155,13 @@ def secant_update(J: np.ndarray, dP: np.ndarray, dv: np.ndarray, rate: float,
         return False
     J[:] = new
     return True
+
+
+def limit_step(dP: np.ndarray, max_step_psi: float) -> np.ndarray:
+    """``dP`` (psi) scaled down, direction kept, so that no joint changes by more than
+    ``max_step_psi``: the trust region of the kinds without a map."""
+    dP = np.asarray(dP, dtype=float)
+    biggest = float(np.max(np.abs(dP))) if dP.size else 0.0
+    if not np.isfinite(biggest):
+        return np.zeros_like(dP)
+    return dP * (max_step_psi / biggest) if biggest > max_step_psi else dP

@@ -10,7 +10,8 @@ distance of the farthest of them, and a ridge of ``table_ridge`` pairs' weight t
 pulls B towards a prior Jacobian (a random one of the map's initial magnitude) so a
 fit over few or collinear pairs stays defined. The coarse move is a, the fine-move
 Jacobian is B (psi/px), refitted after every move so it uses the pairs the reach
-itself just added.
+itself just added; a fine move changes no pressure by more than
+``controller.max_step_psi`` (the trust region broyden uses too).
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
 ``table_memory`` pairs (the oldest overwritten first), O(memory) per fit; a k-d tree
@@ -24,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from softarm_cli.config import Config
-from softarm_cli.control.controller import pressure_box, random_jacobian
+from softarm_cli.control.controller import limit_step, pressure_box, random_jacobian
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
@@ -47,15 +48,13 @@ class TableReach:
             _, self.jacobian = self.ctrl.fit(self.u)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        return self.jacobian @ (self.u - np.asarray(v, dtype=float))
+        return limit_step(self.jacobian @ (self.u - np.asarray(v, dtype=float)),
+                          self.ctrl.max_step)
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:
         self._p = self._p + np.asarray(dP, dtype=float)
-        if not learn or not self.ctrl.store(v_after, self._p):
-            return False
-        _, self.jacobian = self.ctrl.fit(self.u)
-        return True
+        return learn and self.ctrl.store(v_after, self._p)
 
 
 class TableController:
@@ -70,6 +69,7 @@ class TableController:
         self.capacity = c.table_memory
         self.k = c.table_neighbours
         self.ridge = c.table_ridge
+        self.max_step = c.max_step_psi
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
         if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
