@@ -4,11 +4,12 @@
 # (`train --resume RUN --at-step 1000 --steps 1100 --rest-s 3600`, `report --compare`).
 # Keeps only measure/results/VARIANT-sSEED.json (the report numbers and the wall time);
 # the ~817 MB recordings are deleted once their numbers are out.
-# usage: measure/run_trial.sh VARIANT SEED [--set key=value ...]     (env REST=1 for the pause)
+# usage: measure/run_trial.sh VARIANT SEED [rest] [key=value ...]   (rest, or env REST=1: the pause)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 variant=$1; seed=$2; shift 2
-sets=("$@")
+sets=()
+for a in "$@"; do if [ "$a" = rest ]; then REST=1; else sets+=("$a"); fi; done
 tmp=${TMPDIR:-/tmp}/softarm-measure-$variant-s$seed
 res=measure/results/$variant-s$seed.json
 mkdir -p measure/results

@@ -329,10 +329,10 @@ class ControllerConfig:
                                "factor)", 0.01, 1000.0)
     plus_secant: bool = _f(True, "neural-map+: within a reach, Broyden's rule corrects the "
                            "reach's Jacobian after every fine move (false: eq. 8 alone)")
-    max_step_psi: float = _f(5.0, "broyden and table: a coarse or fine move changes no "
-                             "pressure by more than this from where it starts (a trust "
-                             "region: a poor early Jacobian would otherwise throw the lights "
-                             "out of view)", 0.1, 100.0)
+    max_step_psi: float = _f(5.0, "broyden (coarse and fine moves) and table (fine moves): "
+                             "a move changes no pressure by more than this (a trust region: "
+                             "a poor early Jacobian would otherwise throw the lights out of "
+                             "view)", 0.1, 100.0)
     broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "
                              "update", 0.0, 1.0)
     table_memory: int = _f(4000, "table: (u, P) pairs kept; the oldest is overwritten "

@@ -9,9 +9,10 @@ linear model P(u) = a + B (u - u*), Gaussian weights e^{-d^2 / 2h^2} with h the
 distance of the farthest of them, and a ridge of ``table_ridge`` pairs' weight that
 pulls B towards a prior Jacobian (a random one of the map's initial magnitude) so a
 fit over few or collinear pairs stays defined. The coarse move is a, the fine-move
-Jacobian is B (psi/px), refitted after every move so it uses the pairs the reach
-itself just added; a fine move changes no pressure by more than
-``controller.max_step_psi`` (the trust region broyden uses too).
+Jacobian is B (psi/px) of the fit made once the coarse move's pair is stored (refits
+after every fine move were tried: the reach's own pairs lie along one line and made
+B worse); a fine move changes no pressure by more than ``controller.max_step_psi``
+(the trust region broyden uses too).
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
 ``table_memory`` pairs (the oldest overwritten first), O(memory) per fit; a k-d tree

@@ -7,6 +7,12 @@ the last fine move after every ``fine.extra_after`` misses and a cap; then learn
 (eq. 3, 10 after the coarse move, eq. 11 after every fine move). The network never
 sees the target's pressures. Evaluation runs the same reach with learning frozen.
 
+The equations are the paper's neural map (``controller.kind = "neural-map"``); the
+session itself knows only the Controller interface of control/controller.py (coarse
+move, fine-move correction, learning from every move and at the end of a reach, a
+snapshot), so the same steps run every kind, and only the kinds with a map record
+their neurons (NeuralMapEvent).
+
 A step is its phases, one method each: draw the target, the coarse move, the fine
 loop (``sessions/fine.py``, which the grasp session shares) and learning; ``train``
 and ``evaluate`` share the bookkeeping around the steps (lost lights, the stop flag).
