@@ -5,11 +5,12 @@ The controller holds one inverse image Jacobian J (3 x 4, psi/px) for the whole
 workspace and the last posture it commanded: pressures P_last (psi) and where the
 lights were seen there, v_last (px). It has no map, so a target starts from that
 posture: the coarse move is one Jacobian step P_last + J (u - v_last), and the fine
-moves are J (u - v), every step limited to ``controller.max_step_psi`` per joint (a
-trust region, as such servoing loops use: the early Jacobian is poor). After every move (the coarse move relative to P_last, every
-fine and extra move) Broyden's rule J += rate (dP - J dv) dv^T / |dv|^2 makes J map
-the observed dv onto the dP that produced it. The target's own pressures, which the
-arm holds before the coarse move, are never used.
+moves are J (u - v); every step is limited to ``controller.max_step_psi`` per joint
+(a trust region, as such servoing loops use: the early Jacobian is poor) and kept in
+the target pressure range (outside it the lights are often lost). After every fine
+and extra move Broyden's rule J += rate (dP - J dv) dv^T / |dv|^2 makes J map the
+observed dv onto the dP that produced it. The coarse move is not learnt from (see
+``BroydenReach.started``), and the target's own pressures are never used.
 
 The state is J, P_last and v_last (NaN until a posture was seen) and a count of
 updates. Pure numpy, no I/O, no clock; nothing blocks.
@@ -21,7 +22,7 @@ import numpy as np
 
 from softarm_cli.config import Config
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
-                                            secant_update)
+                                            secant_update, within_box)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("J", "p_last", "v_last", "updates")
@@ -38,15 +39,18 @@ class BroydenReach:
         self._v = ctrl.v_last.copy()
 
     def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
+        # Not learnt from: the arm came to the coarse pressures from the target's posture,
+        # not from P_last, so v - v_last also holds the hysteresis of that detour (tried:
+        # it kept J from converging), and dP from the target's posture would use the
+        # target's pressures.
         sent = np.asarray(sent_psi, dtype=float)
         v = np.asarray(v, dtype=float)
-        if learn:  # from the posture the controller commanded before: not the target's
-            self.ctrl.update(sent - self._p, v - self._v)
         self._p, self._v = sent, v
         self.ctrl.at(sent, v)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        return limit_step(self.ctrl.J @ (self.u - np.asarray(v, dtype=float)), self.ctrl.max_step)
+        step = limit_step(self.ctrl.J @ (self.u - np.asarray(v, dtype=float)), self.ctrl.max_step)
+        return within_box(self.ctrl.cfg, self._p, step)
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:
@@ -103,7 +107,7 @@ class BroydenController:
         if not np.all(np.isfinite(self.v_last)):
             return self.p_last.copy()
         step = self.J @ (np.asarray(u, dtype=float) - self.v_last)
-        return self.p_last + limit_step(step, self.max_step)
+        return self.p_last + within_box(self.cfg, self.p_last, limit_step(step, self.max_step))
 
     def update(self, dP: np.ndarray, dv: np.ndarray) -> bool:
         """Broyden's rule with dP psi and dv px; False (nothing changed) when |dv| is

@@ -165,3 +165,12 @@ def limit_step(dP: np.ndarray, max_step_psi: float) -> np.ndarray:
     if not np.isfinite(biggest):
         return np.zeros_like(dP)
     return dP * (max_step_psi / biggest) if biggest > max_step_psi else dP
+
+
+def within_box(cfg: Config, p_from: np.ndarray, dP: np.ndarray) -> np.ndarray:
+    """``dP`` (psi) shortened so that ``p_from + dP`` stays in the target pressure range
+    (targets.pressure_*): the part of pressure space the kinds without a map search. Not
+    a safety limit (that is arm/limits.py): outside it the lights are often lost."""
+    lo, hi = pressure_box(cfg)
+    p_from = np.asarray(p_from, dtype=float)
+    return np.clip(p_from + np.asarray(dP, dtype=float), lo, hi) - p_from

@@ -12,7 +12,7 @@ fit over few or collinear pairs stays defined. The coarse move is a, the fine-mo
 Jacobian is B (psi/px) of the fit made once the coarse move's pair is stored (refits
 after every fine move were tried: the reach's own pairs lie along one line and made
 B worse); a fine move changes no pressure by more than ``controller.max_step_psi``
-(the trust region broyden uses too).
+(the trust region broyden uses too) and none leaves the target pressure range.
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
 ``table_memory`` pairs (the oldest overwritten first), O(memory) per fit; a k-d tree
@@ -26,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from softarm_cli.config import Config
-from softarm_cli.control.controller import limit_step, pressure_box, random_jacobian
+from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
+                                            within_box)
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
@@ -49,8 +50,9 @@ class TableReach:
             _, self.jacobian = self.ctrl.fit(self.u)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        return limit_step(self.jacobian @ (self.u - np.asarray(v, dtype=float)),
+        step = limit_step(self.jacobian @ (self.u - np.asarray(v, dtype=float)),
                           self.ctrl.max_step)
+        return within_box(self.ctrl.cfg, self._p, step)
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:

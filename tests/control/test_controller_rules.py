@@ -48,7 +48,7 @@ def test_broyden_rule_rate_and_skips():
     np.testing.assert_array_equal(J, before)
 
 
-def test_broyden_controller_starts_from_its_last_posture_and_learns_every_move():
+def test_broyden_controller_starts_from_its_last_posture_and_learns_every_fine_move():
     cfg = _cfg("controller.kind=broyden")
     J = np.zeros((3, 4))
     J[0, 0] = 0.1
@@ -57,28 +57,32 @@ def test_broyden_controller_starts_from_its_last_posture_and_learns_every_move()
     reach = ctrl.coarse(u)
     # one Jacobian step from the last posture: 30 + 0.1 * 10
     np.testing.assert_allclose(reach.pressures_psi, [31.0, 40.0, 50.0])
-    # the coarse move went to 32 psi and the lights moved by (5, 0, 2, 0) px: Broyden's
-    # rule against the controller's own last posture (never the target's pressures)
+    # a step beyond controller.max_step_psi (5) is shortened, its direction kept
+    far = ctrl.coarse(np.array([200.0, 100, 200, 200]))  # 0.1 * 100 = 10 psi asked
+    np.testing.assert_allclose(far.pressures_psi, [35.0, 40.0, 50.0])
+    # the coarse move (from the target's posture) is not learnt from; it is the new start
     reach.started(np.array([32.0, 40.0, 50.0]), np.array([105.0, 100, 202, 200]), learn=True)
+    np.testing.assert_array_equal(ctrl.J, J)
+    np.testing.assert_allclose(ctrl.p_last, [32.0, 40.0, 50.0])
+    # fine move: J (u - v)
+    v = np.array([105.0, 100, 202, 200])
+    np.testing.assert_allclose(reach.correction(v), J @ (u - v))
+    # a fine move of dP = (2, 0, 0) psi moved the lights by dv = (5, 0, 2, 0) px:
+    # Broyden's rule, after which J maps dv onto dP
     dP, dv = np.array([2.0, 0, 0]), np.array([5.0, 0, 2, 0])
+    assert reach.moved(dP, v, v + dv, learn=True)
     expected = J + np.outer(dP - J @ dv, dv) / (dv @ dv)
     np.testing.assert_allclose(ctrl.J, expected)
     np.testing.assert_allclose(ctrl.J @ dv, dP)
     assert ctrl.updates == 1
-    # fine move: J (u - v)
-    np.testing.assert_allclose(reach.correction(np.array([105.0, 100, 202, 200])),
-                               ctrl.J @ np.array([5.0, 0, -2, 0]))
-    # a fine move: learnt, and the posture follows the pressures sent
-    assert reach.moved(np.array([1.0, 0, 0]), np.array([105.0, 100, 202, 200]),
-                       np.array([108.0, 100, 202, 201]), learn=True)
-    np.testing.assert_allclose(ctrl.p_last, [33.0, 40.0, 50.0])
-    np.testing.assert_allclose(ctrl.v_last, [108.0, 100, 202, 201])
+    # the posture follows the pressures sent
+    np.testing.assert_allclose(ctrl.p_last, [34.0, 40.0, 50.0])
+    np.testing.assert_allclose(ctrl.v_last, v + dv)
     # frozen: the Jacobian stays, the posture still follows
     frozen = ctrl.J.copy()
-    assert not reach.moved(np.array([1.0, 1, 0]), np.array([108.0, 100, 202, 201]),
-                           np.array([111.0, 103, 202, 201]), learn=False)
+    assert not reach.moved(np.array([1.0, 1, 0]), v + dv, v + dv + 3.0, learn=False)
     np.testing.assert_array_equal(ctrl.J, frozen)
-    np.testing.assert_allclose(ctrl.p_last, [34.0, 41.0, 50.0])
+    np.testing.assert_allclose(ctrl.p_last, [35.0, 41.0, 50.0])
 
 
 def test_a_fresh_broyden_controller_first_sends_the_middle_of_the_target_range():
