@@ -4,14 +4,18 @@
 # (`train --resume RUN --at-step 1000 --steps 1100 --rest-s 3600`, `report --compare`).
 # Keeps only measure/results/VARIANT-sSEED.json (the report numbers and the wall time);
 # the ~817 MB recordings are deleted once their numbers are out.
-# usage: measure/run_trial.sh VARIANT SEED [rest] [key=value ...]   (rest, or env REST=1: the pause)
+# usage: measure/run_trial.sh VARIANT SEED [rest] [steps=N] [key=value ...]
+#   rest (or env REST=1): the pause; steps=N: N learning steps instead of run.steps (1500)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 variant=$1; seed=$2; shift 2
 sets=()
-for a in "$@"; do if [ "$a" = rest ]; then REST=1; else sets+=("$a"); fi; done
+steps=()
+for a in "$@"; do
+  case $a in rest) REST=1 ;; steps=*) steps=(--steps "${a#steps=}") ;; *) sets+=("$a") ;; esac
+done
 tmp=${TMPDIR:-/tmp}/softarm-measure-$variant-s$seed
-res=measure/results/$variant-s$seed.json
+res=measure/results/$variant-s$seed${steps[1]:+-${steps[1]}}.json
 mkdir -p measure/results
 [ -s "$res" ] && { echo "have $res"; exit 0; }
 rm -rf "$tmp"; mkdir -p "$tmp"
@@ -20,7 +24,7 @@ for s in "${sets[@]}"; do args+=(--set "$s"); done
 code=${CODE:?set CODE to a frozen copy of softarm_cli (measure/freeze.sh)}
 sa=".venv/bin/python measure/softarm_at.py $code"
 t0=$(date +%s.%N)
-nice -n 10 $sa train --out "$tmp/run.mcap" "${args[@]}" > "$tmp/train.log" 2>&1
+nice -n 10 $sa train --out "$tmp/run.mcap" "${steps[@]}" "${args[@]}" > "$tmp/train.log" 2>&1
 t1=$(date +%s.%N)
 nice -n 10 $sa report "$tmp/run.mcap" --out "$tmp/fig" --json > "$tmp/report.json"
 rest=null

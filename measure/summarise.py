@@ -7,6 +7,8 @@ Definitions (all read from the report JSON, the same for every trial):
 - coarse error: the median of the 50-step windows' median coarse errors over steps 250-1499;
 - final error: headline.after_250.median_final_error_px (and _mm);
 - lost lights: lost_lights.targets_lost_fraction.total and moves_lost_fraction;
+- the 250-599 view (every trial, 600-step ones too): the mean of the windows' mean fine
+  moves and the median of their median coarse and final errors over steps 250-599;
 - pause (trials run with `rest`): the mean fine moves of the resumed run's steps 1000-1049
   (after `--rest-s 3600`) over those of the original run's steps 950-999 (before it), and
   report --compare's ratio over steps 1000-1099 against the run without the pause.
@@ -33,7 +35,13 @@ def trial_numbers(r: dict) -> dict:
     late = rep["headline"]["after_250"]
     coarse = [w["median_coarse_error_px"] for w in rep["windows"] if w["start"] >= 250]
     lost = rep["lost_lights"] or {}
-    out = {"seed": r["seed"], "fine_moves": late["mean_fine_moves"],
+    early = [w for w in rep["windows"] if 250 <= w["start"] < 600]
+    out = {"seed": r["seed"], "steps": rep["headline"]["steps"],
+           # the view every trial has, 600-step ones too: steps 250-599 (7 windows of 50)
+           "fine_moves_250_599": statistics.fmean(w["mean_fine_moves"] for w in early),
+           "coarse_error_250_599": statistics.median(w["median_coarse_error_px"] for w in early),
+           "final_error_250_599": statistics.median(w["median_final_error_px"] for w in early),
+           "fine_moves": late["mean_fine_moves"],
            "max_fine_moves": rep["headline"]["mature_485_1484"]["max_fine_moves"],
            "coarse_error_px": statistics.median(coarse),
            "final_error_px": late["median_final_error_px"],
@@ -58,6 +66,11 @@ def summarise(results: Path) -> dict:
         r = json.loads(f.read_text())
         by.setdefault(r["variant"], []).append(trial_numbers(r))
     out = {}
+    for v, trials in list(by.items()):
+        long = [t for t in trials if t["steps"] >= 1500]
+        if long and len(long) < len(trials):  # 1500-step and shorter trials: apart
+            by[v] = long
+            by[f"{v} (600 steps)"] = [t for t in trials if t["steps"] < 1500]
     for v, trials in by.items():
         row = {"seeds": sorted(t["seed"] for t in trials), "trials": trials}
         for k in trials[0]:
@@ -93,6 +106,14 @@ def table(summary: dict) -> str:
                      f"{_cell(row, 'final_error_px')} | {_cell(row, 'final_error_mm')} | "
                      f"{_cell(row, 'active_neurons', 0)} | {lost_s} | "
                      f"{_cell(row, 'steps_per_s', 1)} |")
+    lines += ["", "Steps 250-599, every trial (the 600-step ones too):", "",
+              "| variant | seeds | steps run | fine moves, 250-599 | coarse error px, 250-599 | "
+              "final error px, 250-599 |", "|" + "---|" * 6]
+    for v in [v for v in ORDER if v in summary] + [v for v in summary if v not in ORDER]:
+        row = summary[v]
+        lines.append(f"| {v} | {len(row['seeds'])} | {int(row['steps']['mean'])} | "
+                     f"{_cell(row, 'fine_moves_250_599')} | {_cell(row, 'coarse_error_250_599')} | "
+                     f"{_cell(row, 'final_error_250_599')} |")
     pause = [(v, summary[v]) for v in summary if "pause_ratio_50" in summary[v]]
     if pause:
         lines += ["", "| variant | trials with the pause | fine moves 950-999 | after the pause, "

@@ -4,7 +4,8 @@ The contract (each kind): a reach gives finite pressures and fine moves, learnin
 changes what the kind learns and a frozen session changes none of it, the state
 survives a snapshot and refuses another kind's; the CLI's train, report, evaluate and
 train --resume work for each kind from the recordings alone. And each kind learns:
-over a short real run at a fixed tolerance its fine moves per target fall.
+over a short real run at a fixed tolerance it needs fewer fine moves per target than
+the same fresh controller with learning off needs for the same targets.
 """
 
 from __future__ import annotations
@@ -81,14 +82,21 @@ def test_every_kind_keeps_the_controller_contract(kind):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", CONTROLLER_KINDS)
-def test_every_kind_cuts_the_fine_moves_over_a_short_run(kind):
-    cfg, arm, _, session = _session(kind, 3)
+def test_every_kind_cuts_the_fine_moves_by_learning(kind):
+    # 100 learning steps, then the same targets of steps 60-99 (targets are drawn per
+    # step) reached by the same fresh controller with learning off: what learning bought
+    _, arm, _, session = _session(kind, 3)
     try:
-        outcome = train(session, 0, 150)
+        learnt = [s.fine_moves for s in train(session, 0, 100).summaries if s.step >= 60]
     finally:
         arm.close()
-    fine = np.array([s.fine_moves for s in outcome.summaries])
-    assert fine[-40:].mean() < 0.6 * fine[:40].mean(), (fine[:40].mean(), fine[-40:].mean())
+    _, arm, _, frozen = _session(kind, 3, learn=False)
+    try:
+        never = [s.fine_moves for s in (frozen.step(t) for t in range(60, 100)) if s is not None]
+    finally:
+        arm.close()
+    assert len(learnt) == 40 and len(never) >= 20  # a reach that lost the lights has no summary
+    assert np.mean(learnt) < 0.7 * np.mean(never), (np.mean(learnt), np.mean(never))
 
 
 @pytest.mark.slow
