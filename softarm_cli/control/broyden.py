@@ -22,7 +22,7 @@ import numpy as np
 
 from softarm_cli.config import Config
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
-                                            secant_update, within_box)
+                                            require_arrays, secant_update, within_box)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("J", "p_last", "v_last", "updates")
@@ -87,17 +87,11 @@ class BroydenController:
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "BroydenController":
-        missing = [k for k in _KEYS if k not in arrays]
-        if missing:
-            raise ControllerError(f"broyden snapshot lacks {', '.join(missing)}; expected "
-                                  f"{', '.join(_KEYS)} (was it recorded by another "
-                                  "controller.kind?)")
+        require_arrays(arrays, _KEYS, "broyden", finite=("J", "p_last"))
         shapes = {k: np.shape(arrays[k]) for k in ("J", "p_last", "v_last")}
         if shapes != {"J": (3, 4), "p_last": (3,), "v_last": (4,)}:
             raise ControllerError(f"broyden snapshot has shapes {shapes}; expected J (3, 4), "
                                   "p_last (3,), v_last (4,)")
-        if not np.all(np.isfinite(arrays["J"])) or not np.all(np.isfinite(arrays["p_last"])):
-            raise ControllerError("broyden snapshot: J or p_last holds non-finite values")
         return cls(cfg, arrays["J"], arrays["p_last"], arrays["v_last"],
                    int(np.asarray(arrays["updates"])))
 

@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from softarm_cli.config import Config
+from softarm_cli.errors import ControllerError
 
 
 class Reach(Protocol):
@@ -174,3 +175,17 @@ def within_box(cfg: Config, p_from: np.ndarray, dP: np.ndarray) -> np.ndarray:
     lo, hi = pressure_box(cfg)
     p_from = np.asarray(p_from, dtype=float)
     return np.clip(p_from + np.asarray(dP, dtype=float), lo, hi) - p_from
+
+
+def require_arrays(arrays: dict[str, np.ndarray], keys: tuple[str, ...], kind: str,
+                   finite: tuple[str, ...]) -> None:
+    """Refuse (ControllerError, one line) a ``kind`` snapshot that lacks one of ``keys``
+    or holds a non-finite value in one of ``finite``."""
+    missing = [k for k in keys if k not in arrays]
+    if missing:
+        raise ControllerError(f"{kind} snapshot lacks {', '.join(missing)}; expected "
+                              f"{', '.join(keys)} (was it recorded by another "
+                              "controller.kind?)")
+    for k in finite:
+        if not np.all(np.isfinite(np.asarray(arrays[k], dtype=float))):
+            raise ControllerError(f"{kind} snapshot: {k} holds non-finite values")

@@ -27,7 +27,7 @@ import numpy as np
 
 from softarm_cli.config import Config
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
-                                            within_box)
+                                            require_arrays, within_box)
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
@@ -95,14 +95,7 @@ class TableController:
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "TableController":
-        missing = [k for k in _KEYS if k not in arrays]
-        if missing:
-            raise ControllerError(f"table snapshot lacks {', '.join(missing)}; expected "
-                                  f"{', '.join(_KEYS)} (was it recorded by another "
-                                  "controller.kind?)")
-        for k in ("mem_u", "mem_P", "prior_jacobian"):
-            if not np.all(np.isfinite(np.asarray(arrays[k], dtype=float))):
-                raise ControllerError(f"table snapshot: {k} holds non-finite values")
+        require_arrays(arrays, _KEYS, "table", finite=("mem_u", "mem_P", "prior_jacobian"))
         try:
             return cls(cfg, arrays["mem_u"], arrays["mem_P"], int(np.asarray(arrays["next_slot"])),
                        arrays["prior_jacobian"])
