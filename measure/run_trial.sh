@@ -18,14 +18,20 @@ tmp=${TMPDIR:-/tmp}/softarm-measure-$variant-s$seed
 res=measure/results/$variant-s$seed${steps[1]:+-${steps[1]}}.json
 mkdir -p measure/results
 [ -s "$res" ] && { echo "have $res"; exit 0; }
-rm -rf "$tmp"; mkdir -p "$tmp"
+# ADOPT=1: the trial's recording is already complete in $tmp (its queue was killed after
+# training): report it as it is (its wall time is unknown)
+if [ "${ADOPT:-0}" != 1 ]; then rm -rf "$tmp"; mkdir -p "$tmp"; fi
 args=(--set "run.seed=$seed")
 for s in "${sets[@]}"; do args+=(--set "$s"); done
 code=${CODE:?set CODE to a frozen copy of softarm_cli (measure/freeze.sh)}
 sa=".venv/bin/python measure/softarm_at.py $code"
-t0=$(date +%s.%N)
-nice -n 10 $sa train --out "$tmp/run.mcap" "${steps[@]}" "${args[@]}" > "$tmp/train.log" 2>&1
-t1=$(date +%s.%N)
+if [ "${ADOPT:-0}" = 1 ]; then
+  t0=nan; t1=nan
+else
+  t0=$(date +%s.%N)
+  nice -n 10 $sa train --out "$tmp/run.mcap" "${steps[@]}" "${args[@]}" > "$tmp/train.log" 2>&1
+  t1=$(date +%s.%N)
+fi
 nice -n 10 $sa report "$tmp/run.mcap" --out "$tmp/fig" --json > "$tmp/report.json"
 rest=null
 if [ "${REST:-0}" = 1 ]; then

@@ -18,6 +18,7 @@ usage: python measure/summarise.py [--json]   (prints a Markdown table)
 from __future__ import annotations
 
 import json
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -49,7 +50,8 @@ def trial_numbers(r: dict) -> dict:
            "active_neurons": rep["active_neurons"],
            "targets_lost": lost.get("targets_lost_fraction", {}).get("total"),
            "moves_lost": lost.get("moves_lost_fraction"),
-           "steps_per_s": rep["headline"]["steps"] / r["train_wall_s"]}
+           "steps_per_s": (rep["headline"]["steps"] / r["train_wall_s"]
+                           if math.isfinite(r["train_wall_s"]) else None)}
     if r.get("rest"):
         rest = r["rest"]
         pre, post = window(rep, 950), window(rest, 1000)

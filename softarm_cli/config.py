@@ -324,6 +324,9 @@ class ControllerConfig:
                                 "learning (network.sigma) and averaging (network.alpha_scale) "
                                 "shrink geometrically to plus_sigma_end (0: the paper's fixed "
                                 "scales)", 0, 10_000_000)
+    plus_anneal_from: int = _f(0, "neural-map+: the step the annealing starts at (the "
+                               "paper's scales until then, while the map unfolds)", 0,
+                               10_000_000)
     plus_sigma_end: float = _f(2.0, "neural-map+: the learning neighbourhood's rank scale "
                                "after the annealing (the averaging's shrinks by the same "
                                "factor)", 0.01, 1000.0)

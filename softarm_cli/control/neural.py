@@ -44,6 +44,7 @@ class PlusMap(NeuralMap):
 
     rate_floor = 0.0
     anneal_steps = 0
+    anneal_from = 0
     sigma_end = 1.0
     annealed_to = 0  # the step the scales are set for
 
@@ -52,13 +53,15 @@ class PlusMap(NeuralMap):
         return max(learning_rate(t, self.cfg.gamma), self.rate_floor)
 
     def anneal(self, t: int) -> None:
-        """Set the scales of step ``t``: sigma (sigma_end / sigma)^min(t / anneal_steps, 1),
+        """Set the scales of step ``t``: sigma (sigma_end / sigma)^x with x = (t - anneal_from)
+        / anneal_steps clipped to 0..1,
         alpha_scale shrunk by the same factor (the neural gas's annealed neighbourhood,
         Martinetz and Schulten; the paper keeps both at 5)."""
         self.annealed_to = int(t)
         if self.anneal_steps <= 0:
             return
-        f = (self.sigma_end / self.cfg.sigma) ** min(t / self.anneal_steps, 1.0)
+        done = min(max(t - self.anneal_from, 0) / self.anneal_steps, 1.0)
+        f = (self.sigma_end / self.cfg.sigma) ** done
         self.set_scales(self.cfg.sigma * f, self.cfg.alpha_scale * f)
 
 
@@ -126,6 +129,7 @@ class MapController:
             c = cfg.controller
             net.rate_floor = c.plus_rate_floor
             net.anneal_steps, net.sigma_end = c.plus_anneal_steps, c.plus_sigma_end
+            net.anneal_from = c.plus_anneal_from
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
