@@ -315,7 +315,7 @@ class ControllerConfig:
                    "(the map with the plus_* components), broyden (one global Jacobian, "
                    "Broyden's rule) or table (locally weighted regression over a memory)",
                    choices=CONTROLLER_KINDS)
-    plus_init_targets: int = _f(200, "neural-map+: w starts at this many observed target "
+    plus_init_targets: int = _f(0, "neural-map+: w starts at this many observed target "
                                 "positions (babbling; 0: the paper's random start)", 0, 100_000)
     plus_rate_floor: float = _f(0.05, "neural-map+: the time factor of eq. (4) never falls "
                                 "below this, so the map keeps tracking the plant (0: the "
@@ -324,13 +324,13 @@ class ControllerConfig:
                                 "learning (network.sigma) and averaging (network.alpha_scale) "
                                 "shrink geometrically to plus_sigma_end (0: the paper's fixed "
                                 "scales)", 0, 10_000_000)
-    plus_anneal_from: int = _f(0, "neural-map+: the step the annealing starts at (the "
+    plus_anneal_from: int = _f(300, "neural-map+: the step the annealing starts at (the "
                                "paper's scales until then, while the map unfolds)", 0,
                                10_000_000)
     plus_sigma_end: float = _f(2.0, "neural-map+: the learning neighbourhood's rank scale "
                                "after the annealing (the averaging's shrinks by the same "
                                "factor)", 0.01, 1000.0)
-    plus_secant: bool = _f(True, "neural-map+: within a reach, Broyden's rule corrects the "
+    plus_secant: bool = _f(False, "neural-map+: within a reach, Broyden's rule corrects the "
                            "reach's Jacobian after every fine move (false: eq. 8 alone)")
     max_step_psi: float = _f(5.0, "broyden (coarse and fine moves) and table (fine moves): "
                              "a move changes no pressure by more than this (a trust region: "

@@ -173,6 +173,14 @@ def test_plus_rate_floor_and_annealed_scales():
         assert net._neigh[1] / net._neigh[0] == pytest.approx(math.exp(-1 / sigma))
         # the averaging scale (alpha_scale = 5 = sigma) shrinks by the same factor
         assert net._alpha[1] / net._alpha[0] == pytest.approx(math.exp(-1 / sigma))
+    # a late start: the paper's scale until plus_anneal_from, then the same schedule
+    late = initial_controller(_cfg("controller.kind=neural-map+",
+                                   "controller.plus_anneal_from=300",
+                                   "controller.plus_anneal_steps=400",
+                                   "controller.plus_sigma_end=1.25"), np.random.default_rng(0))
+    for t, sigma in ((300, 5.0), (500, 2.5), (700, 1.25)):
+        late.net.anneal(t)
+        assert late.net._neigh[1] / late.net._neigh[0] == pytest.approx(math.exp(-1 / sigma))
     # the annealed step survives a snapshot
     again = MapController.from_arrays(cfg, ctrl.to_arrays())
     assert again.net.annealed_to == 900 and again.net.n_update == net.n_update
