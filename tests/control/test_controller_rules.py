@@ -160,7 +160,8 @@ def test_table_stores_the_pressures_the_reach_sent():
 # ------------------------------------------------------------------ neural-map+
 def test_plus_rate_floor_and_annealed_scales():
     cfg = _cfg("controller.kind=neural-map+", "controller.plus_rate_floor=0.05",
-               "controller.plus_anneal_steps=400", "controller.plus_sigma_end=1.25")
+               "controller.plus_anneal_from=0", "controller.plus_anneal_steps=400",
+               "controller.plus_sigma_end=1.25")
     ctrl = initial_controller(cfg, np.random.default_rng(0))
     net = ctrl.net
     assert isinstance(net, PlusMap)
@@ -187,7 +188,7 @@ def test_plus_rate_floor_and_annealed_scales():
 
 
 def test_plus_secant_fine_moves_follow_what_the_last_move_did():
-    cfg = _cfg("controller.kind=neural-map+")
+    cfg = _cfg("controller.kind=neural-map+", "controller.plus_secant=true")
     ctrl = initial_controller(cfg, np.random.default_rng(0))
     u = ctrl.net.w[0].copy()
     reach = ctrl.coarse(u)
