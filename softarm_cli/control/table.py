@@ -41,7 +41,7 @@ class TableReach:
         self.ctrl = ctrl
         self.u = np.asarray(u, dtype=float)
         self.pressures_psi, self.jacobian = ctrl.fit(self.u)
-        self._p: np.ndarray | None = None
+        self._p = self.pressures_psi.copy()  # until the coarse move says what was sent
 
     def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
         self._p = np.asarray(sent_psi, dtype=float)

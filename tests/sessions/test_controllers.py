@@ -2,8 +2,8 @@
 
 The contract (each kind): a reach gives finite pressures and fine moves, learning
 changes what the kind learns and a frozen session changes none of it, the state
-survives a snapshot and refuses another kind's; the CLI's train, report, evaluate and
-train --resume work for each kind from the recordings alone. And each kind learns:
+survives a snapshot and refuses another kind's; the CLI's train, report, replay,
+evaluate and train --resume work for each kind from the recordings alone. And each kind learns:
 over a short real run at a fixed tolerance it needs fewer fine moves per target than
 the same fresh controller with learning off needs for the same targets.
 """
@@ -101,7 +101,7 @@ def test_every_kind_cuts_the_fine_moves_by_learning(kind):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["neural-map+", "broyden", "table"])
-def test_train_report_evaluate_and_resume_work_for_every_kind(kind, tmp_path, train_run):
+def test_train_report_replay_evaluate_and_resume_work_for_every_kind(kind, tmp_path, train_run):
     sets = [f"controller.kind={kind}", "run.snapshot_every=4", *SHORT]
     run = train_run(tmp_path / "run.mcap", 8, *sets)
     rec = open_recording(run)
@@ -113,6 +113,9 @@ def test_train_report_evaluate_and_resume_work_for_every_kind(kind, tmp_path, tr
     assert report["headline"]["steps"] == 8
     # only the maps record their neurons
     assert (report["active_neurons"] is None) == (not kind.startswith("neural-map"))
+    res = runner.invoke(app, ["replay", str(run), "--save", str(tmp_path / "run.rrd")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "run.rrd").stat().st_size > 0
     res = runner.invoke(app, ["evaluate", str(run), "--targets", "2", "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["targets"] == 2
