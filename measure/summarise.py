@@ -101,6 +101,8 @@ def table(summary: dict) -> str:
     lines = [head, "|" + "---|" * 10]
     for v in [v for v in ORDER if v in summary] + [v for v in summary if v not in ORDER]:
         row = summary[v]
+        if row["steps"]["mean"] < 1500:  # t > 250 and 485-1484 mean other steps there
+            continue
         lost = row.get("targets_lost")
         lost_s = "-" if lost is None else f"{100 * lost['mean']:.2f}"
         lines.append(f"| {v} | {len(row['seeds'])} | {_cell(row, 'fine_moves')} | "
@@ -108,7 +110,8 @@ def table(summary: dict) -> str:
                      f"{_cell(row, 'final_error_px')} | {_cell(row, 'final_error_mm')} | "
                      f"{_cell(row, 'active_neurons', 0)} | {lost_s} | "
                      f"{_cell(row, 'steps_per_s', 1)} |")
-    lines += ["", "Steps 250-599, every trial (the 600-step ones too):", "",
+    lines += ["", "Steps 250-599, every trial (the 600-step ones too; pilot-*: the runs that "
+              "chose neural-map+'s defaults):", "",
               "| variant | seeds | steps run | fine moves, 250-599 | coarse error px, 250-599 | "
               "final error px, 250-599 |", "|" + "---|" * 6]
     for v in [v for v in ORDER if v in summary] + [v for v in summary if v not in ORDER]:
