@@ -417,6 +417,9 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
     record to ``out`` like `softarm train`. Blocks until done or stopped."""
     from softarm_cli.sessions import grasp
 
+    if cfg.controller.kind != "neural-map":
+        raise UsageError(f"controller.kind = {cfg.controller.kind!r}: `softarm grasp train` learns "
+                         "with the paper's neural maps only (controller.kind = \"neural-map\")")
     with stop_on_signals() as stop:
         last_step = steps if steps is not None else cfg.grasp.steps
         _check_out(out, cfg)

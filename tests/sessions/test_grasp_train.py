@@ -94,8 +94,8 @@ def test_both_networks_load_from_the_recording(grasp_run):
     assert nets.orientation.counters["position_updates"] == STEPS
     assert nets.orientation.counters["jacobian_updates"] > 0
     # position tools read a grasp snapshot as the position network
-    _, net, _, _ = load_trained(out)
-    np.testing.assert_array_equal(net.A, nets.position.A)
+    _, ctrl, _, _ = load_trained(out)
+    np.testing.assert_array_equal(ctrl.net.A, nets.position.A)
     # a periodic snapshot holds the orientation network as it was then
     periodic = load_grasp_trained(out, which=4)[1]
     assert not np.array_equal(periodic.orientation.w, nets.orientation.w)
@@ -155,6 +155,11 @@ def test_bad_grasp_inputs_one_line_exit_2(tmp_path):
                               "grasp.roll_span_psi=40", "--out", str(tmp_path / "y.mcap")])
     assert res.exit_code == 2 and "grasp.roll_span_psi" in res.output
     assert not (tmp_path / "y.mcap").exists()
+    res = runner.invoke(app, ["grasp", "train", "--steps", "2", "--set",
+                              "controller.kind=broyden", "--out", str(tmp_path / "z.mcap")])
+    assert res.exit_code == 2 and res.output.count("\n") == 1
+    assert "controller.kind" in res.output and "neural-map" in res.output
+    assert not (tmp_path / "z.mcap").exists()
 
 
 @pytest.mark.slow
