@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
+import re
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -194,7 +195,7 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
 @friendly
 def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
                                                   help="a `softarm grasp train` recording "
-                                                       "(default: the newest grasp-*.mcap in "
+                                                       "(default: the newest DATE-TIME-grasp.mcap in "
                                                        "run.out_dir)"),
                trials: int = typer.Option(20, "--trials", min=1, help="grasp trials"),
                seed: int = typer.Option(1, "--seed", min=0, help="seed of the placements"),
@@ -212,8 +213,9 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
 
     def said(r) -> None:
         state = "ok" if r.success else f"FAILED: {r.cause}"
-        ui.console.print(f"trial {r.trial:3d}  {state:32s}  lift {r.lift_mm:6.1f} mm  "
-                         f"slip {r.slip_mm:5.2f} mm", highlight=False)
+        held = "" if r.lift_mm != r.lift_mm else (  # NaN: never lifted
+            f"  lift {r.lift_mm:6.1f} mm  slip {r.slip_mm:5.2f} mm")
+        ui.console.print(f"trial {r.trial:3d}  {state:32s}{held}".rstrip(), highlight=False)
 
     result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.console.print,
                                    warn=_warn, force=force, overrides=list(set_ or []),
@@ -225,8 +227,12 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
 
 
 def _newest_grasp_run() -> Path:
+    """The newest recording `softarm grasp train` named itself in run.out_dir
+    (DATE-TIME-grasp.mcap, or DATE-TIME-grasp-N.mcap; see output.create_unique)."""
     folder = Path(load_config().run.out_dir)
-    runs = sorted(folder.glob("grasp-*.mcap"), key=lambda p: p.stat().st_mtime)
+    runs = sorted((p for p in folder.glob("*-grasp*.mcap")
+                   if re.fullmatch(r"\d{8}-\d{6}-grasp(-\d+)?\.mcap", p.name)),
+                  key=lambda p: (p.stat().st_mtime, p.name))
     if not runs:
         raise UsageError(f"no `softarm grasp train` recording in {folder}/; run `softarm grasp "
                          "train` first or give --net RUN.mcap")
