@@ -506,7 +506,8 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
     from softarm_cli.record.events import ListSink
 
     _check_rest(rest_s)
-    grasp_run = _is_grasp(run)
+    cfg, snap, rec = _recorded_snapshot(run, "final", warn, overrides)
+    grasp_run = rec.run_info.get("kind") == "grasp-train"
     if grasp_run and (warm_up or rest_s or start != "target"):
         raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
                          f"{run} is a `softarm grasp train` run")
@@ -515,7 +516,7 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
         if grasp_run:  # both networks, fresh grasp targets, the mature tolerances
             from softarm_cli.sessions import grasp
 
-            cfg, nets, _, _ = load_grasp_trained(run, warn=warn, overrides=overrides)
+            nets = grasp.GraspNetworks.from_arrays(cfg, snap.arrays)
 
             def make(arm, sink):
                 return grasp.GraspSession(arm, nets, cfg, sink, rng, learn=False, stop=stop,
@@ -524,7 +525,7 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
             def go(session, on_step):
                 return grasp.evaluate(session, targets, on_step=on_step)
         else:
-            cfg, net, _, _ = load_trained(run, warn=warn, overrides=overrides)
+            net = controller_from_arrays(cfg, snap.arrays)
 
             def make(arm, sink):
                 return PositionSession(arm, net, cfg, sink, rng, learn=False, start=start,
@@ -561,13 +562,6 @@ def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | Non
             if recorder is not None:
                 _abandon(recorder, [])
             raise
-
-
-def _is_grasp(run: Path) -> bool:
-    """True for a `softarm grasp train` recording (its run metadata says so)."""
-    from softarm_cli.record.reader import open_recording
-
-    return open_recording(run).run_info.get("kind") == "grasp-train"
 
 
 # ----------------------------------------------------------------------------- arm pose
