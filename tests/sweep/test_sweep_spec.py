@@ -3,14 +3,13 @@ mistake is one line on stderr with exit code 2, and nothing is written."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
-from softarm_cli.config import Config, config_from_toml
+from softarm_cli.config import config_from_toml
 from softarm_cli.errors import ConfigError
 from softarm_cli.sweep.spec import load_spec
 
@@ -61,8 +60,6 @@ def test_shipped_smoke_spec_loads():
     assert all(not config_from_toml(t.config_toml).record.camera_frames for t in trials)
 
 
-@pytest.mark.skipif("controller" not in {f.name for f in dataclasses.fields(Config)},
-                    reason="controller.kind (issue 11 item 3) is not merged yet")
 def test_shipped_controllers_spec_loads():
     spec = load_spec(REPO / "configs" / "sweep-controllers.toml")
     kinds = {config_from_toml(t.config_toml).controller.kind for t in spec.trials()}
