@@ -338,6 +338,17 @@ class ControllerConfig:
                                "factor)", 0.01, 1000.0)
     plus_secant: bool = _f(False, "neural-map+: within a reach, Broyden's rule corrects the "
                            "reach's Jacobian after every fine move (false: eq. 8 alone)")
+    plus_jacobian_rate: float = _f(0.3, "neural-map+: the Jacobians' learning rate epsilon "
+                                   "of eq. (11) (0: network.epsilon, the paper's)", 0.0, 1.0)
+    plus_approach_psi: float = _f(16.0, "neural-map+: every move reaches its pressures from "
+                                  "below: on the coarse move every joint, on a fine move every "
+                                  "joint whose pressure falls, first goes this far below its "
+                                  "new pressure and back up, so the tubes' hysteresis is on its "
+                                  "rising branch whatever came before (0: the paper's direct "
+                                  "moves)", 0.0, 100.0)
+    plus_approach_s: float = _f(0.25, "neural-map+: how long (s) the pressures below are held "
+                                "before the move goes up to its own (long enough for the "
+                                "valves to get there, not for the arm to settle)", 0.0, 10.0)
     max_step_psi: float = _f(5.0, "broyden (coarse and fine moves) and table (fine moves): "
                              "a move changes no pressure by more than this (a trust region: "
                              "a poor early Jacobian would otherwise throw the lights out of "

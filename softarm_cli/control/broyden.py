@@ -66,6 +66,8 @@ class BroydenController:
     """The :class:`~softarm_cli.control.controller.Controller` of kind "broyden"."""
 
     kind = "broyden"
+    approach_psi = 0.0  # direct moves
+    approach_s = 0.0
 
     def __init__(self, cfg: Config, J: np.ndarray, p_last: np.ndarray, v_last: np.ndarray,
                  updates: int = 0) -> None:

@@ -19,7 +19,20 @@ when learning had stopped). Four components, each a [controller] key:
   the map keeps learning, and tracks a plant that drifts, after the schedule ends;
 - ``plus_secant``: second-order fine moves: within a reach the averaged Jacobian of
   eq. (8) is corrected by Broyden's rule after every move (the secant through what
-  the move did), so a second fine move uses what the first one showed.
+  the move did), so a second fine move uses what the first one showed;
+- ``plus_jacobian_rate``: eq. (11)'s epsilon for the Jacobians (the paper's 0.1 is
+  slow: about 20 fine moves near a neuron before its Jacobian has taken in most of
+  what they showed; 0.3, in 600-step pilots, cut the first fine move's residual
+  from about 22 % of the coarse error to 16 %);
+- ``plus_approach_psi``, ``plus_approach_s``: every move reaches its pressures from
+  below (the unidirectional approach of machine tools with backlash). The tubes'
+  hysteresis makes the posture at a pressure depend on the way there: over the
+  paper-scale target range the same coarse-move pressures, reached from different
+  postures, scatter the lights by about 6 px (max-norm, mean over targets), against
+  under 1 px when each joint comes up from 16 psi below (the play elements of the
+  Prandtl-Ishlinskii operator, 2 x 8 psi wide at most, then all sit on their rising
+  edge). So the map learns one branch of the hysteresis instead of a blur of both,
+  and a fine move changes the posture by what its Jacobian learnt.
 
 Pure numpy, no I/O, no clock; nothing blocks.
 """
@@ -124,12 +137,17 @@ class MapController:
     def __init__(self, cfg: Config, net: NeuralMap) -> None:
         self.kind = cfg.controller.kind
         self.net = net
-        self.secant = self.kind == "neural-map+" and cfg.controller.plus_secant
+        plus = self.kind == "neural-map+"
+        self.secant = plus and cfg.controller.plus_secant
+        self.approach_psi = cfg.controller.plus_approach_psi if plus else 0.0
+        self.approach_s = cfg.controller.plus_approach_s if plus else 0.0
         if isinstance(net, PlusMap):
             c = cfg.controller
             net.rate_floor = c.plus_rate_floor
             net.anneal_steps, net.sigma_end = c.plus_anneal_steps, c.plus_sigma_end
             net.anneal_from = c.plus_anneal_from
+            if c.plus_jacobian_rate > 0.0:
+                net.jacobian_rate = c.plus_jacobian_rate
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,

@@ -64,6 +64,8 @@ class TableController:
     """The :class:`~softarm_cli.control.controller.Controller` of kind "table"."""
 
     kind = "table"
+    approach_psi = 0.0  # direct moves
+    approach_s = 0.0
 
     def __init__(self, cfg: Config, mem_u: np.ndarray, mem_P: np.ndarray, next_slot: int,
                  prior_jacobian: np.ndarray) -> None:

@@ -30,6 +30,10 @@ class FineTarget(Protocol):
 
     joints: Sequence[int]  # the joints the fine moves change (0-based)
     tolerance_px: float  # reached when errors(seen)[0] <= tolerance_px
+    # A joint whose pressure falls comes up from approach_psi below, held approach_s
+    # (Observer.approach); 0: direct moves.
+    approach_psi: float
+    approach_s: float
 
     def errors(self, seen: Sighting) -> tuple[float, float]:
         """(error compared with the tolerance, Euclidean error), px, of a sighting."""
@@ -88,7 +92,8 @@ def fine_loop(observer: Observer, fine: FineMoveConfig, target: FineTarget, star
             with observer.timer("learning"):
                 dp = target.correction(seen)
         before = observer.commanded_joints(target.joints)
-        sent = observer.send_joints(target.joints, before + dp)
+        sent = observer.approach(target.joints, before + dp, target.approach_psi,
+                                 target.approach_s, every_joint=False)
         dp_sent = sent - before  # after clipping and quantisation
         after = observer.look(kind)
         n += 1

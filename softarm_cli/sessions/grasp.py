@@ -239,6 +239,8 @@ class GraspFineTarget:
     separation_px: float
     learn_jacobians: bool
     joints: tuple[int, ...] = GRASP_JOINTS
+    approach_psi: float = 0.0  # the grasp networks move directly (the paper's)
+    approach_s: float = 0.0
 
     def _orientation_error(self, seen: Sighting) -> float:
         return orientation_error_px(self.goal_o, seen.orientation, self.separation_px)

@@ -24,7 +24,7 @@ import numpy as np
 
 from softarm_cli.arm.limits import clamp_pressures
 from softarm_cli.arm.protocol import Arm, Frames, GroundTruth
-from softarm_cli.config import Config
+from softarm_cli.config import Config, pressure_step_psi
 from softarm_cli.record.events import (
     Event,
     EventSink,
@@ -131,6 +131,24 @@ class Observer:
             full[j] = float(p)
         sent = self.send(full)
         return np.asarray([sent[j] for j in joints])
+
+    def approach(self, joints: Sequence[int], pressures_psi: Sequence[float], below_psi: float,
+                 hold_s: float, every_joint: bool) -> np.ndarray:
+        """Command ``joints`` to ``pressures_psi`` from below (blocks for ``hold_s`` of arm
+        time): first ``below_psi`` under the new pressure for every joint (``every_joint``)
+        or for the joints whose pressure falls, held ``hold_s``, then the new pressures.
+        Both commands are recorded. With ``below_psi`` 0 this is :meth:`send_joints`.
+        Returns what the second command sent to ``joints``, psi."""
+        new = np.asarray(pressures_psi, dtype=float)
+        if below_psi > 0.0:
+            old = self.commanded_joints(joints)
+            # falls once quantised to the command step, as the arm rounds it (arm.pressure_bits)
+            lsb = pressure_step_psi(self.cfg)
+            dip = every_joint | (np.rint(new / lsb) < np.rint(old / lsb))
+            if np.any(dip):
+                self.send_joints(joints, np.where(dip, new - below_psi, new))
+                self.rest(hold_s)
+        return self.send_joints(joints, new)
 
     def settle(self) -> None:
         """Block until the arm has settled (no observation)."""

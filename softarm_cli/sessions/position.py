@@ -121,6 +121,8 @@ class PositionTarget:
     tolerance_px: float
     learn_jacobians: bool
     joints: tuple[int, ...] = POSITION_JOINTS
+    approach_psi: float = 0.0  # fine moves come up from this far below (the controller's)
+    approach_s: float = 0.0
 
     def errors(self, seen: Sighting) -> tuple[float, float]:
         return _errors(self.u, seen)
@@ -228,7 +230,9 @@ class PositionSession:
         with self.timer("learning"):
             reach = self.controller.coarse(u)
         before = obs.commanded_joints(POSITION_JOINTS)  # the target's or the random posture's
-        sent = obs.send_joints(POSITION_JOINTS, reach.pressures_psi)
+        ctrl = self.controller
+        sent = obs.approach(POSITION_JOINTS, reach.pressures_psi, ctrl.approach_psi,
+                            ctrl.approach_s, every_joint=True)
         seen = obs.look("coarse")
         self._check_stop()
         if not seen.ok:
@@ -259,7 +263,9 @@ class PositionSession:
         coarse = self.coarse_move(target.u, tol)
         if coarse is None:
             return None
-        reach = PositionTarget(coarse.reach, target.u, tol, self.learn)
+        reach = PositionTarget(coarse.reach, target.u, tol, self.learn,
+                               approach_psi=self.controller.approach_psi,
+                               approach_s=self.controller.approach_s)
         fine = fine_loop(obs, cfg.fine, reach, coarse.seen, self._check_stop)
         if fine.lost:
             self._abandoned_fine += fine.moves

@@ -215,3 +215,33 @@ def test_neural_map_kind_is_the_papers_map_unchanged():
     reach = ctrl.coarse(u)
     np.testing.assert_array_equal(reach.pressures_psi, ctrl.net.coarse(u, reach.ranking))
     assert "plus_annealed_to" not in ctrl.to_arrays()
+
+
+def test_plus_jacobian_rate_is_eq_11s_epsilon_for_neural_map_plus_only():
+    dP, dv = np.array([1.0, -0.5, 0.25]), np.array([3.0, -1.0, 2.0, 0.5])
+    changes = {}
+    for kind, rate in (("neural-map", "0.3"), ("neural-map+", "0.3"), ("neural-map+", "0")):
+        cfg = _cfg(f"controller.kind={kind}", f"controller.plus_jacobian_rate={rate}")
+        ctrl = initial_controller(cfg, np.random.default_rng(0))
+        u = ctrl.net.w[0].copy()
+        reach = ctrl.coarse(u)
+        A0 = ctrl.net.A[reach.ranking.indices[0]].copy()
+        assert reach.moved(dP, u, u + dv, learn=True)
+        A1 = ctrl.net.A[reach.ranking.indices[0]]
+        # the winner (neighbourhood weight 1): A += eps (dP - A dv) dv^T / |dv|^2, by hand
+        for eps in (0.1, 0.3):
+            if np.allclose(A1, A0 + eps * np.outer(dP - A0 @ dv, dv) / (dv @ dv)):
+                changes[kind, rate] = eps
+    # the paper's map keeps network.epsilon = 0.1 whatever plus_jacobian_rate says;
+    # neural-map+ takes its own, and 0 means network.epsilon
+    assert changes == {("neural-map", "0.3"): 0.1, ("neural-map+", "0.3"): 0.3,
+                       ("neural-map+", "0"): 0.1}
+
+
+@pytest.mark.parametrize("kind", ["neural-map", "neural-map+", "broyden", "table"])
+def test_only_neural_map_plus_approaches_from_below(kind):
+    cfg = _cfg(f"controller.kind={kind}", "controller.plus_approach_psi=12",
+               "controller.plus_approach_s=0.3")
+    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    want = (12.0, 0.3) if kind == "neural-map+" else (0.0, 0.0)
+    assert (ctrl.approach_psi, ctrl.approach_s) == want

@@ -3,6 +3,8 @@ mistake is one line on stderr with exit code 2, and nothing is written."""
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import pytest
@@ -67,6 +69,21 @@ def test_shipped_controllers_spec_loads():
     assert len(spec.seeds) >= 5
     assert spec.session.steps == 1500 and spec.session.evaluate_targets > 0
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
+
+
+@pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml"])
+def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
+    spec = load_spec(REPO / "configs" / name)
+    configs = {t.variant: config_from_toml(t.config_toml).controller
+               for t in spec.trials() if t.seed == spec.seeds[0]}
+    plus = configs["neural-map+"]
+    ablations = {v: c for v, c in configs.items() if v.startswith("neural-map+-no-")}
+    assert {"neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations)
+    for variant, c in ablations.items():
+        changed = {f.name for f in dataclasses.fields(c)
+                   if getattr(c, f.name) != getattr(plus, f.name)}
+        assert len(changed) == 1, (variant, changed)
+        assert getattr(c, changed.pop()) == 0  # every component's off value is 0
 
 
 @pytest.mark.parametrize("text, needles", [
