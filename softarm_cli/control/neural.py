@@ -27,11 +27,12 @@ when learning had stopped). Four components, each a [controller] key:
 - ``plus_approach_psi``, ``plus_approach_s``: every move reaches its pressures from
   below (the unidirectional approach of machine tools with backlash). The tubes'
   hysteresis makes the posture at a pressure depend on the way there: over the
-  paper-scale target range the same coarse-move pressures, reached from different
-  postures, scatter the lights by about 6 px (max-norm, mean over targets), against
-  under 1 px when each joint comes up from 16 psi below (the play elements of the
+  paper-scale target range the same pressures, reached from 5 random postures,
+  put the lights 8.2 px (max-norm, mean over 12 targets) from where they arrive on
+  average, against 0.4 px when each joint comes up from 16 psi below
+  (``measure/approach_repeatability.py``): the play elements of the
   Prandtl-Ishlinskii operator, 2 x 8 psi wide at most, then all sit on their rising
-  edge). So the map learns one branch of the hysteresis instead of a blur of both,
+  edge. So the map learns one branch of the hysteresis instead of a blur of both,
   and a fine move changes the posture by what its Jacobian learnt.
 
 Pure numpy, no I/O, no clock; nothing blocks.

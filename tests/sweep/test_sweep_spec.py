@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
-from softarm_cli.config import config_from_toml
+from softarm_cli.config import config_from_toml, load_config
 from softarm_cli.errors import ConfigError
 from softarm_cli.sweep.spec import load_spec
 
@@ -71,14 +71,17 @@ def test_shipped_controllers_spec_loads():
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
 
 
-@pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml"])
+@pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml",
+                                  "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
     spec = load_spec(REPO / "configs" / name)
     configs = {t.variant: config_from_toml(t.config_toml).controller
                for t in spec.trials() if t.seed == spec.seeds[0]}
-    plus = configs["neural-map+"]
+    # the spec's own neural-map+ row, or (sweep-ablations) the defaults' neural-map+
+    plus = configs.get("neural-map+", load_config(None, ["controller.kind=neural-map+"]).controller)
     ablations = {v: c for v, c in configs.items() if v.startswith("neural-map+-no-")}
-    assert {"neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations)
+    assert ablations and (name == "sweep-ablations.toml" or {
+        "neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations))
     for variant, c in ablations.items():
         changed = {f.name for f in dataclasses.fields(c)
                    if getattr(c, f.name) != getattr(plus, f.name)}
