@@ -263,6 +263,25 @@ def test_tube_model_closed_form_rest_matches_stepping(cfg):
     assert not np.allclose(closed.effective_psi(), closed.hysteresis_psi)  # it did creep
 
 
+def test_tube_model_fused_period_equals_advance_then_linearise(cfg):
+    """The physics loop's one call per period gives, bit for bit, what advancing and then
+    linearising give (valve lag, plays, heating, creep all moving, angles changing)."""
+    from softarm_cli.arm.sim.tubes import TubeModel
+
+    apart, fused = TubeModel(cfg), TubeModel(cfg)
+    rng = np.random.default_rng(5)
+    for period in range(300):
+        if period % 60 == 0:
+            cmd = rng.uniform(10.0, 50.0, 5).tolist()
+            apart.set_command(cmd)
+            fused.set_command(cmd)
+        theta = rng.uniform(-0.6, 0.6, 5).tolist()
+        apart.advance(0.01)
+        assert fused.advance_linearised(0.01, theta) == apart.linearised(theta)
+    assert fused.valve == apart.valve and fused.creep == apart.creep
+    assert fused.rise == apart.rise and max(fused.rise) > 0.0  # the tubes warmed
+
+
 def test_tube_torque_follows_eq_2(cfg):
     """Balanced pressures give no torque at 0; more tube-1 pressure pulls theta positive;
     the pair is a spring (negative slope) whose stiffness grows with total pressure."""

@@ -89,6 +89,10 @@ class SimArm:
         # contiguous slices are cheaper than fancy indexing in the control loop
         assert list(self._qadr) == list(range(5)) and list(self._dadr) == list(range(5))
         assert act == list(range(5))
+        # views into MuJoCo's arrays (they never move): the arm joints' state, the tube
+        # actuators' ctrl and the slope of their affine bias
+        self._qpos, self._qvel = self.data.qpos[:5], self.data.qvel[:5]
+        self._ctrl, self._bias = self.data.ctrl[:5], m.actuator_biasprm[:5, 1]
         self._grip = [m.actuator(n).id for n in FINGER_ACTUATORS]
         self._light_geoms = [m.geom(n).id for n in LIGHT_GEOMS]
         # the chain drawn in 3D views: shoulder (mount), joints 2, 3, 4 and the roll body
@@ -170,30 +174,35 @@ class SimArm:
     def _apply_torque(self) -> None:
         # the tubes turn their actuator angles (the wrist's: pitch +/- roll), which MuJoCo
         # reads as the tendons' lengths in the affine bias
-        ctrl, dtau = self.tubes.linearised(actuator_angles(self.data.qpos[:5].tolist()))
-        self.data.ctrl[:5] = ctrl
-        self.model.actuator_biasprm[:5, 1] = dtau
+        ctrl, dtau = self.tubes.linearised(actuator_angles(self._qpos.tolist()))
+        self._ctrl[:] = ctrl
+        self._bias[:] = dtau
 
     def _periods(self, n: int, stop_when_settled: bool = False,
                  record: list | None = None) -> tuple[int, bool]:
         """Run n control periods (blocks for the computation). Returns (periods run, settled)."""
-        m, d, tubes = self.model, self.data, self.tubes
+        m, d = self.model, self.data
         dt_p, nstep = self._period, self._nstep
-        qvel = d.qvel
+        # ~330,000 periods per 300 learning steps: locals, cached views, one tube call
+        step = mujoco.mj_step
+        tube_step = self.tubes.advance_linearised
+        qpos, qvel, ctrl_v, bias_v = self._qpos, self._qvel, self._ctrl, self._bias
         thr = self._settle_speed
         hold = 0
         ran = 0
         settled = False
         t0 = time.perf_counter()
         for _ in range(n):
-            tubes.advance(dt_p)
-            self._apply_torque()
-            mujoco.mj_step(m, d, nstep)
+            # the tube model's period, then _apply_torque's linearisation, in one call
+            ctrl, dtau = tube_step(dt_p, actuator_angles(qpos.tolist()))
+            ctrl_v[:] = ctrl
+            bias_v[:] = dtau
+            step(m, d, nstep)
             ran += 1
             if record is not None:
-                record.append(d.qpos[:5].copy())
+                record.append(qpos.copy())
             if stop_when_settled:
-                if max(map(abs, qvel[:5].tolist())) < thr:
+                if max(map(abs, qvel.tolist())) < thr:
                     hold += 1
                     if hold >= self._hold_n:
                         settled = True

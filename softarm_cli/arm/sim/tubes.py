@@ -24,7 +24,10 @@ where eps_z = 1 - sqrt(b / a) is the contraction at which a tube stops pulling:
     tau(theta) = r (F_1 - F_2) (1 - softening_per_c * temperature rise)     (N m)
 
 ``linearised`` also returns d tau / d theta so the physics can apply the local
-linearisation inside MuJoCo's own loop (see ``arm.py``).
+linearisation inside MuJoCo's own loop (see ``arm.py``); ``advance_linearised`` is one
+control period and that linearisation in a single pass, the physics loop's call. Every
+path (a period, a closed-form rest, a reset, the torque alone) runs the laws in one
+method, ``_step``.
 
 Heating: every change of a tube's pressure warms that joint's tubes by
 heating_c_per_psi per psi, less as the rise nears max_rise_c; they cool towards
@@ -121,8 +124,9 @@ class TubeModel:
         self.creep = [[f * (x - t / 2) for f in self.creep_f] for x, t in zip(p, self.total)]
         self.rise = [0.0] * self.n
         self.eff = [0.0] * self.n
-        for j in range(self.n):
-            self._effective(j)
+        # a hold of no duration changes no state (every creep mode is at its goal) and
+        # computes the effective pressures
+        self._step(0.0, 1.0, [[1.0] * len(self.creep_f)] * self.n)
 
     def set_command(self, pressures_psi: Sequence[float]) -> None:
         """The pressure the valves now aim for, tube 1 per joint (psi)."""
@@ -150,10 +154,6 @@ class TubeModel:
         """Tube temperature per joint (both tubes of a joint share one), deg C."""
         return self.ambient_c + np.array(self.rise)
 
-    def _effective(self, j: int) -> None:
-        p = self.hyst[j] + sum(self.creep[j]) + self.offset_psi_per_c * self.rise[j]
-        self.eff[j] = min(max(p, 0.0), self.total[j])
-
     # -------------------------------------------------------------- dynamics
 
     def shift_factor(self, rise_c: float) -> float:
@@ -172,61 +172,153 @@ class TubeModel:
         self._cool_d = math.exp(-dt_s * s / self.cool_tau_s)
         self._shift_rise = [math.nan] * self.n  # the per-joint decays are stale
 
-    def _joint_decays(self, j: int) -> list[float]:
-        """Creep decays of joint j over one period at its present temperature (cached:
-        recomputed when the rise moved by more than 0.01 deg C, a_T by ~0.05 %)."""
-        rise = self.rise[j]
-        if not abs(rise - self._shift_rise[j]) < 0.01:
-            a_t = self.shift_factor(rise)
-            self._joint_creep_d[j] = [d ** (1.0 / a_t) for d in self._creep_d]
-            self._shift_rise[j] = rise
-        return self._joint_creep_d[j]
+    def _step(self, valve_frac: float | None, cool_d: float = 1.0,
+              creep_d: list[list[float]] | None = None, theta: Sequence[float] | None = None,
+              affine: bool = True) -> tuple[list[float], list[float]] | None:
+        """The one place the tube laws run: advance every joint, then (with ``theta``, rad)
+        linearise its torque there. Pure; blocks for the computation only.
 
-    def _update(self, j: int, step: float, creep_d: list[float], cool_d: float) -> None:
-        """Joint j after its valve moved by ``step`` psi: plays, heat, creep, cooling."""
-        if step != 0.0:
-            v = self.valve[j]
-            y = self.elastic_w * v
-            zj = self.play[j]
-            w = self.play_w
-            for i, ri in enumerate(self.play_r):
-                zi = zj[i]
-                if zi < v - ri:
-                    zi = v - ri
-                    zj[i] = zi
-                elif zi > v + ri:
-                    zi = v + ri
-                    zj[i] = zi
-                y += w[i] * zi
-            self.hyst[j] = y
-        else:
-            y = self.hyst[j]
-        rise = self.rise[j]
-        if step != 0.0 and self.heat_c_per_psi > 0.0 and rise < self.max_rise_c:
-            rise += self.heat_c_per_psi * abs(step) * (1.0 - rise / self.max_rise_c)
-        self.rise[j] = rise * cool_d
-        cj = self.creep[j]
-        dev = y - 0.5 * self.total[j]
-        for m, f in enumerate(self.creep_f):
-            goal = f * dev
-            cj[m] = goal + (cj[m] - goal) * creep_d[m]
-        self._effective(j)
+        ``valve_frac``: the share of the gap to the command the valve closes (None: no
+        advance, only the torque). ``creep_d``: each joint's creep decays over the
+        interval; None means one control period (``_decays`` set its constants), where
+        the WLF-shifted decays are cached per joint and a valve within 1e-7 psi of its
+        command snaps onto it. ``cool_d``: the cooling decay of the interval.
+        With ``theta`` returns (c, tau') per joint, tau(theta) ~= c + tau' theta about
+        theta (N m, N m/rad), or with ``affine=False`` (tau, tau') at theta.
+
+        It runs 100 times per simulated second for all five joints, so it works on
+        locals and plain floats with no per-joint calls; each joint's laws depend on
+        that joint alone, so advancing and linearising joint by joint gives what
+        advancing all, then linearising all would.
+        """
+        n = self.n
+        advance = valve_frac is not None
+        if advance:
+            cmd, valve, hyst, play, creep, rise_l = (self.cmd, self.valve, self.hyst, self.play,
+                                                     self.creep, self.rise)
+            total, eff = self.total, self.eff
+            play_r, play_w, elastic_w = self.play_r, self.play_w, self.elastic_w
+            n_play = len(play_r)
+            creep_f = self.creep_f
+            n_creep = len(creep_f)
+            heat, max_rise = self.heat_c_per_psi, self.max_rise_c
+            offset = self.offset_psi_per_c
+            period = creep_d is None
+            if period:
+                shift_rise, joint_d, base_d = (self._shift_rise, self._joint_creep_d,
+                                               self._creep_d)
+        if theta is not None:
+            out_c = [0.0] * n
+            out_d = [0.0] * n
+            eff, rise_l, total = self.eff, self.rise, self.total
+            k_l, npp_l, r_l = self.k, self.n_per_psi, self.r_m
+            c0 = 1.0 - self.eps0
+            cz = 1.0 - self.eps_z
+            a, b = self.a, self.b
+            softening = self.softening_per_c
+        for j in range(n):
+            if advance:
+                # valve lag
+                gap = cmd[j] - valve[j]
+                if period and -1e-7 < gap < 1e-7:
+                    # the valve has arrived (far below one command step): the plays rest
+                    valve[j] = cmd[j]
+                    step = gap
+                else:
+                    step = gap * valve_frac
+                    valve[j] += step
+                rise = rise_l[j]
+                if period:
+                    # creep decays at this temperature (WLF), recomputed when the rise
+                    # moved by more than 0.01 deg C (a_T by ~0.05 %)
+                    if not abs(rise - shift_rise[j]) < 0.01:
+                        a_t = self.shift_factor(rise)
+                        joint_d[j] = [d ** (1.0 / a_t) for d in base_d]
+                        shift_rise[j] = rise
+                    cd = joint_d[j]
+                else:
+                    cd = creep_d[j]
+                # Prandtl-Ishlinskii: elastic part plus the play elements
+                if step != 0.0:
+                    v = valve[j]
+                    y = elastic_w * v
+                    zj = play[j]
+                    for i in range(n_play):
+                        zi = zj[i]
+                        ri = play_r[i]
+                        if zi < v - ri:
+                            zi = v - ri
+                            zj[i] = zi
+                        elif zi > v + ri:
+                            zi = v + ri
+                            zj[i] = zi
+                        y += play_w[i] * zi
+                    hyst[j] = y
+                else:
+                    y = hyst[j]
+                # heating by the pressure change, then cooling
+                if step != 0.0 and heat > 0.0 and rise < max_rise:
+                    rise += heat * abs(step) * (1.0 - rise / max_rise)
+                rise *= cool_d
+                rise_l[j] = rise
+                # creep towards a share of the deviation from the balanced pressure
+                cj = creep[j]
+                tj = total[j]
+                dev = y - 0.5 * tj
+                for m in range(n_creep):
+                    goal = creep_f[m] * dev
+                    cj[m] = goal + (cj[m] - goal) * cd[m]
+                p = y + sum(cj) + offset * rise
+                if p < 0.0:
+                    p = 0.0
+                if tj < p:
+                    p = tj
+                eff[j] = p
+            if theta is not None:
+                # eq. (2) for both tubes at theta
+                p1 = eff[j]
+                k = k_l[j]
+                th = theta[j]
+                kt = k * th
+                # c = 1 - eps; outside 0 <= eps <= eps_z a tube's pull no longer changes
+                c1 = c0 - kt
+                c2 = c0 + kt
+                d1 = d2 = 1.0
+                if c1 < cz:
+                    c1, d1 = cz, 0.0
+                elif c1 > 1.0:
+                    c1, d1 = 1.0, 0.0
+                if c2 < cz:
+                    c2, d2 = cz, 0.0
+                elif c2 > 1.0:
+                    c2, d2 = 1.0, 0.0
+                npp = npp_l[j]
+                s1 = p1 * npp
+                s2 = (total[j] - p1) * npp
+                soft = 1.0 - softening * rise_l[j]
+                if not soft > 0.5:
+                    soft = 0.5
+                soft = r_l[j] * soft
+                tau = soft * (s1 * (a * c1 * c1 - b) - s2 * (a * c2 * c2 - b))
+                # dF1/dtheta = -2 a c1 k s1, dF2/dtheta = +2 a c2 k s2
+                dtau = -soft * 2.0 * a * k * (s1 * c1 * d1 + s2 * c2 * d2)
+                out_c[j] = tau - dtau * th if affine else tau
+                out_d[j] = dtau
+        if theta is not None:
+            return out_c, out_d
+        return None
 
     def advance(self, dt_s: float) -> None:
         """One control period of dt_s seconds: valve lag, hysteresis, creep, heating, cooling."""
         self._decays(dt_s)
-        a = self._valve_a
-        co = self._cool_d
-        for j in range(self.n):
-            gap = self.cmd[j] - self.valve[j]
-            if -1e-7 < gap < 1e-7:
-                # the valve has arrived (far below one command step): the plays rest
-                self.valve[j] = self.cmd[j]
-                step = gap
-            else:
-                step = gap * a
-                self.valve[j] += step
-            self._update(j, step, self._joint_decays(j), co)
+        self._step(self._valve_a, self._cool_d)
+
+    def advance_linearised(self, dt_s: float,
+                           theta_rad: Sequence[float]) -> tuple[list[float], list[float]]:
+        """``advance(dt_s)``, then ``linearised(theta_rad)``, in one pass (the physics loop's
+        call: one per control period)."""
+        self._decays(dt_s)
+        return self._step(self._valve_a, self._cool_d, theta=theta_rad)
 
     def advance_slow(self, duration_s: float) -> None:
         """Hold the present command for duration_s seconds, in closed form (any length).
@@ -243,60 +335,25 @@ class TubeModel:
         co = math.exp(-duration_s * s / self.cool_tau_s)
         nodes, weights = np.polynomial.legendre.leggauss(16)
         t = 0.5 * duration_s * (nodes + 1.0)
+        creep_d = []
         for j in range(self.n):
             rise_t = self.rise[j] * np.exp(-t * s / self.cool_tau_s)
             a_t = np.array([self.shift_factor(float(r)) for r in rise_t])
             held = 0.5 * duration_s * float(np.dot(weights, 1.0 / a_t))  # s at ambient pace
-            cd = [math.exp(-held * s / tau) for tau in self.creep_tau_s]
-            step = (self.cmd[j] - self.valve[j]) * frac
-            self.valve[j] += step
-            self._update(j, step, cd, co)
+            creep_d.append([math.exp(-held * s / tau) for tau in self.creep_tau_s])
+        self._step(frac, co, creep_d)
         self._shift_rise = [math.nan] * self.n
 
     # ----------------------------------------------------------------- torque
 
-    def _joint(self, j: int, theta: float) -> tuple[float, float]:
-        p1 = self.eff[j]
-        k = self.k[j]
-        kt = k * theta
-        # c = 1 - eps; outside 0 <= eps <= eps_z a tube's pull no longer changes
-        c1 = 1.0 - self.eps0 - kt
-        c2 = 1.0 - self.eps0 + kt
-        cz = 1.0 - self.eps_z
-        d1 = d2 = 1.0
-        if c1 < cz:
-            c1, d1 = cz, 0.0
-        elif c1 > 1.0:
-            c1, d1 = 1.0, 0.0
-        if c2 < cz:
-            c2, d2 = cz, 0.0
-        elif c2 > 1.0:
-            c2, d2 = 1.0, 0.0
-        npp = self.n_per_psi[j]
-        s1 = p1 * npp
-        s2 = (self.total[j] - p1) * npp
-        soft = self.r_m[j] * max(0.5, 1.0 - self.softening_per_c * self.rise[j])
-        a, b = self.a, self.b
-        tau = soft * (s1 * (a * c1 * c1 - b) - s2 * (a * c2 * c2 - b))
-        # dF1/dtheta = -2 a c1 k s1, dF2/dtheta = +2 a c2 k s2
-        dtau = -soft * 2.0 * a * k * (s1 * c1 * d1 + s2 * c2 * d2)
-        return tau, dtau
-
     def linearised(self, theta_rad: Sequence[float]) -> tuple[list[float], list[float]]:
         """(c, tau') per joint with tau(theta) ~= c + tau' theta about theta_rad (N m, N m/rad)."""
-        ctrl = [0.0] * self.n
-        dtau = [0.0] * self.n
-        for j in range(self.n):
-            th = theta_rad[j]
-            t, dt = self._joint(j, th)
-            ctrl[j] = t - dt * th
-            dtau[j] = dt
-        return ctrl, dtau
+        return self._step(None, theta=theta_rad)
 
     def torque(self, theta_rad: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """Torque tau (N m) of eq. (2) at angles theta (rad), and d tau / d theta (N m/rad)."""
-        out = [self._joint(j, float(theta_rad[j])) for j in range(self.n)]
-        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        tau, dtau = self._step(None, theta=[float(x) for x in theta_rad], affine=False)
+        return np.array(tau), np.array(dtau)
 
     def stiffness(self, theta_rad: Sequence[float]) -> np.ndarray:
         """-d tau / d theta at theta (N m/rad): the tubes' restoring stiffness."""
