@@ -18,7 +18,8 @@ the session slows the session down instead of filling memory.
 
 Durability: the recorder calls ``Writer.flush()`` (which closes the chunk in progress
 and flushes the file object) after every StepSummary (and every grasp demo trial's
-GraspTrial), and ``emit(StepSummary)`` returns only when that flush is done, so a
+GraspTrial), and after each observation's frames (most of the bytes: their chunk is
+compressed beside the next move instead of in the step's closing flush), and ``emit(StepSummary)`` returns only when that flush is done, so a
 process that is killed loses at most the learning step in progress; ``open_recording``
 reads such a file back through its
 non-seeking fallback. ``flush()`` and snapshots wait the same way; ``close()`` writes
@@ -410,6 +411,10 @@ class McapRecorder:
                                      data=msg.SerializeToString(), publish_time=log_time,
                                      sequence=seq)
         write_lights()
+        if frames:
+            # the frames are ~97 % of the bytes: compressing their chunk now, beside the
+            # next move's physics, leaves the step's closing flush only its small tail
+            self._writer.flush()
 
     def _snapshot(self, snap: ev.NetworkSnapshot):
         log_time = _log_time(snap.t_s)

@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
+from softarm_cli.record import topics
 from softarm_cli.record.events import Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 
@@ -36,13 +37,16 @@ def _summary(path):
 
 def _damage(src, dst, how: str):
     """Copy ``src`` to ``dst`` and damage it: "flip" 16 bytes in the middle of a chunk in
-    the middle of the file, "length" that chunk's length field, "final" the middle of the
-    final snapshot attachment, "all" every chunk."""
+    the middle of the file that closes a learning step, "length" that chunk's length
+    field, "final" the middle of the final snapshot attachment, "all" every chunk."""
     shutil.copyfile(src, dst)
     s = _summary(src)
     data = bytearray(dst.read_bytes())
     chunks = sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    mid = chunks[len(chunks) // 2]
+    # an observation's frames have a chunk of their own: damage one with a step summary
+    step_channel = next(c.id for c in s.channels.values() if c.topic == topics.STEP)
+    closing = [c for c in chunks if step_channel in c.message_index_offsets]
+    mid = closing[len(closing) // 2]
     if how == "flip":
         at = mid.chunk_start_offset + mid.chunk_length // 2
         data[at:at + 16] = bytes(b ^ 0xFF for b in data[at:at + 16])

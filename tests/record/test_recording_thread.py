@@ -24,7 +24,8 @@ class FillingDisk(io.RawIOBase):
     """A real file that takes ``budget`` bytes, then fails every write with ENOSPC."""
 
     def __init__(self, path, budget: int) -> None:
-        self._f = open(path, "xb")
+        # unbuffered, as a raw stream is: what is written reaches the OS at once
+        self._f = open(path, "xb", buffering=0)
         self.left = budget
 
     def writable(self) -> bool:

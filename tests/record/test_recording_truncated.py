@@ -68,13 +68,15 @@ def test_finished_file_cut_in_its_last_chunk(tmp_path, make_run, assert_same, wr
     assert r.truncated
     read = list(r.events())
     _assert_prefix(read, events, assert_same)
-    # one chunk per step (flush at each StepSummary): steps 0-2 complete, step 3 lost
+    # a chunk closes at each StepSummary and after each observation's frames: steps 0-2
+    # are complete, and of step 3 everything up to its last observation is read
     assert _step_summaries(read) == [0, 1, 2]
-    last_summary = max(i for i, e in enumerate(events) if isinstance(e, ev.StepSummary)
-                       and e.step == 2)
-    assert len(read) == last_summary + 1
-    # what is lost: step 2's neural map (in step 3's chunk) and all of step 3
-    assert not any(e.step == 3 for e in read)
+    last_obs = max(i for i, e in enumerate(events) if isinstance(e, ev.Observation))
+    assert events[last_obs].step == 3
+    assert len(read) == last_obs + 1
+    # what is lost: the last chunk, what step 3 recorded after its last observation
+    assert [type(e) for e in events[last_obs + 1:]] == [ev.GroundTruthEvent, ev.Move,
+                                                         ev.StepSummary]
 
 
 def test_cut_anywhere_reads_a_prefix_or_refuses(tmp_path, make_run, assert_same, write_run):
