@@ -71,3 +71,15 @@ def test_bench_observe_physics_is_the_simulated_settling():
         assert d["physics_steps"] * cfg.plant.timestep_s == pytest.approx(
             d["simulated_settle_s"], rel=1e-9)
         assert d["unsettled"] + d["detections_failed"] <= 4
+
+
+def test_bench_train_records_as_the_config_says(tmp_path):
+    """record.camera_frames = false leaves the frames out of the benchmark's recording, as
+    it does for `softarm train` (the sweep's trials run so)."""
+    kept = tmp_path / "no-frames.mcap"
+    res = bench_train(load_config(None, SHORT + ["record.camera_frames=false"]), steps=2,
+                      keep=kept)
+    observations = list(open_recording(kept).events(kinds=(Observation,)))
+    assert len(observations) == res["observations"] > 0
+    assert all(len(o.frames) == 0 for o in observations)
+    assert res["recording_mb"] < 0.5  # two steps of frames would be ~2 MB
