@@ -14,6 +14,10 @@ raises an unexpected exception is run again ``spec.retries`` times (``submit(...
 retries=)``). A trial that fails for a known reason (a SoftarmError: bad arm, full
 disk) is not retried: its result says why, and the others go on.
 
+On a LocalCluster each worker's trials get cores / workers of this machine's cores
+(``cpu_share``, see ``trial.py``): two workers on two cores run one trial per core, each
+rendering its cameras on its own thread instead of four camera threads taking turns.
+
 Trials whose recordings are all complete are not submitted (``trial.pending_stages``):
 their results are read back here, so an interrupted sweep resumes. Blocks until every
 trial is done.
@@ -93,6 +97,20 @@ def start_client(scheduler: str | None, workers: int | None,
     return Client(cluster)
 
 
+def cpu_share(client) -> int | None:
+    """Cores per worker for the trials on ``client``'s cluster: this machine's cores
+    divided by its workers for a LocalCluster with fewer workers than cores allow
+    (None with one worker, which keeps every core, or more workers than cores, or a
+    remote cluster, whose machines this process does not know)."""
+    from distributed import LocalCluster
+
+    if not isinstance(client.cluster, LocalCluster):
+        return None
+    workers = len(client.scheduler_info()["workers"])
+    share = cores() // workers if workers else 0
+    return share if 1 <= share < cores() else None
+
+
 def close_client(client) -> None:
     """Close the client, and the LocalCluster it started (a remote cluster stays up)."""
     cluster = client.cluster
@@ -125,7 +143,8 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
     try:
         on_plan(len(todo), settled)
         token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
-        futures = {client.submit(run_trial, t, str(folder), key=f"{t.name}-{token}",
+        share = cpu_share(client) if todo else None
+        futures = {client.submit(run_trial, t, str(folder), share, key=f"{t.name}-{token}",
                                  retries=spec.retries, pure=False): t for t in todo}
         for fut in (as_completed(futures) if futures else ()):
             t = futures[fut]

@@ -12,6 +12,13 @@ file in ``.incomplete/`` (nothing recorded is deleted) and the trial stops there
 The worker's process builds the simulator, which sets ``MUJOCO_GL=egl`` when it is
 unset (softarm_cli.arm.sim), exactly as ``softarm train`` does; the trial reports the
 value it ran with. Every call blocks until the trial is over.
+
+Threads per trial = cores / workers: given ``cpu_share`` (cores per worker, set by the
+sweep for its own LocalCluster), a trial runs on the CPUs of its worker's slot, local
+worker k on CPUs k*share .. (k+1)*share - 1 (Linux thread affinity, set for the trial's
+thread and so for every thread it starts, restored afterwards). The simulator lays out
+its camera threads by the CPUs it is given: with one, both cameras render on the
+trial's own thread (softarm_cli.arm.sim.arm). The results do not depend on it.
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ class TrialResult:
     measures: dict = field(default_factory=dict)
     wall_s: float = 0.0
     worker: str = ""  # host:pid
+    cpus: list = field(default_factory=list)  # the CPUs the trial's threads could run on
     mujoco_gl: str | None = None
     peak_rss_mb: float | None = None  # of the worker process, so far
     warnings: list = field(default_factory=list)
@@ -143,16 +151,47 @@ def _check_train(run, stage: str, last_step: int) -> None:
                              f"{last_step}; its recording {run.out} is incomplete")
 
 
-def run_trial(trial: Trial, folder: str) -> TrialResult:
+def _slot_cpus(cpu_share: int | None) -> set[int] | None:
+    """The CPUs of this Dask worker's slot (``cpu_share`` per worker, by the worker's
+    number in its LocalCluster), or None: no share, no affinity here, or not a local
+    worker with a number."""
+    if not cpu_share or not hasattr(os, "sched_setaffinity"):
+        return None
+    try:
+        from distributed import get_worker
+
+        slot = int(get_worker().name)
+    except (ImportError, ValueError, TypeError):  # not in a worker, or a named one
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    mine = set(cpus[slot * cpu_share:(slot + 1) * cpu_share])
+    return mine or None
+
+
+def run_trial(trial: Trial, folder: str, cpu_share: int | None = None) -> TrialResult:
     """Run the stages of ``trial`` that have no complete recording in ``folder``, then
-    measure it from its recordings (blocks). A SoftarmError (bad arm, full disk, ...)
-    makes a "failed" result with its line; anything else raises, for Dask to retry."""
+    measure it from its recordings (blocks). ``cpu_share``: cores per worker (module
+    doc). A SoftarmError (bad arm, full disk, ...) makes a "failed" result with its
+    line; anything else raises, for Dask to retry."""
+    cpus = _slot_cpus(cpu_share)
+    before = os.sched_getaffinity(0) if cpus else None
+    if cpus:
+        os.sched_setaffinity(0, cpus)  # pid 0: this thread, and the threads it starts
+    try:
+        return _run_trial(trial, Path(folder))
+    finally:
+        if before:
+            os.sched_setaffinity(0, before)
+
+
+def _run_trial(trial: Trial, folder: Path) -> TrialResult:
     from softarm_cli.sweep.report import trial_measures
 
-    folder = Path(folder)
     t0 = time.perf_counter()
     result = TrialResult(trial.variant, trial.seed, "done",
                          worker=f"{os.uname().nodename}:{os.getpid()}")
+    if hasattr(os, "sched_getaffinity"):
+        result.cpus = sorted(os.sched_getaffinity(0))
     try:
         pending = pending_stages(trial, folder)
         if not pending:

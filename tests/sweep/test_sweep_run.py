@@ -17,7 +17,7 @@ from softarm_cli.cli import app
 from softarm_cli.record import topics
 from softarm_cli.record.events import StepSummary
 from softarm_cli.record.reader import open_recording
-from softarm_cli.sweep.cluster import plan, run_sweep
+from softarm_cli.sweep.cluster import cpu_share, plan, run_sweep
 from softarm_cli.sweep.spec import load_spec
 
 pytestmark = pytest.mark.slow
@@ -61,6 +61,25 @@ def swept(tmp_path_factory, client):
 
 def _summaries(path) -> list:
     return list(open_recording(path).events(kinds=(StepSummary,)))
+
+
+def test_each_local_worker_runs_its_trials_on_its_share_of_the_cores(swept, client):
+    """Threads per trial = cores / workers: on two or more cores the two workers' trials
+    run on disjoint CPUs, each worker always on the same ones."""
+    _spec, _folder, results = swept
+    cpus = sorted(os.sched_getaffinity(0))
+    share = cpu_share(client)
+    if len(cpus) < 2:
+        assert share is None and all(r.cpus == cpus for r in results)
+        return
+    assert share == len(cpus) // 2
+    by_worker = {r.worker: tuple(r.cpus) for r in results}
+    assert all(tuple(r.cpus) == by_worker[r.worker] for r in results)
+    assert all(len(c) == share for c in by_worker.values())
+    assert len(set(by_worker.values())) == 2
+    assert set().union(*by_worker.values()) <= set(cpus)
+    first, second = by_worker.values()
+    assert not set(first) & set(second)
 
 
 def test_every_trial_runs_on_the_workers_and_records_without_frames(swept):

@@ -9,6 +9,12 @@ package sets it before anything here imports mujoco: ``egl`` (offscreen, no disp
 needed) on Linux when it is unset; a value already set (``osmesa``, ``glx``, ...) is
 kept, and other systems keep MuJoCo's own default. Importing mujoco before this
 package leaves the choice to whatever was set then.
+
+Mesa's software rasteriser (llvmpipe, what EGL gives without a GPU) starts rasteriser
+threads of its own, one per CPU, and hands every frame to them; the arm already renders
+each camera on its own thread, so on Linux this package sets ``LP_NUM_THREADS=0`` when
+it is unset: each camera's thread rasterises its frame itself (the same pixels; ~3 % less
+CPU per run, the same wall time; ``softarm bench train``). Other drivers ignore it.
 """
 
 import os
@@ -16,6 +22,7 @@ import sys
 
 if sys.platform.startswith("linux"):
     os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("LP_NUM_THREADS", "0")
 
 from softarm_cli.arm.sim.arm import SimArm  # noqa: E402 - after the backend is chosen
 

@@ -25,11 +25,19 @@ RGB into grey and pass it through the CCD model (``ccd.py``) at the same time:
 ``mjr_render``/``mjr_readPixels`` and the numpy/OpenCV work release the GIL, so
 the two frames use both cores. Each camera's sensor noise has its own generator
 (spawned from the arm's seed), so frames do not depend on thread timing.
+
+The thread layout follows the CPUs the thread that builds the arm may run on
+(``os.sched_getaffinity``): with two or more, the cameras render on their worker
+threads as above; with one (a sweep's worker given one core of its own, ``taskset -c
+0 softarm train``) both render in turn on the caller's thread, where worker threads
+would only take turns on that core and cost the hand-overs (~9 % more CPU per run
+with two sweep trials on two cores). The frames are the same bit for bit either way.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
@@ -49,6 +57,14 @@ from softarm_cli.errors import ArmError
 from softarm_cli.geometry import CameraAxes, project_pinhole
 
 _RAD2DEG = 180.0 / math.pi
+
+
+def _cpus() -> int:
+    """The CPUs the calling thread may run on (Linux: its affinity; elsewhere all)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 class SimArm:
@@ -117,6 +133,7 @@ class SimArm:
         self._renderers: list = [None, None]
         self._rgb: list[np.ndarray | None] = [None, None]  # each camera's render buffer
         self._workers: list[ThreadPoolExecutor | None] = [None, None]
+        self.render_threads = 2 if _cpus() >= 2 else 0  # camera threads (module doc)
         self._scene_opt = mujoco.MjvOption()
         self._closed = False
         self._fresh = False  # data's derived quantities match qpos
@@ -333,15 +350,20 @@ class SimArm:
         return self.data.qvel[:5] * _RAD2DEG
 
     def _renderer(self, i: int) -> mujoco.Renderer:
-        """Camera i's renderer, created on first use in camera i's worker thread."""
+        """Camera i's renderer, created on first use in the thread that renders camera i:
+        its worker thread, or the caller's when ``render_threads`` is 0."""
         r = self._renderers[i]
         if r is None:
             cam = self._cam_cfg[i]
-            worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"softarm-{CAMERAS[i]}")
-            self._workers[i] = worker
             try:
-                r = worker.submit(mujoco.Renderer, self.model, cam.height_px,
-                                  cam.width_px).result()
+                if self.render_threads:
+                    worker = ThreadPoolExecutor(max_workers=1,
+                                                thread_name_prefix=f"softarm-{CAMERAS[i]}")
+                    self._workers[i] = worker
+                    r = worker.submit(mujoco.Renderer, self.model, cam.height_px,
+                                      cam.width_px).result()
+                else:
+                    r = mujoco.Renderer(self.model, cam.height_px, cam.width_px)
             except Exception as exc:  # noqa: BLE001 - MuJoCo's FatalError and GL errors
                 raise ArmError(f"cannot render the simulated cameras ({exc}); import "
                                "softarm_cli.arm.sim before mujoco or set MUJOCO_GL=egl "
@@ -350,7 +372,8 @@ class SimArm:
         return r
 
     def _expose(self, i: int) -> np.ndarray:
-        """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread."""
+        """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread
+        (render() makes its renderer's context current there)."""
         r = self._renderers[i]
         if self._rgb[i] is None:
             self._rgb[i] = np.empty((r.height, r.width, 3), np.uint8)
@@ -360,8 +383,8 @@ class SimArm:
         return self._sensors[i].apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
 
     def capture(self) -> Frames:
-        """Render both cameras now (concurrently), through the CCD model; monochrome uint8
-        (H, W) each. Blocks for the render."""
+        """Render both cameras now (concurrently, or in turn with ``render_threads`` 0),
+        through the CCD model; monochrome uint8 (H, W) each. Blocks for the render."""
         self._check_open()
         self._forward()
         t0 = time.perf_counter()
@@ -373,8 +396,10 @@ class SimArm:
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            pending.append(self._workers[i].submit(self._expose, i))
-        images = [f.result() for f in pending]
+            if self.render_threads:
+                pending.append(self._workers[i].submit(self._expose, i))
+        images = ([f.result() for f in pending] if self.render_threads
+                  else [self._expose(i) for i in range(len(self._cams))])
         self.timings["render"] += time.perf_counter() - t0
         return Frames(t_s=self.now(), images=tuple(images))
 
@@ -433,7 +458,7 @@ class SimArm:
         for i, (r, worker) in enumerate(zip(self._renderers, self._workers)):
             try:
                 if r is not None:  # its GL context is current in its own thread only
-                    worker.submit(r.close).result()
+                    worker.submit(r.close).result() if worker is not None else r.close()
             except Exception:  # noqa: BLE001
                 pass
             if worker is not None:
