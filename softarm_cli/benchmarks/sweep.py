@@ -4,7 +4,8 @@ The same trials (one variant, seeds 1..N, frames off) are swept once on a LocalC
 of one worker and once on one of two (or the counts given), each into a fresh folder;
 the wall time from submitting the first trial to the last result is compared (the
 cluster's start-up is reported apart). Each worker process reports its peak RSS
-(``getrusage``'s ru_maxrss, MiB) after its trials. Wall times depend on the machine's
+(``getrusage``'s ru_maxrss, MiB) after its trials, and each trial the CPUs it ran on
+(``trial_cpus``: cores / workers of them per trial, see ``sweep.trial``). Wall times depend on the machine's
 load: the one-minute load average at the start of each sweep is printed beside them.
 Blocks for the whole benchmark.
 """
@@ -57,6 +58,7 @@ def bench_sweep(cfg: Config, trials: int = 4, steps: int = 200,
                      "steps_per_s_per_trial": [round(r.measures.get("steps_per_s") or 0, 2)
                                                for r in results],
                      "peak_rss_mb_per_worker": {k: round(v, 1) for k, v in sorted(rss.items())},
+                     "trial_cpus": sorted({tuple(r.cpus) for r in results}),
                      "failed": failed})
     base = runs[0]["sweep_s"]
     for r in runs:
