@@ -30,8 +30,9 @@ The thread layout follows the CPUs the thread that builds the arm may run on
 (``os.sched_getaffinity``): with two or more, the cameras render on their worker
 threads as above; with one (a sweep's worker given one core of its own, ``taskset -c
 0 softarm train``) both render in turn on the caller's thread, where worker threads
-would only take turns on that core and cost the hand-overs (~9 % more CPU per run
-with two sweep trials on two cores). The frames are the same bit for bit either way.
+would only take turns on that core and cost the hand-overs. Then the renderers belong
+to the thread of the first ``capture``, which must make every capture (as the
+session's thread does). The frames are the same bit for bit either way.
 """
 
 from __future__ import annotations
@@ -457,8 +458,10 @@ class SimArm:
         self.safe_stop()
         for i, (r, worker) in enumerate(zip(self._renderers, self._workers)):
             try:
-                if r is not None:  # its GL context is current in its own thread only
-                    worker.submit(r.close).result() if worker is not None else r.close()
+                if r is not None and worker is not None:  # its context lives in its thread
+                    worker.submit(r.close).result()
+                elif r is not None:  # rendered on the caller's thread
+                    r.close()
             except Exception:  # noqa: BLE001
                 pass
             if worker is not None:
