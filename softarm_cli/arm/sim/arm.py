@@ -25,11 +25,20 @@ RGB into grey and pass it through the CCD model (``ccd.py``) at the same time:
 ``mjr_render``/``mjr_readPixels`` and the numpy/OpenCV work release the GIL, so
 the two frames use both cores. Each camera's sensor noise has its own generator
 (spawned from the arm's seed), so frames do not depend on thread timing.
+
+The thread layout follows the CPUs the thread that builds the arm may run on
+(``os.sched_getaffinity``): with two or more, the cameras render on their worker
+threads as above; with one (a sweep's worker given one core of its own, ``taskset -c
+0 softarm train``) both render in turn on the caller's thread, where worker threads
+would only take turns on that core and cost the hand-overs. Then the renderers belong
+to the thread of the first ``capture``, which must make every capture (as the
+session's thread does). The frames are the same bit for bit either way.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
@@ -49,6 +58,14 @@ from softarm_cli.errors import ArmError
 from softarm_cli.geometry import CameraAxes, project_pinhole
 
 _RAD2DEG = 180.0 / math.pi
+
+
+def _cpus() -> int:
+    """The CPUs the calling thread may run on (Linux: its affinity; elsewhere all)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 class SimArm:
@@ -89,6 +106,10 @@ class SimArm:
         # contiguous slices are cheaper than fancy indexing in the control loop
         assert list(self._qadr) == list(range(5)) and list(self._dadr) == list(range(5))
         assert act == list(range(5))
+        # views into MuJoCo's arrays (they never move): the arm joints' state, the tube
+        # actuators' ctrl and the slope of their affine bias
+        self._qpos, self._qvel = self.data.qpos[:5], self.data.qvel[:5]
+        self._ctrl, self._bias = self.data.ctrl[:5], m.actuator_biasprm[:5, 1]
         self._grip = [m.actuator(n).id for n in FINGER_ACTUATORS]
         self._light_geoms = [m.geom(n).id for n in LIGHT_GEOMS]
         # the chain drawn in 3D views: shoulder (mount), joints 2, 3, 4 and the roll body
@@ -113,6 +134,7 @@ class SimArm:
         self._renderers: list = [None, None]
         self._rgb: list[np.ndarray | None] = [None, None]  # each camera's render buffer
         self._workers: list[ThreadPoolExecutor | None] = [None, None]
+        self.render_threads = 2 if _cpus() >= 2 else 0  # camera threads (module doc)
         self._scene_opt = mujoco.MjvOption()
         self._closed = False
         self._fresh = False  # data's derived quantities match qpos
@@ -170,30 +192,35 @@ class SimArm:
     def _apply_torque(self) -> None:
         # the tubes turn their actuator angles (the wrist's: pitch +/- roll), which MuJoCo
         # reads as the tendons' lengths in the affine bias
-        ctrl, dtau = self.tubes.linearised(actuator_angles(self.data.qpos[:5].tolist()))
-        self.data.ctrl[:5] = ctrl
-        self.model.actuator_biasprm[:5, 1] = dtau
+        ctrl, dtau = self.tubes.linearised(actuator_angles(self._qpos.tolist()))
+        self._ctrl[:] = ctrl
+        self._bias[:] = dtau
 
     def _periods(self, n: int, stop_when_settled: bool = False,
                  record: list | None = None) -> tuple[int, bool]:
         """Run n control periods (blocks for the computation). Returns (periods run, settled)."""
-        m, d, tubes = self.model, self.data, self.tubes
+        m, d = self.model, self.data
         dt_p, nstep = self._period, self._nstep
-        qvel = d.qvel
+        # ~330,000 periods per 300 learning steps: locals, cached views, one tube call
+        step = mujoco.mj_step
+        tube_step = self.tubes.advance_linearised
+        qpos, qvel, ctrl_v, bias_v = self._qpos, self._qvel, self._ctrl, self._bias
         thr = self._settle_speed
         hold = 0
         ran = 0
         settled = False
         t0 = time.perf_counter()
         for _ in range(n):
-            tubes.advance(dt_p)
-            self._apply_torque()
-            mujoco.mj_step(m, d, nstep)
+            # the tube model's period, then _apply_torque's linearisation, in one call
+            ctrl, dtau = tube_step(dt_p, actuator_angles(qpos.tolist()))
+            ctrl_v[:] = ctrl
+            bias_v[:] = dtau
+            step(m, d, nstep)
             ran += 1
             if record is not None:
-                record.append(d.qpos[:5].copy())
+                record.append(qpos.copy())
             if stop_when_settled:
-                if max(map(abs, qvel[:5].tolist())) < thr:
+                if max(map(abs, qvel.tolist())) < thr:
                     hold += 1
                     if hold >= self._hold_n:
                         settled = True
@@ -324,15 +351,20 @@ class SimArm:
         return self.data.qvel[:5] * _RAD2DEG
 
     def _renderer(self, i: int) -> mujoco.Renderer:
-        """Camera i's renderer, created on first use in camera i's worker thread."""
+        """Camera i's renderer, created on first use in the thread that renders camera i:
+        its worker thread, or the caller's when ``render_threads`` is 0."""
         r = self._renderers[i]
         if r is None:
             cam = self._cam_cfg[i]
-            worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"softarm-{CAMERAS[i]}")
-            self._workers[i] = worker
             try:
-                r = worker.submit(mujoco.Renderer, self.model, cam.height_px,
-                                  cam.width_px).result()
+                if self.render_threads:
+                    worker = ThreadPoolExecutor(max_workers=1,
+                                                thread_name_prefix=f"softarm-{CAMERAS[i]}")
+                    self._workers[i] = worker
+                    r = worker.submit(mujoco.Renderer, self.model, cam.height_px,
+                                      cam.width_px).result()
+                else:
+                    r = mujoco.Renderer(self.model, cam.height_px, cam.width_px)
             except Exception as exc:  # noqa: BLE001 - MuJoCo's FatalError and GL errors
                 raise ArmError(f"cannot render the simulated cameras ({exc}); import "
                                "softarm_cli.arm.sim before mujoco or set MUJOCO_GL=egl "
@@ -341,7 +373,8 @@ class SimArm:
         return r
 
     def _expose(self, i: int) -> np.ndarray:
-        """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread."""
+        """Render camera i's prepared scene; the sensor's uint8 frame. Camera i's thread
+        (render() makes its renderer's context current there)."""
         r = self._renderers[i]
         if self._rgb[i] is None:
             self._rgb[i] = np.empty((r.height, r.width, 3), np.uint8)
@@ -351,8 +384,8 @@ class SimArm:
         return self._sensors[i].apply(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
 
     def capture(self) -> Frames:
-        """Render both cameras now (concurrently), through the CCD model; monochrome uint8
-        (H, W) each. Blocks for the render."""
+        """Render both cameras now (concurrently, or in turn with ``render_threads`` 0),
+        through the CCD model; monochrome uint8 (H, W) each. Blocks for the render."""
         self._check_open()
         self._forward()
         t0 = time.perf_counter()
@@ -364,8 +397,10 @@ class SimArm:
             scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
             scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-            pending.append(self._workers[i].submit(self._expose, i))
-        images = [f.result() for f in pending]
+            if self.render_threads:
+                pending.append(self._workers[i].submit(self._expose, i))
+        images = ([f.result() for f in pending] if self.render_threads
+                  else [self._expose(i) for i in range(len(self._cams))])
         self.timings["render"] += time.perf_counter() - t0
         return Frames(t_s=self.now(), images=tuple(images))
 
@@ -423,8 +458,10 @@ class SimArm:
         self.safe_stop()
         for i, (r, worker) in enumerate(zip(self._renderers, self._workers)):
             try:
-                if r is not None:  # its GL context is current in its own thread only
+                if r is not None and worker is not None:  # its context lives in its thread
                     worker.submit(r.close).result()
+                elif r is not None:  # rendered on the caller's thread
+                    r.close()
             except Exception:  # noqa: BLE001
                 pass
             if worker is not None:
