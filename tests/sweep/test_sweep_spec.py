@@ -71,6 +71,17 @@ def test_shipped_controllers_spec_loads():
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
 
 
+def test_shipped_parts_of_the_controller_table_add_up_to_it():
+    whole = load_spec(REPO / "configs" / "sweep-controllers.toml")
+    parts = [load_spec(REPO / "configs" / n)
+             for n in ("sweep-maps.toml", "sweep-ablations.toml", "sweep-baselines.toml")]
+    # every variant of the whole table, with the same config, in exactly one part
+    want = {(t.variant, t.seed): t.config_toml for t in whole.trials()}
+    got = [(t.variant, t.seed, t.config_toml) for p in parts for t in p.trials()]
+    assert sorted((v, s) for v, s, _ in got) == sorted(want)
+    assert all(want[v, s] == c for v, s, c in got)
+
+
 @pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml",
                                   "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
