@@ -32,18 +32,11 @@ from typing import Callable
 
 from softarm_cli import output
 from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.machine import usable_cpus
 from softarm_cli.sweep.spec import SweepSpec, Trial
 from softarm_cli.sweep.trial import INCOMPLETE, TrialResult, pending_stages, run_trial
 
 CONNECT_TIMEOUT = "10s"  # how long to try a --scheduler address before giving up
-
-
-def cores() -> int:
-    """The cores this process may run on (the default number of local workers)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def _done_result(trial: Trial, folder: Path) -> TrialResult:
@@ -92,8 +85,8 @@ def start_client(scheduler: str | None, workers: int | None,
             raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''});"
                              " start one with `dask scheduler`") from None
-    cluster = LocalCluster(n_workers=workers or cores(), threads_per_worker=1, processes=True,
-                           dashboard_address=dashboard_address)
+    cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
+                           processes=True, dashboard_address=dashboard_address)
     return Client(cluster)
 
 
@@ -107,8 +100,8 @@ def cpu_share(client) -> int | None:
     if not isinstance(client.cluster, LocalCluster):
         return None
     workers = len(client.scheduler_info()["workers"])
-    share = cores() // workers if workers else 0
-    return share if 1 <= share < cores() else None
+    share = usable_cpus() // workers if workers else 0
+    return share if 1 <= share < usable_cpus() else None
 
 
 def close_client(client) -> None:

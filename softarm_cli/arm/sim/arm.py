@@ -38,7 +38,6 @@ session's thread does). The frames are the same bit for bit either way.
 from __future__ import annotations
 
 import math
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
@@ -56,16 +55,9 @@ from softarm_cli.arm.sim.tubes import TubeModel
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError
 from softarm_cli.geometry import CameraAxes, project_pinhole
+from softarm_cli.machine import usable_cpus
 
 _RAD2DEG = 180.0 / math.pi
-
-
-def _cpus() -> int:
-    """The CPUs the calling thread may run on (Linux: its affinity; elsewhere all)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 class SimArm:
@@ -134,7 +126,7 @@ class SimArm:
         self._renderers: list = [None, None]
         self._rgb: list[np.ndarray | None] = [None, None]  # each camera's render buffer
         self._workers: list[ThreadPoolExecutor | None] = [None, None]
-        self.render_threads = 2 if _cpus() >= 2 else 0  # camera threads (module doc)
+        self.render_threads = 2 if usable_cpus() >= 2 else 0  # camera threads (module doc)
         self._scene_opt = mujoco.MjvOption()
         self._closed = False
         self._fresh = False  # data's derived quantities match qpos
