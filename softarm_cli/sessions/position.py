@@ -16,6 +16,8 @@ their neurons (NeuralMapEvent).
 A step is its phases, one method each: draw the target, the coarse move, the fine
 loop (``sessions/fine.py``, which the grasp session shares) and learning; ``train``
 and ``evaluate`` share the bookkeeping around the steps (lost lights, the stop flag).
+A controller whose ``approach_psi`` is not 0 (neural-map+) has its coarse and fine
+moves come up from below (``Observer.approach``); the paper's map moves directly.
 Sessions get the arm (the protocol only, through an ``Observer``), the network, the
 random generator, a wall clock, a stage timer and an event sink injected; they block
 until done or until ``stop()`` is true, which they check after every move.
