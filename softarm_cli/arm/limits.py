@@ -3,7 +3,8 @@
 Each joint is an agonist/antagonist pair: tube 1 gets ``p``, tube 2 gets ``total - p``
 (psi). Both must lie in 0 .. ``arm.pressure_max_psi``, so tube 1's allowed range is
 ``max(0, total - max) .. min(total, max)``. Pure numpy, no I/O.
-``check_pressures`` is how a backend refuses a command outside that range (ArmError).
+``check_pressures`` is how a backend refuses a command outside that range (ArmError);
+``pressure_counts`` is how every backend quantises a command to the servo drive's steps.
 """
 
 from __future__ import annotations
@@ -27,6 +28,18 @@ def clamp_pressures(arm_cfg, pressures_psi: Sequence[float]) -> np.ndarray:
     lo, hi = pressure_limits(arm_cfg)
     p = np.asarray(pressures_psi, dtype=float)
     return np.clip(p, lo[:p.size], hi[:p.size])
+
+
+def pressure_counts(arm_cfg, pressures_psi: Sequence[float]) -> np.ndarray:
+    """Tube-1 command counts (ints, one per joint) for ``pressures_psi`` (psi): the nearest
+    of the ``2**arm.pressure_bits - 1`` steps over 0 .. ``arm.pressure_max_psi``, kept inside
+    the allowed range (a limit that is not a whole number of steps is rounded inwards).
+    ``counts * pressure_max_psi / (2**bits - 1)`` is what the arm is sent, psi."""
+    lsb = float(arm_cfg.pressure_max_psi) / (2 ** int(arm_cfg.pressure_bits) - 1)
+    p = np.asarray(pressures_psi, dtype=float)
+    lo, hi = pressure_limits(arm_cfg)
+    return np.clip(np.rint(p / lsb), np.ceil(lo[:p.size] / lsb - 1e-9),
+                   np.floor(hi[:p.size] / lsb + 1e-9)).astype(int)
 
 
 def check_pressures(arm_cfg, pressures_psi, n_joints: int = 5) -> np.ndarray:

@@ -41,7 +41,7 @@ import numpy as np
 import serial
 
 from softarm_cli.arm.cameras import CameraPair
-from softarm_cli.arm.limits import check_pressures, clamp_pressures, pressure_limits
+from softarm_cli.arm.limits import check_pressures, clamp_pressures, pressure_counts, pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
@@ -323,8 +323,7 @@ class SerialArm:
 
     def _counts(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """DAC counts of both tubes for tube-1 pressures ``p`` (psi), inside the limits."""
-        c1 = np.clip(np.rint(p / self._lsb), np.ceil(self._lo / self._lsb - 1e-9),
-                     np.floor(self._hi / self._lsb + 1e-9)).astype(int)
+        c1 = pressure_counts(self.cfg.arm, p)
         c2 = np.clip(np.rint((self._total - c1 * self._lsb) / self._lsb), 0,
                      self._levels).astype(int)
         return c1, c2

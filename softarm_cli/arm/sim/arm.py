@@ -46,7 +46,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from softarm_cli.arm.limits import check_pressures, pressure_limits
+from softarm_cli.arm.limits import check_pressures, pressure_counts, pressure_limits
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.sim.ccd import CcdSensor
 from softarm_cli.arm.sim.model import (ACTUATORS, CAMERAS, FINGER_ACTUATORS, JOINTS,
@@ -146,12 +146,8 @@ class SimArm:
             raise ArmError("the simulated arm is closed; create a new SimArm")
 
     def _send(self, pressures_psi: np.ndarray) -> PressureCommand:
-        lsb = self.pressure_max_psi / self._levels
-        counts = np.clip(np.rint(pressures_psi / lsb).astype(int), 0, self._levels)
-        # a total that is not a whole number of steps: stay inside the allowed range
-        counts = np.where(counts * lsb > self._hi + 1e-9, counts - 1, counts)
-        counts = np.where(counts * lsb < self._lo - 1e-9, counts + 1, counts)
-        q = counts * lsb
+        counts = pressure_counts(self.cfg.arm, pressures_psi)
+        q = counts * (self.pressure_max_psi / self._levels)
         delivered = q
         if self._noise_psi > 0.0:
             delivered = np.clip(q + self._rng.normal(0.0, self._noise_psi, 5), self._lo, self._hi)
