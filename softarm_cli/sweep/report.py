@@ -23,6 +23,12 @@ from softarm_cli.errors import SoftarmError, UsageError
 from softarm_cli.record.events import StepSummary
 
 PAUSE_WINDOW = report.WINDOW  # the pause is judged over the 50 steps either side of it
+# "Back within 1.5 times the pre-rest mean within 50 steps" (the sweep issue's target):
+# the mean over the last RECOVERY_WINDOW of the PAUSE_WINDOW steps after the rest, and
+# the first step after the rest from which a RECOVERY_WINDOW-step mean is within
+# RECOVERY_FACTOR times the mean over the PAUSE_WINDOW steps before it.
+RECOVERY_WINDOW = PAUSE_WINDOW // 2
+RECOVERY_FACTOR = 1.5
 SMOOTH = report.WINDOW  # the figure's running mean, steps
 
 # The measures of one trial, in the order the report lists them.
@@ -37,7 +43,7 @@ MEASURES = (
     "eval_targets", "eval_mean_fine_moves", "eval_median_final_error_px",
     "eval_median_coarse_error_px", "eval_final_error_mm_median", "eval_failures",
     "pause_before_mean_fine_moves", "pause_after_mean_fine_moves", "pause_ratio",
-    "no_pause_after_mean_fine_moves",
+    "no_pause_after_mean_fine_moves", "pause_late_ratio", "pause_recovery_steps",
 )
 
 
@@ -91,13 +97,29 @@ def _evaluate_measures(summaries: list[StepSummary], warm_up: int) -> dict:
 
 def _pause_measures(train: list[StepSummary], paused: list[StepSummary], at: int) -> dict:
     """The mean fine moves over the 50 steps before the pause (the original run), over
-    the 50 after it (the paused run), their ratio, and the original run's same 50 steps."""
+    the 50 after it (the paused run), their ratio, and the original run's same 50 steps;
+    how it comes back: ``pause_late_ratio``, the mean over steps at+25 .. at+49 over the
+    mean before, and ``pause_recovery_steps``, the steps from the rest to the first
+    25-step window whose mean is within 1.5 times the mean before (0: never above it;
+    None: not within the paused run's steps)."""
     table, ptable = report.step_table(train), report.step_table(paused)
     b = _mean_fine(table, at - PAUSE_WINDOW, at)
     a = _mean_fine(ptable, at, at + PAUSE_WINDOW)
+    late = _mean_fine(ptable, at + PAUSE_WINDOW - RECOVERY_WINDOW, at + PAUSE_WINDOW)
     return {"pause_before_mean_fine_moves": b, "pause_after_mean_fine_moves": a,
             "pause_ratio": a / b if a is not None and b else None,
-            "no_pause_after_mean_fine_moves": _mean_fine(table, at, at + PAUSE_WINDOW)}
+            "no_pause_after_mean_fine_moves": _mean_fine(table, at, at + PAUSE_WINDOW),
+            "pause_late_ratio": late / b if late is not None and b else None,
+            "pause_recovery_steps": _recovery_steps(ptable, at, b)}
+
+
+def _recovery_steps(ptable: dict, at: int, before: float | None) -> int | None:
+    fine = ptable["fine_moves"][ptable["step"] >= at].astype(float)
+    if before is None or fine.size < RECOVERY_WINDOW:
+        return None
+    means = np.convolve(fine, np.ones(RECOVERY_WINDOW) / RECOVERY_WINDOW, mode="valid")
+    back = np.flatnonzero(means <= RECOVERY_FACTOR * before + 1e-12)
+    return int(back[0]) if back.size else None
 
 
 def trial_measures(recordings: dict[str, Path], session=None) -> dict:

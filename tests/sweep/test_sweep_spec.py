@@ -82,6 +82,21 @@ def test_shipped_parts_of_the_controller_table_add_up_to_it():
     assert all(want[v, s] == c for v, s, c in got)
 
 
+def test_shipped_pause_stress_spec_changes_only_the_cold_stiffening():
+    spec = load_spec(REPO / "configs" / "sweep-pause-stress.toml")
+    default = load_config(REPO / "configs" / "paper-position.toml")
+    cfgs = {t.variant: config_from_toml(t.config_toml) for t in spec.trials() if t.seed == 1}
+    assert set(cfgs) == {"neural-map", "neural-map+", "neural-map+-no-rate-floor"}
+    assert len(spec.seeds) >= 5 and spec.session.pause_at_step == 1000
+    assert spec.session.pause_rest_s == 3600 and spec.session.pause_steps >= 50
+    for c in cfgs.values():  # the stress: the plant's stiffening, 25 x rubber's
+        assert c.drift.softening_per_c == 25 * default.drift.softening_per_c
+        assert dataclasses.replace(c.drift, softening_per_c=default.drift.softening_per_c) \
+            == default.drift
+        assert c.plant == default.plant and c.arm == default.arm
+    assert cfgs["neural-map+-no-rate-floor"].controller.plus_rate_floor == 0
+
+
 @pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml",
                                   "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
