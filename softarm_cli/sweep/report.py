@@ -30,6 +30,7 @@ PAUSE_WINDOW = report.WINDOW  # the pause is judged over the 50 steps either sid
 RECOVERY_WINDOW = PAUSE_WINDOW // 2
 RECOVERY_FACTOR = 1.5
 SMOOTH = report.WINDOW  # the figure's running mean, steps
+PAUSE_SMOOTH = 10  # the pause panel's running mean, steps
 
 # The measures of one trial, in the order the report lists them.
 MEASURES = (
@@ -209,9 +210,53 @@ def fine_moves_by_step(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
     return shared, np.array(rows, dtype=float)
 
 
+def _pause_rows(trials: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+    """For the trials with a pause stage (all resumed at the same step ``at``): the steps
+    from at - PAUSE_WINDOW to the last paused step all share, the fine moves with the rest
+    (the training run before ``at``, the paused run from it) and without it (the
+    training run), one row per trial, and ``at``. None: no trial with a pause."""
+    paused = [t for t in trials if "pause" in t["recordings"]]
+    if not paused:
+        return None
+    from softarm_cli.record.reader import open_recording
+
+    at = {int(open_recording(Path(t["recordings"]["pause"])).run_info["resumed_at_step"])
+          for t in paused}
+    if len(at) != 1:
+        return None  # trials paused at different steps do not share an x axis
+    at = at.pop()
+    rested, straight, shared = [], [], None
+    for t in paused:
+        train = report.step_table(_summaries(Path(t["recordings"]["train"]))[0])
+        after = report.step_table(_summaries(Path(t["recordings"]["pause"]))[0])
+        before = train["step"] < at
+        steps = np.concatenate([train["step"][before], after["step"][after["step"] >= at]])
+        fine = np.concatenate([train["fine_moves"][before],
+                               after["fine_moves"][after["step"] >= at]])
+        keep = steps >= at - PAUSE_WINDOW
+        rested.append(dict(zip(steps[keep], fine[keep])))
+        straight.append(dict(zip(train["step"], train["fine_moves"])))
+        mine = steps[keep]
+        shared = mine if shared is None else np.intersect1d(shared, mine)
+    shared = np.array([k for k in shared if all(k in row for row in straight)], dtype=int)
+    return (shared, np.array([[r[k] for k in shared] for r in rested], dtype=float),
+            np.array([[r[k] for k in shared] for r in straight], dtype=float), at)
+
+
+def _band(ax, x: np.ndarray, rows: np.ndarray, k: int, **style) -> None:
+    smooth = np.array([np.convolve(r, np.ones(k) / k, mode="valid") for r in rows])
+    mean = smooth.mean(axis=0)
+    line, = ax.plot(x[k - 1:], mean, **style)
+    if len(rows) > 1:
+        sd = smooth.std(axis=0, ddof=1)
+        ax.fill_between(x[k - 1:], mean - sd, mean + sd, color=line.get_color(), alpha=0.15)
+
+
 def draw_fine_moves(result: dict, path: Path) -> Path:
     """Fine moves per step, a running mean over SMOOTH steps: one line per variant (the
-    mean over its seeds) with a band of ± one sd over seeds. Writes the PNG (blocks)."""
+    mean over its seeds) with a band of ± one sd over seeds. Where trials made the pause,
+    a second panel: the steps around it, after the rest (solid) and without it (dashed,
+    the training run), a running mean over PAUSE_SMOOTH steps. Writes the PNG (blocks)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -219,25 +264,40 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     from softarm_cli import output
 
     output.prepare_folder(path, "the sweep figure")
-    fig, ax = plt.subplots(figsize=(9, 4.5))
     by_variant: dict = {}
     for t in result["trials"]:
-        by_variant.setdefault(t["variant"], []).append(Path(t["recordings"]["train"]))
-    for name, paths in by_variant.items():
-        steps, rows = fine_moves_by_step(paths)
+        by_variant.setdefault(t["variant"], []).append(t)
+    pauses = {name: rows for name, ts in by_variant.items()
+              if (rows := _pause_rows(ts)) is not None and rows[0].size}
+    fig, axes = plt.subplots(2 if pauses else 1, 1, figsize=(9, 8.5 if pauses else 4.5),
+                             squeeze=False)
+    ax = axes[0, 0]
+    colours = {}
+    for name, ts in by_variant.items():
+        steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts])
         if not steps.size:
             continue
         k = max(1, min(SMOOTH, steps.size // 4))
-        smooth = np.array([np.convolve(r, np.ones(k) / k, mode="valid") for r in rows])
-        x = steps[k - 1:]
-        mean = smooth.mean(axis=0)
-        line, = ax.plot(x, mean, label=f"{name} ({len(paths)} seed{'s' if len(paths) > 1 else ''})")
-        if len(paths) > 1:
-            sd = smooth.std(axis=0, ddof=1)
-            ax.fill_between(x, mean - sd, mean + sd, color=line.get_color(), alpha=0.2)
+        n = len(ts)
+        _band(ax, steps, rows, k, label=f"{name} ({n} seed{'s' if n > 1 else ''})")
+        colours[name] = ax.get_lines()[-1].get_color()
     ax.set_xlabel("learning step t")
     ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)")
     ax.set_title(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
+    if pauses:
+        ax = axes[1, 0]
+        for name, (steps, rested, straight, at) in pauses.items():
+            k = max(1, min(PAUSE_SMOOTH, steps.size // 4))
+            c = colours.get(name)
+            _band(ax, steps, rested, k, color=c, label=f"{name}, after the rest")
+            _band(ax, steps, straight, k, color=c, linestyle="--", label=f"{name}, no rest")
+        ax.axvline(at, color="k", linewidth=0.8)
+        ax.set_xlabel(f"learning step t (the rest is at step {at})")
+        ax.set_ylabel(f"fine moves (running mean, {PAUSE_SMOOTH} steps)")
+        ax.set_title("around the pause, mean ± sd over seeds")
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
     return report.save_figure(fig, path)

@@ -231,6 +231,18 @@ pause_steps = 6
     assert m["pause_before_mean_fine_moves"] == pytest.approx(table["fine_moves"][:8].mean())
     assert m["pause_after_mean_fine_moves"] == pytest.approx(ptable["fine_moves"].mean())
     assert m["no_pause_after_mean_fine_moves"] == pytest.approx(table["fine_moves"][8:].mean())
+    # the figure gets a second panel for the steps around the pause
+    from matplotlib.image import imread
+
+    from softarm_cli.sweep.report import _pause_rows, draw_fine_moves, sweep_report
+
+    result = sweep_report(folder)
+    steps, rested, straight, at = _pause_rows(result["trials"])
+    assert at == 8 and list(steps) == list(range(14))  # PAUSE_WINDOW (50) reaches step 0
+    assert list(rested[0]) == list(table["fine_moves"][:8]) + list(ptable["fine_moves"])
+    assert list(straight[0]) == list(table["fine_moves"][:14])
+    h, w = imread(draw_fine_moves(result, tmp_path / "pause.png")).shape[:2]
+    assert h / w > 0.8  # two panels, 9 x 8.5 in (one alone is 9 x 4.5)
 
 
 def test_a_worker_killed_mid_trial_has_its_trial_run_again(tmp_path, client):

@@ -82,17 +82,19 @@ def test_shipped_parts_of_the_controller_table_add_up_to_it():
     assert all(want[v, s] == c for v, s, c in got)
 
 
-def test_shipped_pause_stress_spec_changes_only_the_cold_stiffening():
+def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
     spec = load_spec(REPO / "configs" / "sweep-pause-stress.toml")
     default = load_config(REPO / "configs" / "paper-position.toml")
     cfgs = {t.variant: config_from_toml(t.config_toml) for t in spec.trials() if t.seed == 1}
     assert set(cfgs) == {"neural-map", "neural-map+", "neural-map+-no-rate-floor"}
     assert len(spec.seeds) >= 5 and spec.session.pause_at_step == 1000
     assert spec.session.pause_rest_s == 3600 and spec.session.pause_steps >= 50
-    for c in cfgs.values():  # the stress: the plant's stiffening, 25 x rubber's
+    for c in cfgs.values():  # the stress: the plant's stiffening, 25 x rubber's, and
+        # warming capped where the tubes lose half their stiffness, the same for all
         assert c.drift.softening_per_c == 25 * default.drift.softening_per_c
-        assert dataclasses.replace(c.drift, softening_per_c=default.drift.softening_per_c) \
-            == default.drift
+        assert c.drift.softening_per_c * c.drift.max_rise_c == pytest.approx(0.5)
+        assert dataclasses.replace(c.drift, softening_per_c=default.drift.softening_per_c,
+                                   max_rise_c=default.drift.max_rise_c) == default.drift
         assert c.plant == default.plant and c.arm == default.arm
     assert cfgs["neural-map+-no-rate-floor"].controller.plus_rate_floor == 0
 
