@@ -90,7 +90,7 @@ def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
     assert len(spec.seeds) >= 5 and spec.session.pause_at_step == 1000
     assert spec.session.pause_rest_s == 3600 and spec.session.pause_steps >= 50
     for c in cfgs.values():  # the stress: the plant's stiffening, 25 x rubber's, and
-        # warming capped where the tubes lose half their stiffness, the same for all
+        # the warming limited to where a tube would have lost half its stiffness
         assert c.drift.softening_per_c == 25 * default.drift.softening_per_c
         assert c.drift.softening_per_c * c.drift.max_rise_c == pytest.approx(0.5)
         assert dataclasses.replace(c.drift, softening_per_c=default.drift.softening_per_c,
