@@ -243,13 +243,25 @@ def _pause_rows(trials: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
             np.array([[r[k] for k in shared] for r in straight], dtype=float), at)
 
 
-def _band(ax, x: np.ndarray, rows: np.ndarray, k: int, **style) -> None:
+def _band(ax, x: np.ndarray, rows: np.ndarray, k: int, **style) -> float:
+    """A running mean over ``k`` steps, mean over the rows with a ± sd band (not below
+    0: fine moves). Returns the line's mean."""
     smooth = np.array([np.convolve(r, np.ones(k) / k, mode="valid") for r in rows])
     mean = smooth.mean(axis=0)
     line, = ax.plot(x[k - 1:], mean, **style)
     if len(rows) > 1:
         sd = smooth.std(axis=0, ddof=1)
-        ax.fill_between(x[k - 1:], mean - sd, mean + sd, color=line.get_color(), alpha=0.15)
+        ax.fill_between(x[k - 1:], np.maximum(mean - sd, 0.0), mean + sd,
+                        color=line.get_color(), alpha=0.15)
+    return float(mean.mean())
+
+
+def _scale(ax, levels: list[float]) -> None:
+    """Variants far apart (one makes 25 fine moves a target, another 1): a symmetric log
+    axis, linear below 2 fine moves, so the low lines stay apart."""
+    if levels and max(levels) > 5.0 * max(min(levels), 0.5):
+        ax.set_yscale("symlog", linthresh=2.0)
+        ax.set_ylim(bottom=0.0)
 
 
 def draw_fine_moves(result: dict, path: Path) -> Path:
@@ -272,27 +284,32 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     fig, axes = plt.subplots(2 if pauses else 1, 1, figsize=(9, 8.5 if pauses else 4.5),
                              squeeze=False)
     ax = axes[0, 0]
-    colours = {}
+    colours, levels = {}, []
     for name, ts in by_variant.items():
         steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts])
         if not steps.size:
             continue
         k = max(1, min(SMOOTH, steps.size // 4))
         n = len(ts)
-        _band(ax, steps, rows, k, label=f"{name} ({n} seed{'s' if n > 1 else ''})")
+        levels.append(_band(ax, steps, rows, k,
+                            label=f"{name} ({n} seed{'s' if n > 1 else ''})"))
         colours[name] = ax.get_lines()[-1].get_color()
+    _scale(ax, levels)
     ax.set_xlabel("learning step t")
     ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)")
+    ax.set_xlim(left=0)
     ax.set_title(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     if pauses:
         ax = axes[1, 0]
+        levels = []
         for name, (steps, rested, straight, at) in pauses.items():
             k = max(1, min(PAUSE_SMOOTH, steps.size // 4))
             c = colours.get(name)
-            _band(ax, steps, rested, k, color=c, label=f"{name}, after the rest")
+            levels.append(_band(ax, steps, rested, k, color=c, label=f"{name}, after the rest"))
             _band(ax, steps, straight, k, color=c, linestyle="--", label=f"{name}, no rest")
+        _scale(ax, levels)
         ax.axvline(at, color="k", linewidth=0.8)
         ax.set_xlabel(f"learning step t (the rest is at step {at})")
         ax.set_ylabel(f"fine moves (running mean, {PAUSE_SMOOTH} steps)")

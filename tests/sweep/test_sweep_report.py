@@ -47,3 +47,17 @@ def test_a_short_paused_run_has_no_recovery_measures():
     m = _pause_measures(_steps(0, [2] * 20), _steps(20, [5] * 6), 20)
     assert m["pause_ratio"] == pytest.approx(2.5)
     assert m["pause_late_ratio"] is None and m["pause_recovery_steps"] is None
+
+
+def test_the_figure_goes_logarithmic_only_for_variants_far_apart():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from softarm_cli.sweep.report import _scale
+
+    fig, (near, far) = plt.subplots(2)
+    _scale(near, [1.6, 1.1, 0.9])  # the maps alone
+    _scale(far, [25.0, 6.0, 1.1])  # broyden beside them
+    assert near.get_yscale() == "linear" and far.get_yscale() == "symlog"
+    plt.close(fig)
