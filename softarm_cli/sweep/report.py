@@ -101,7 +101,7 @@ def _pause_measures(train: list[StepSummary], paused: list[StepSummary], at: int
     the 50 after it (the paused run), their ratio, and the original run's same 50 steps;
     how it comes back: ``pause_late_ratio``, the mean over steps at+25 .. at+49 over the
     mean before, and ``pause_recovery_steps``, the steps from the rest to the first
-    25-step window whose mean is within 1.5 times the mean before (0: never above it;
+    25-step window whose mean is within 1.5 times the mean before (0: the first already is;
     None: not within the paused run's steps)."""
     table, ptable = report.step_table(train), report.step_table(paused)
     b = _mean_fine(table, at - PAUSE_WINDOW, at)
