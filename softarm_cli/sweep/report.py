@@ -13,6 +13,7 @@ image pixels (max-norm), distances mm. Every call blocks on reading.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -200,9 +201,16 @@ def sweep_report(folder: Path) -> dict:
                          for name, ts in variants.items()}}
 
 
-def fine_moves_by_step(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
-    """(steps all runs share, fine moves per step with one row per run)."""
-    tables = [report.step_table(_summaries(p)[0]) for p in paths]
+def _read_table(path: Path) -> tuple[dict, dict]:
+    """(report.step_table of the recording's steps, its run information)."""
+    summaries, info = _summaries(path)
+    return report.step_table(summaries), info
+
+
+def fine_moves_by_step(paths: list[Path], read=_read_table) -> tuple[np.ndarray, np.ndarray]:
+    """(steps all runs share, fine moves per step with one row per run). ``read``: how a
+    recording becomes its step table (the figure reads each once for both panels)."""
+    tables = [read(p)[0] for p in paths]
     shared = tables[0]["step"]
     for t in tables[1:]:
         shared = np.intersect1d(shared, t["step"])
@@ -210,34 +218,27 @@ def fine_moves_by_step(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
     return shared, np.array(rows, dtype=float)
 
 
-def _pause_rows(trials: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+def _pause_rows(trials: list[dict], read=_read_table
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
     """For the trials with a pause stage (all resumed at the same step ``at``): the steps
     from at - PAUSE_WINDOW to the last paused step all share, the fine moves with the rest
     (the training run before ``at``, the paused run from it) and without it (the
     training run), one row per trial, and ``at``. None: no trial with a pause."""
-    paused = [t for t in trials if "pause" in t["recordings"]]
-    if not paused:
-        return None
-    from softarm_cli.record.reader import open_recording
-
-    at = {int(open_recording(Path(t["recordings"]["pause"])).run_info["resumed_at_step"])
-          for t in paused}
+    runs = [(read(Path(t["recordings"]["train"]))[0], *read(Path(t["recordings"]["pause"])))
+            for t in trials if "pause" in t["recordings"]]
+    at = {int(info["resumed_at_step"]) for _, _, info in runs}
     if len(at) != 1:
-        return None  # trials paused at different steps do not share an x axis
+        return None  # no pause, or trials paused at different steps: no shared x axis
     at = at.pop()
     rested, straight, shared = [], [], None
-    for t in paused:
-        train = report.step_table(_summaries(Path(t["recordings"]["train"]))[0])
-        after = report.step_table(_summaries(Path(t["recordings"]["pause"]))[0])
-        before = train["step"] < at
-        steps = np.concatenate([train["step"][before], after["step"][after["step"] >= at]])
-        fine = np.concatenate([train["fine_moves"][before],
-                               after["fine_moves"][after["step"] >= at]])
+    for train, after, _ in runs:
+        before, later = train["step"] < at, after["step"] >= at
+        steps = np.concatenate([train["step"][before], after["step"][later]])
+        fine = np.concatenate([train["fine_moves"][before], after["fine_moves"][later]])
         keep = steps >= at - PAUSE_WINDOW
         rested.append(dict(zip(steps[keep], fine[keep])))
         straight.append(dict(zip(train["step"], train["fine_moves"])))
-        mine = steps[keep]
-        shared = mine if shared is None else np.intersect1d(shared, mine)
+        shared = steps[keep] if shared is None else np.intersect1d(shared, steps[keep])
     shared = np.array([k for k in shared if all(k in row for row in straight)], dtype=int)
     return (shared, np.array([[r[k] for k in shared] for r in rested], dtype=float),
             np.array([[r[k] for k in shared] for r in straight], dtype=float), at)
@@ -276,17 +277,18 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     from softarm_cli import output
 
     output.prepare_folder(path, "the sweep figure")
+    read = functools.lru_cache(maxsize=None)(_read_table)  # each recording once
     by_variant: dict = {}
     for t in result["trials"]:
         by_variant.setdefault(t["variant"], []).append(t)
     pauses = {name: rows for name, ts in by_variant.items()
-              if (rows := _pause_rows(ts)) is not None and rows[0].size}
+              if (rows := _pause_rows(ts, read)) is not None and rows[0].size}
     fig, axes = plt.subplots(2 if pauses else 1, 1, figsize=(9, 8.5 if pauses else 4.5),
                              squeeze=False)
     ax = axes[0, 0]
     colours, levels = {}, []
     for name, ts in by_variant.items():
-        steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts])
+        steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts], read)
         if not steps.size:
             continue
         k = max(1, min(SMOOTH, steps.size // 4))
