@@ -7,7 +7,8 @@ which they were emitted), rebuilt into the same dataclasses the session emitted.
 A finished file is read through its summary (``mcap.reader.SeekingReader``), whose
 chunk index says where each chunk is and which channels and time range it holds. A file
 without a summary -- the process was killed, or the copy was taken while it was still
-being written -- is read by the non-seeking fallback: one linear pass over its records
+being written -- or whose footer or summary is damaged (checked against the footer's
+summary CRC) is read by the non-seeking fallback: one linear pass over its records
 (``mcap.stream_reader.StreamReader``, the parser under ``NonSeekingReader``) that stops
 cleanly at the first incomplete record and keeps everything before it. Only complete
 chunks hold messages, and the recorder closes a chunk after every learning step, so
@@ -167,6 +168,7 @@ class Recording:
         self._snapshot_cache: list[tuple[int, int, int, bool, _AttachmentRef]] | None = None
         self._damaged_snapshots: list[str] = []  # attachment names that did not read back
         self.message_counts: dict[str, int] = {}
+        self._summary_problem: str | None = None  # a closed file's unusable summary: why
 
         if not self.path.exists():
             raise RecordingError(f"recording {self.path} does not exist")
@@ -182,8 +184,14 @@ class Recording:
                                      "recordings are .mcap files written by softarm")
             summary = self._read_summary(f, size)
             if summary is not None:
-                self._load_indexed(f, summary)
-            else:
+                try:
+                    self._load_indexed(f, summary)
+                except _DAMAGE_ERRORS as exc:  # an index that points at damaged records
+                    self._summary_problem = (f"its index does not read back "
+                                             f"({_damage_reason(exc)})")
+                    summary = None
+            if summary is None:
+                self._reset_index()
                 self._scan(f, size)
         if sum(self.message_counts.values()) == 0:
             raise RecordingError(f"{self.path} has no readable messages "
@@ -474,24 +482,52 @@ class Recording:
         return record
 
     def _read_summary(self, f, size: int):
-        """The file's summary, or None when it has none (cut off, or written without)."""
+        """The file's summary, or None when it has none: cut off (no closing magic:
+        ``truncated``), written without one, or damaged. A file that ends as a closed
+        one does (footer and magic) but whose footer or summary does not check out
+        (record framing, where it points, the footer's summary CRC, parsing) is read by
+        the linear pass instead; ``_summary_problem`` says why, for its warning."""
         if size < 2 * MAGIC_SIZE + _FOOTER_RECORD_SIZE:
             self.truncated = True
             return None
-        f.seek(size - MAGIC_SIZE - _FOOTER_RECORD_SIZE)
+        footer_at = size - MAGIC_SIZE - _FOOTER_RECORD_SIZE
+        f.seek(footer_at)
         tail = f.read()
-        if tail[-MAGIC_SIZE:] != MCAP_MAGIC or tail[0] != 0x02:
+        if tail[-MAGIC_SIZE:] != MCAP_MAGIC:
             self.truncated = True
             return None
+        opcode, length, start, _offsets, crc = struct.unpack("<BQQQI",
+                                                             tail[:_FOOTER_RECORD_SIZE])
+        if opcode != 0x02 or length != _FOOTER_RECORD_SIZE - 9:
+            self._summary_problem = "its footer record is damaged"
+            return None
+        if start == 0:
+            return None  # complete, but written without a summary: read linearly
+        if not MAGIC_SIZE <= start <= footer_at:
+            self._summary_problem = (f"its footer points outside the file (summary at byte "
+                                     f"{start} of {size})")
+            return None
+        if crc:
+            # the CRC covers the summary section and the footer up to the CRC itself
+            f.seek(start)
+            if zlib.crc32(f.read(size - MAGIC_SIZE - 4 - start)) != crc:
+                self._summary_problem = "its summary section is damaged (CRC mismatch)"
+                return None
         try:
             f.seek(0)  # SeekingReader checks the magic where the stream stands
             summary = SeekingReader(f).get_summary()
-        except _CUT_ERRORS:
-            self.truncated = True
+        except _DAMAGE_ERRORS as exc:
+            self._summary_problem = f"its summary does not read back ({_damage_reason(exc)})"
             return None
         if summary is None or not summary.chunk_indexes:
             return None  # complete, but unindexed: read linearly, not truncated
         return summary
+
+    def _reset_index(self) -> None:
+        """Forget what a summary that turned out unusable put in (before the linear pass)."""
+        self.metadata.clear()
+        self._channels, self._chunks, self._attachments = {}, [], []
+        self.message_counts.clear()
 
     def _load_indexed(self, f, summary) -> None:
         self._channels = dict(summary.channels)
@@ -566,6 +602,10 @@ class Recording:
             self.message_counts[topic] = self.message_counts.get(topic, 0) + n
         if loose:
             self.warnings.append(f"{self.path}: ignored {loose} messages outside chunks")
+        if finished and not self.truncated and self._summary_problem:
+            self.warnings.append(
+                f"{self.path}: {self._summary_problem}; read the file linearly instead: "
+                f"{sum(counts.values())} messages in {len(self._chunks)} complete chunks")
         if self.truncated or not finished:
             self.truncated = True
             kept = sum(counts.values())
