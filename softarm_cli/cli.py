@@ -15,7 +15,7 @@ from typing import List, Optional
 import typer
 
 from softarm_cli.config import Config, dump_toml, load_config
-from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.errors import Interrupted, SoftarmError, UsageError
 
 # rich_markup_mode=None: a bad option is reported as click's plain "Error: ..." line
 # rather than a box drawn across the terminal
@@ -78,6 +78,9 @@ def friendly(fn):
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except Interrupted as exc:
+            typer.echo(f"stopped {exc}", err=True)
+            raise typer.Exit(128 + exc.signum) from None
         except SoftarmError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(2) from None

@@ -32,3 +32,14 @@ class ControllerError(SoftarmError):
 class OutputError(SoftarmError):
     """A file softarm writes cannot be created or written (it exists, the disk is full,
     the folder is read-only or is not a folder)."""
+
+
+class Interrupted(SoftarmError):
+    """A long command stopped by Ctrl-C (SIGINT) or SIGTERM, after keeping what it had
+    finished. The message goes on from "stopped " ("by Ctrl-C: ..."). ``signum`` is the
+    signal: the CLI prints the one line and exits with
+    128 + signum (130, 143), as a shell reports a process a signal ended."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import errno
+import fcntl
 import os
 from pathlib import Path
 from typing import BinaryIO
@@ -126,3 +127,47 @@ def remove_quietly(path: str | Path) -> bool:
         return True
     except OSError:
         return False
+
+
+class FolderLock:
+    """An exclusive lock on a folder that one process writes (``flock`` on the file
+    ``FOLDER/.lock``, which holds the holder's pid). The kernel releases it when the
+    process ends in any way, ``kill -9`` included; :meth:`release` does it sooner."""
+
+    NAME = ".lock"
+
+    def __init__(self, folder: str | Path, what: str, hint: str) -> None:
+        """Take the lock, or raise OutputError with one line naming the holder's pid and
+        ``hint`` (what to do instead). Never waits. The folder must exist."""
+        self.path = Path(folder) / self.NAME
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputError(os_error_line(exc, self.path, f"the lock of {what}")) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise OutputError(f"{Path(folder)} is in use by another process (pid {holder}, "
+                              f"which holds {self.path}): {what} cannot have two writers; "
+                              f"{hint}") from None
+        except OSError as exc:
+            os.close(fd)
+            raise OutputError(os_error_line(exc, self.path, f"the lock of {what}")) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Let another process take the folder (the lock file stays: removing it would
+        race with one that is opening it)."""
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> "FolderLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -25,13 +25,17 @@ trial is done.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
+import signal
+import threading
 import uuid
 from pathlib import Path
 from typing import Callable
 
 from softarm_cli import output
-from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.errors import Interrupted, SoftarmError, UsageError
 from softarm_cli.machine import usable_cpus
 from softarm_cli.sweep.spec import SweepSpec, Trial
 from softarm_cli.sweep.trial import INCOMPLETE, TrialResult, pending_stages, run_trial
@@ -48,7 +52,7 @@ def _done_result(trial: Trial, folder: Path) -> TrialResult:
                          recordings={k: str(v) for k, v in recs.items()})
     try:
         result.measures = trial_measures(recs, trial.session)
-    except SoftarmError as exc:
+    except (SoftarmError, OSError) as exc:
         result.status, result.cause = "failed", f"{type(exc).__name__}: {exc}"
     return result
 
@@ -60,7 +64,7 @@ def plan(spec: SweepSpec, folder: Path) -> tuple[list[Trial], list[TrialResult]]
     for trial in spec.trials():
         try:
             pending = pending_stages(trial, folder)
-        except SoftarmError as exc:
+        except (SoftarmError, OSError) as exc:  # a name taken, a file that does not read
             settled.append(TrialResult(trial.variant, trial.seed, "failed",
                                        f"{type(exc).__name__}: {exc}"))
             continue
@@ -85,8 +89,20 @@ def start_client(scheduler: str | None, workers: int | None,
             raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''});"
                              " start one with `dask scheduler`") from None
-    cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
-                           processes=True, dashboard_address=dashboard_address)
+    # The workers are spawned with SIGINT ignored (an ignored signal stays ignored across
+    # exec): a terminal's Ctrl-C reaches the whole process group, and only this process
+    # should answer it, by closing the cluster (run_sweep), not each worker with a traceback.
+    # Their own log lines (a cancelled task, a closing nanny) would reach this terminal:
+    # the workers log errors only (a trial's failure comes back as its result).
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
+                               processes=True, dashboard_address=dashboard_address)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster)
 
 
@@ -112,6 +128,61 @@ def close_client(client) -> None:
         cluster.close()
 
 
+class _Stop(BaseException):
+    """Raised in the main thread by SIGINT or SIGTERM while a sweep waits on its trials."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """SIGINT and SIGTERM raise _Stop in the main thread while the body runs (off the main
+    thread, where handlers cannot be set, nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, _frame):
+        raise _Stop(signum)
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _quiet_dask() -> None:
+    """Silence Dask's loggers in this process: once a sweep is being stopped, its nannies
+    and heartbeats report the workers going away, which is what was asked for."""
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def _complete(trial: Trial, folder: Path) -> bool:
+    try:
+        return not pending_stages(trial, folder)
+    except (SoftarmError, OSError):
+        return False
+
+
+def _stopped_line(spec: SweepSpec, folder: Path, signum: int) -> str:
+    """The line of a stopped sweep, from what its folder holds once the cluster is closed
+    (a trial may have finished while it closed)."""
+    trials = spec.trials()
+    done = [t for t in trials if _complete(t, folder)]
+    names = ", ".join(f"{t.variant} seed {t.seed}" for t in done)
+    how = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+    spec_path = trials[0].spec if trials else "SPEC.toml"
+    rest = len(trials) - len(done)
+    return (f"by {how}: {len(done)} of {len(trials)} trials complete in {folder}"
+            f"{' (' + names + ')' if names else ''}; the other {rest} left no final "
+            f"recording; `softarm sweep {spec_path} --out {folder}` resumes them")
+
+
 def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
               workers: int | None = None, client=None,
               say: Callable[[str], None] = lambda line: None,
@@ -122,34 +193,71 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
     when there is a trial to run; closed at the end), saying its dashboard's address.
     ``on_plan(to_run, settled)`` is called once before anything is submitted;
     ``on_result`` with each trial's result as it finishes (settled ones are not
-    repeated). Returns every trial's result, in the spec's order."""
+    repeated). Returns every trial's result, in the spec's order.
+
+    The sweep holds ``folder``'s lock (output.FolderLock) from its plan to its end: a
+    second sweep into the same folder is refused with one line naming this one's pid.
+    Nothing is created in ``folder`` before the cluster answers. SIGINT or SIGTERM
+    stops it: the trials not finished are cancelled, the cluster closed quietly, and
+    Interrupted says which trials are complete (a rerun resumes the rest)."""
     from distributed import as_completed
 
     folder = Path(os.path.abspath(folder))
-    output.prepare_folder(folder / INCOMPLETE / "x.mcap", "the sweep's recordings")
-    todo, settled = plan(spec, folder)
-    results = {(r.variant, r.seed): r for r in settled}
-    own = client is None and bool(todo)
-    if own:
-        client = start_client(scheduler, workers)
-        say(f"dask dashboard: {client.dashboard_link}")
-    try:
-        on_plan(len(todo), settled)
-        token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
-        share = cpu_share(client) if todo else None
-        futures = {client.submit(run_trial, t, str(folder), share, key=f"{t.name}-{token}",
-                                 retries=spec.retries, pure=False): t for t in todo}
-        for fut in (as_completed(futures) if futures else ()):
-            t = futures[fut]
+    results: dict = {}
+    lock = None
+    own = False
+    with _stop_on_signals():
+        try:
+            if folder.is_dir():
+                lock = _lock(folder)
+            todo, settled = plan(spec, folder)
+            if client is None and todo:
+                client = start_client(scheduler, workers)
+                own = True
+                say(f"dask dashboard: {client.dashboard_link}")
+            if todo:
+                output.prepare_folder(folder / INCOMPLETE / "x.mcap", "the sweep's recordings")
+                if lock is None:  # a new folder: take it, then see what is there now
+                    lock = _lock(folder)
+                    todo, settled = plan(spec, folder)
+            results.update({(r.variant, r.seed): r for r in settled})
+            on_plan(len(todo), settled)
+            token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
+            share = cpu_share(client) if todo else None
+            futures = {client.submit(run_trial, t, str(folder), share, key=f"{t.name}-{token}",
+                                     retries=spec.retries, pure=False): t for t in todo}
             try:
-                result = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a lost worker or an unexpected error
-                first = str(exc).splitlines()[0] if str(exc) else ""
-                result = TrialResult(t.variant, t.seed, "failed",
-                                     f"{type(exc).__name__}: {first}")
-            results[(t.variant, t.seed)] = result
-            on_result(result)
-    finally:
-        if own:
-            close_client(client)
+                for fut in (as_completed(futures) if futures else ()):
+                    t = futures[fut]
+                    try:
+                        result = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - a lost worker, an unexpected error
+                        first = str(exc).splitlines()[0] if str(exc) else ""
+                        result = TrialResult(t.variant, t.seed, "failed",
+                                             f"{type(exc).__name__}: {first}")
+                    results[(t.variant, t.seed)] = result
+                    on_result(result)
+            except _Stop:
+                _quiet_dask()
+                for fut in futures:
+                    fut.cancel()
+                raise
+        except _Stop as stop:
+            _quiet_dask()
+            if own and client is not None:
+                with contextlib.suppress(Exception):
+                    close_client(client)
+                own = False
+            raise Interrupted(_stopped_line(spec, folder, stop.signum),
+                              stop.signum) from None
+        finally:
+            if own:
+                close_client(client)
+            if lock is not None:
+                lock.release()
     return [results[(t.variant, t.seed)] for t in spec.trials()]
+
+
+def _lock(folder: Path) -> output.FolderLock:
+    return output.FolderLock(folder, "a sweep folder",
+                             "wait for that sweep to end, or sweep into another --out")

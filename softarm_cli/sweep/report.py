@@ -158,7 +158,7 @@ def find_trials(folder: Path) -> tuple[dict, list[str]]:
     for path in sorted(folder.glob("*.mcap")):
         try:
             info = open_recording(path).run_info
-        except SoftarmError as exc:
+        except (SoftarmError, OSError) as exc:  # named and skipped: the others are reported
             warnings.append(f"skipped {path}: {exc}")
             continue
         if "sweep_variant" not in info:
@@ -172,6 +172,10 @@ def find_trials(folder: Path) -> tuple[dict, list[str]]:
 def sweep_report(folder: Path) -> dict:
     """Per variant the mean ± sd over seeds of every measure, and every trial's measures
     (the JSON of `softarm sweep report`). UsageError when the folder has no trial."""
+    if folder.is_file():
+        raise UsageError(f"{folder} is a file, not a sweep folder (`softarm sweep report DIR` "
+                         f"takes the folder of a sweep's recordings; `softarm report {folder}` "
+                         "reports one recording)")
     if not folder.is_dir():
         raise UsageError(f"{folder}: no such sweep folder")
     found, warnings = find_trials(folder)
@@ -182,7 +186,7 @@ def sweep_report(folder: Path) -> dict:
             continue
         try:
             measures = trial_measures(stages)
-        except SoftarmError as exc:
+        except (SoftarmError, OSError) as exc:
             warnings.append(f"skipped {variant} seed {seed}: {exc}")
             continue
         trials.append({"variant": variant, "seed": seed,

@@ -98,14 +98,24 @@ def _partial(folder: Path, final: Path) -> Path:
     return folder / INCOMPLETE / f"{final.stem}-{uuid.uuid4().hex[:8]}.mcap"
 
 
-def _publish(partial: Path, final: Path) -> None:
+def _publish(partial: Path, final: Path, trial: Trial, stage: str, warnings: list) -> None:
     """Give the complete ``partial`` its final name; a link fails if the name exists (so
-    nothing is overwritten, also on shared storage), then the partial name goes."""
+    nothing is overwritten, also on shared storage), then the partial name goes. A final
+    name that another attempt (Dask's retry, another sweep) filled meanwhile with a
+    complete recording of this stage counts as done: this attempt's copy goes."""
     try:
         os.link(partial, final)
     except FileExistsError:
-        raise RecordingError(f"{final} appeared while this trial ran (another attempt "
-                             f"finished first); this attempt's recording is {partial}") from None
+        try:
+            done = _stage_complete(final, trial, stage)
+        except SoftarmError:
+            done = False
+        if not done:
+            raise RecordingError(f"{final} appeared while this trial ran and is not a "
+                                 f"complete {stage} recording of it; this attempt's "
+                                 f"recording is {partial}") from None
+        warnings.append(f"{final} was completed by another attempt first; this "
+                        "attempt's copy of it was removed")
     except OSError as exc:
         raise RecordingError(output.os_error_line(exc, final, "the trial's recording")) from None
     output.remove_quietly(partial)
@@ -142,7 +152,7 @@ def _run_stage(trial: Trial, stage: str, folder: Path, warnings: list) -> None:
                                warn=warnings.append, at_step=s.pause_at_step,
                                rest_s=s.pause_rest_s, info=info)
         _check_train(run, stage, s.pause_at_step + s.pause_steps)
-    _publish(partial, final)
+    _publish(partial, final, trial, stage, warnings)
 
 
 def _check_train(run, stage: str, last_step: int) -> None:
