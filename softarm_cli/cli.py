@@ -1,27 +1,89 @@
 """The `softarm` command: parses options, loads the config, builds and calls. No logic.
 
 Every SoftarmError becomes one line on stderr and exit code 2; nothing else is caught.
+So does every usage error of the command line itself (a misspelt option, a value out
+of range or of the wrong type, a missing argument: :class:`_OneLineErrors`, once for
+every command), and an argument that is not valid UTF-8.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
+import os
 import re
 import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
+from typer import _click as click
 
 from softarm_cli.config import Config, dump_toml, load_config
 from softarm_cli.errors import Interrupted, SoftarmError, UsageError
 
-# rich_markup_mode=None: a bad option is reported as click's plain "Error: ..." line
-# rather than a box drawn across the terminal
+
+
+class _OneLineErrors(typer.core.TyperGroup):
+    """The `softarm` group: a usage error of any command is one line, ``error: softarm
+    CMD: what was wrong; see `softarm CMD --help```, exit code 2 (click's own is a usage
+    line, a hint and an ``Error:`` line); an argument that is not valid UTF-8 is refused
+    before any command runs (the recordings keep their command line and paths as text)."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        argv = list(sys.argv[1:] if args is None else args)
+        prog_name = "softarm"  # also under `python -m softarm_cli` and a test's runner
+        if not standalone_mode:
+            return super().main(argv, prog_name, complete_var, standalone_mode, **extra)
+        bad = next((a for a in argv if not _utf8(a)), None)
+        if bad is not None:
+            shown = os.fsencode(bad).decode("utf-8", "backslashreplace")
+            typer.echo(f"error: {shown}: not valid UTF-8; softarm keeps paths as text in its "
+                       "recordings, so rename it (or its folder) to a UTF-8 name", err=True)
+            sys.exit(2)
+        try:
+            rv = super().main(argv, prog_name, complete_var, standalone_mode=False, **extra)
+        except click.exceptions.NoArgsIsHelpError as exc:
+            exc.show()  # the help text, as asked for by giving nothing
+            sys.exit(exc.exit_code)
+        except click.exceptions.ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            where = f"{ctx.command_path}: " if ctx is not None else ""
+            hint = f"; see `{ctx.command_path} --help`" if ctx is not None else ""
+            text = " ".join(exc.format_message().split()).rstrip(".")
+            typer.echo(f"error: {where}{text}{hint}", err=True)
+            sys.exit(2 if isinstance(exc, click.exceptions.UsageError) else exc.exit_code)
+        except click.exceptions.Abort:
+            typer.echo("stopped", err=True)
+            sys.exit(130)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _utf8(arg: str) -> bool:
+    try:
+        arg.encode("utf-8")
+    except UnicodeEncodeError:  # undecodable bytes arrive as lone surrogates
+        return False
+    return True
+
+
+def _config_max(section: str, key: str) -> int:
+    """The largest value the config allows for ``section.key`` (so an option that sets it
+    has the same bound)."""
+    table = getattr(Config(), section)
+    return next(f.metadata["max"] for f in dataclasses.fields(table) if f.name == key)
+
+
+STEPS_MAX = _config_max("run", "steps")
+GRASP_STEPS_MAX = _config_max("grasp", "steps")
+
+# rich_markup_mode=None: help without boxes drawn across the terminal
 _PLAIN = dict(no_args_is_help=True, rich_markup_mode=None)
 app = typer.Typer(help="Learned visuo-motor control of a pneumatic robot arm (SoftArm).",
-                  pretty_exceptions_enable=False, add_completion=False, **_PLAIN)
+                  pretty_exceptions_enable=False, add_completion=False, cls=_OneLineErrors,
+                  **_PLAIN)
 config_app = typer.Typer(help="Show the effective configuration.", **_PLAIN)
 arm_app = typer.Typer(help="Drive the arm by hand.", **_PLAIN)
 bench_app = typer.Typer(help="Benchmarks that print numbers.", **_PLAIN)
@@ -112,7 +174,7 @@ def config_show(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
 @app.command()
 @friendly
 def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
-          steps: Optional[int] = typer.Option(None, "--steps", min=1,
+          steps: Optional[int] = typer.Option(None, "--steps", min=1, max=STEPS_MAX,
                                               help="train up to this step (default run.steps)"),
           seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
           out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
@@ -176,7 +238,7 @@ def _print_run(result, long_window: int, grasp: bool = False) -> None:
 @grasp_app.command("train")
 @friendly
 def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
-                steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                steps: Optional[int] = typer.Option(None, "--steps", min=1, max=GRASP_STEPS_MAX,
                                                     help="learning steps (default grasp.steps)"),
                 seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
                 out: Optional[Path] = typer.Option(None, "--out",
@@ -547,7 +609,7 @@ def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
 
 @bench_app.command("train")
 @friendly
-def bench_train(steps: int = typer.Option(100, "--steps", min=1),
+def bench_train(steps: int = typer.Option(100, "--steps", min=1, max=STEPS_MAX),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Learning steps per second with recording on, time split."""
     from softarm_cli.benchmarks import session as bench
@@ -558,7 +620,7 @@ def bench_train(steps: int = typer.Option(100, "--steps", min=1),
 @bench_app.command("sweep")
 @friendly
 def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
-                steps: int = typer.Option(200, "--steps", min=1),
+                steps: int = typer.Option(200, "--steps", min=1, max=STEPS_MAX),
                 workers: str = typer.Option("1,2", "--workers", help="LocalCluster sizes to "
                                             "compare, joined by commas (the first is the base)"),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
@@ -585,7 +647,7 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
 
 @bench_app.command("view-memory")
 @friendly
-def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1),
+def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1, max=STEPS_MAX),
                       every: float = typer.Option(5.0, "--every", min=0.1,
                                                   help="seconds between RSS samples"),
                       config: Optional[Path] = ConfigOpt,
