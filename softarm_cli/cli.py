@@ -442,6 +442,9 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
     if spawn:
         mode = "spawn"
     elif save is not None:
+        if save.suffix != ".rrd":
+            raise UsageError(f"--save {save}: the Rerun view is an .rrd file, e.g. --save "
+                             f"{save.with_suffix('.rrd')}")
         mode = f"save:{save}"
     elif serve:
         mode = "serve"

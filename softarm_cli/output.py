@@ -1,5 +1,7 @@
-"""Files softarm writes: exclusive creation, unique default names, writable folders, and
-one line for an operating-system error.
+"""Files softarm writes: the rule for overwriting (:func:`refuse_existing`: a recording
+is never overwritten, nor a command's input, nor anything through a link), exclusive
+creation, unique default names, writable folders, a lock on a folder one process writes
+(:class:`FolderLock`), and one line for an operating-system error.
 
 A recording is created with ``O_CREAT | O_EXCL`` (:func:`create_exclusive`): the
 check that the name is free and the creation are one atomic step, so of two processes
@@ -73,14 +75,55 @@ def _read_only(folder: Path) -> bool:
         return False
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_recording(path: str | Path) -> bool:
+    """True when ``path`` (followed through links) is an MCAP file, whatever its name."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    except OSError:
+        return False
+
+
 def refuse_existing(path: str | Path, what: str, force: bool = False,
-                    hint: str = "pass --force to overwrite it, or choose another name") -> Path:
-    """Refuse an output that already exists unless ``force``; a folder is always refused."""
+                    hint: str = "pass --force to overwrite it, or choose another name",
+                    inputs: tuple = ()) -> Path:
+    """The one rule for every file softarm writes, checked before it writes: a folder is
+    refused; so is a dangling symbolic link (it would be written through); an existing
+    file unless ``force``. Never overwritten, ``force`` or not: a recording (an MCAP
+    file, by its magic bytes, through any link and under any name) and the command's own
+    ``inputs``; with ``force``, a link to a file of another kind than ``path``'s suffix
+    says. Raises OutputError with one line; returns ``path``."""
     p = Path(path)
+    if p.is_symlink() and not p.exists():
+        raise OutputError(f"{p} is a symbolic link to {os.readlink(p)}, which does not "
+                          "exist; remove the link or choose another name")
     if p.is_dir():
         raise OutputError(f"{p} is a folder; {what} must be a file")
-    if p.exists() and not force:
+    if not p.exists():
+        return p
+    real = p.resolve()
+    via = f", through the link to {real}" if p.is_symlink() else ""
+    for src in inputs:
+        try:
+            same = os.path.samefile(p, src)
+        except OSError:
+            same = False
+        if same:
+            raise OutputError(f"{p} is the input of this command{via}; {what} cannot "
+                              "overwrite it: choose another name")
+    if is_recording(real):
+        raise OutputError(f"{p} already exists and is a recording (an MCAP file{via}); a "
+                          "recording is never overwritten, also not with --force: choose "
+                          "another name")
+    if not force:
         raise OutputError(f"{p} already exists; {hint}")
+    if p.is_symlink() and real.suffix.lower() != p.suffix.lower():
+        raise OutputError(f"{p} is a symbolic link to {real}, which is not a {p.suffix} "
+                          f"file; --force overwrites only a {p.suffix} file: remove the "
+                          "link or choose another name")
     return p
 
 

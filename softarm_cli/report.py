@@ -178,6 +178,7 @@ def _save(fig, path: Path) -> Path:
 
     fig.tight_layout()
     try:
+        output.refuse_existing(path, "a report figure", force=True)  # never a recording
         fig.savefig(path, dpi=120)
     except OSError as exc:
         raise OutputError(output.os_error_line(exc, path, "a report figure")) from None

@@ -596,6 +596,7 @@ def run_pose(cfg: Config, pressures_psi: list[float], out_dir: Path, view: str |
 
 
 def _write_bytes(path: Path, data: bytes, what: str) -> None:
+    output.refuse_existing(path, what, force=True)  # replaced, unless it is a recording
     try:
         path.write_bytes(data)
     except OSError as exc:
@@ -624,6 +625,8 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
     plot = plot or out.with_suffix(".png")
     output.prepare_folder(out, "the characterisation result")
     output.prepare_folder(plot, "the characterisation plot")
+    for path, what in ((out, "the characterisation result"), (plot, "the characterisation plot")):
+        output.refuse_existing(path, what, force=True)  # before the arm moves
     arm = make_arm(cfg, seed=cfg.run.seed)
     try:
         result = kinds[kind](arm, cfg, joint)

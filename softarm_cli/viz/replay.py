@@ -16,12 +16,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from softarm_cli import output
 from softarm_cli.config import Config, ViewConfig, config_from_toml
 from softarm_cli.errors import ConfigError, RecordingError
 from softarm_cli.record import events as ev
 from softarm_cli.record import topics
 from softarm_cli.record.reader import ALL_EVENT_TYPES, Recording, open_recording
-from softarm_cli.viz.view import RerunView, default_replay_mode, parse_mode
+from softarm_cli.viz.view import RerunView, default_replay_mode, display_available, parse_mode
 
 REPLAY_BATCH = 64  # rows per entity sent to Rerun as one chunk
 
@@ -74,7 +75,11 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
     p = Path(path)
     rec = open_recording(p)  # RecordingError (one line) when missing or not MCAP
     mode = mode or default_replay_mode(p)
-    parse_mode(mode)
+    m = parse_mode(mode)
+    target = m.path or (p.with_suffix(".rrd") if m.kind == "spawn" and not display_available()
+                        else None)
+    if target is not None:  # never onto the recording it reads (a recording named .rrd)
+        output.refuse_existing(target, "the Rerun view", force, inputs=(p,))
     scene = _scene(rec)
     v = view or (scene.view if scene is not None else ViewConfig())
     info = rec.run_info
