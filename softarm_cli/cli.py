@@ -55,7 +55,7 @@ class _OneLineErrors(typer.core.TyperGroup):
             text = " ".join(exc.format_message().split()).rstrip(".")
             typer.echo(f"error: {where}{text}{hint}", err=True)
             sys.exit(2 if isinstance(exc, click.exceptions.UsageError) else exc.exit_code)
-        except click.exceptions.Abort:
+        except typer.Abort:
             typer.echo("stopped", err=True)
             sys.exit(130)
         sys.exit(rv if isinstance(rv, int) else 0)

@@ -180,6 +180,7 @@ def preflight(mode: str, view: ViewConfig | None = None, *,
     if m.kind == "save":
         output.refuse_existing(m.path, "the Rerun view", force)
         output.prepare_folder(m.path, "the Rerun view")
+        _check_room(m.path)
     elif m.kind == "serve":
         wp = web_port if web_port is not None else view.web_port
         gp = grpc_port if grpc_port is not None else view.grpc_port
@@ -192,6 +193,24 @@ def preflight(mode: str, view: ViewConfig | None = None, *,
                              "choose free ports (view.web_port, view.grpc_port, or "
                              "--web-port/--grpc-port for replay)")
     return m
+
+
+# Below this much free space a disk counts as full for a new .rrd (its first write, the
+# stream's header, properties and blueprint, takes a few kB).
+FULL_DISK_MARGIN = 64 << 10
+
+
+def _check_room(path: Path) -> None:
+    """Refuse an .rrd on a disk that is already full, before Rerun opens it: Rerun would
+    create the file, fail, and log its own lines at exit. OutputError with one line."""
+    try:
+        st = os.statvfs(path.parent)
+    except OSError:
+        return
+    if st.f_bavail * st.f_frsize < FULL_DISK_MARGIN:
+        raise OutputError(output.os_error_line(OSError(errno.ENOSPC, "No space left on "
+                                                       "device"), path, "the Rerun view")
+                          + f" ({st.f_bavail * st.f_frsize // 1024} KiB free); nothing written")
 
 
 def open_hint(rrd: str | Path, reason: str | None = None) -> str:
@@ -501,7 +520,15 @@ class RerunView:
         if m.kind == "save":
             output.refuse_existing(m.path, "the Rerun view", force)
             output.prepare_folder(m.path, "the Rerun view")
-            self.rec.save(m.path, default_blueprint=bp)
+            _check_room(m.path)
+            try:
+                self.rec.save(m.path, default_blueprint=bp)
+            except RuntimeError as exc:
+                # nothing of the view reached the disk: the empty file would only block
+                # the name ("already exists") for the next try
+                output.remove_quietly(m.path)
+                self.rec.disconnect()  # else Rerun warns at exit that it drops the buffer
+                raise OutputError(self._open_failure(m.path, exc)) from None
             if self.message is None:
                 self.message = open_hint(m.path)
         elif m.kind == "spawn":
@@ -677,6 +704,20 @@ class RerunView:
         except OSError:
             return False
         return st.f_bavail * st.f_frsize <= margin
+
+    @staticmethod
+    def _open_failure(path: Path, exc: RuntimeError) -> str:
+        """The line for an .rrd that could not be started (its file removed)."""
+        try:
+            st = os.statvfs(path.parent)
+            full = st.f_bavail * st.f_frsize < (1 << 20) or "No space left" in str(exc)
+        except OSError:
+            full = "No space left" in str(exc)
+        if full:
+            return (output.os_error_line(OSError(errno.ENOSPC, "No space left on device"),
+                                         path, "the Rerun view") + f"; no {path.name} left")
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"cannot write the Rerun view {path}: {first}; no {path.name} left"
 
     def _save_failure(self, exc: RuntimeError) -> str:
         path = self.mode.path
