@@ -761,6 +761,9 @@ def read_toml(path: str | Path, what: str) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise ConfigError(f"{path}: cannot read {what} ({reason})") from None
+    if text.startswith("\ufeff"):  # tomllib's own line would be "Invalid statement (at line 1)"
+        raise ConfigError(f"{path}: starts with a byte-order mark (BOM, some Windows editors "
+                          "add it); TOML is plain UTF-8: save the file without the BOM")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

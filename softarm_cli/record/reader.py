@@ -35,6 +35,7 @@ import json
 import math
 import struct
 import time
+import tomllib
 import zipfile
 import zlib
 from collections.abc import Iterable, Iterator
@@ -378,7 +379,7 @@ class Recording:
         snapshot of that step). RecordingError when no intact one is left."""
         index = self._snapshot_index()
         if not index and not self._damaged_snapshots:
-            raise RecordingError(f"{self.path} has no network snapshot")
+            raise RecordingError(f"{self.path} has no network snapshot{self._why_no_snapshot()}")
         if which == "final":
             finals = [e for e in index if e[3]]
             order = finals[-1:] + [e for e in reversed(index) if not e[3]]
@@ -413,6 +414,21 @@ class Recording:
         damaged = (f" ({len(self._damaged_snapshots)} damaged: "
                    f"{', '.join(self._damaged_snapshots)})" if self._damaged_snapshots else "")
         raise RecordingError(f"{self.path} has no intact network snapshot{damaged}")
+
+    def _why_no_snapshot(self) -> str:
+        """Why a run has none: it ended before its first periodic snapshot (the recorded
+        run.snapshot_every) without the final one, i.e. it was killed."""
+        steps = self.message_counts.get(topics.STEP, 0)
+        try:
+            every = tomllib.loads(self.config_toml).get("run", {}).get("snapshot_every")
+        except (RecordingError, tomllib.TOMLDecodeError, AttributeError):
+            every = None
+        if every is None:
+            return ""
+        return (f": the run recorded {steps} learning step{'s' if steps != 1 else ''} and "
+                f"ended before its first periodic snapshot (run.snapshot_every = {every}) "
+                "without a final one (it was killed); a run with a smaller "
+                "run.snapshot_every keeps snapshots sooner")
 
     def _snapshot_damaged(self, name: str, exc: BaseException) -> None:
         if name not in self._damaged_snapshots:

@@ -26,10 +26,12 @@ bad checksums, a silent unit, or the whole device vanishing.
 from __future__ import annotations
 
 import collections
+import errno
 import os
 import pty
 import random
 import select
+import socket
 import threading
 import time
 import tty
@@ -44,7 +46,7 @@ from softarm_cli import __version__
 from softarm_cli.arm.limits import clamp_pressures, pressure_limits
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
-from softarm_cli.errors import ArmError
+from softarm_cli.errors import ArmError, ConfigError
 
 FAULT_KINDS = ("garbage", "truncate", "nak", "badsum", "silent", "vanish")
 
@@ -162,6 +164,17 @@ class Emulator:
         return (f"http://127.0.0.1:{port}/camera1.mjpg", f"http://127.0.0.1:{port}/camera2.mjpg")
 
     def start(self, timeout_s: float = 60.0) -> "Emulator":
+        """Build the plant, then serve the cameras and the lines (blocks until the plant
+        is ready). ConfigError with one line when emulator.http_port is taken."""
+        port = self.cfg.emulator.http_port
+        if port:
+            # before the plant is built (seconds): a taken port is known at once
+            with socket.socket() as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server
+                try:
+                    probe.bind(("127.0.0.1", port))
+                except OSError as exc:
+                    raise ConfigError(self._port_line(port, exc)) from None
         plant = threading.Thread(target=self._plant, name="emulator-plant", daemon=True)
         plant.start()
         self._threads.append(plant)
@@ -171,8 +184,11 @@ class Emulator:
         if self._plant_error is not None:
             self.stop()
             raise self._plant_error
-        self._http = ThreadingHTTPServer(("127.0.0.1", self.cfg.emulator.http_port),
-                                         _handler(self))
+        try:
+            self._http = ThreadingHTTPServer(("127.0.0.1", port), _handler(self))
+        except OSError as exc:  # taken since the probe
+            self.stop()
+            raise ConfigError(self._port_line(port, exc)) from None
         self._http.daemon_threads = True
         t = threading.Thread(target=self._http.serve_forever, kwargs={"poll_interval": 0.1},
                              name="emulator-http", daemon=True)
@@ -184,6 +200,12 @@ class Emulator:
             t.start()
             self._threads.append(t)
         return self
+
+    @staticmethod
+    def _port_line(port: int, exc: OSError) -> str:
+        why = "in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+        return (f"emulator.http_port = {port}: cannot serve the cameras on 127.0.0.1:{port} "
+                f"({why}); choose a free port, or 0 for any free one")
 
     def stop(self) -> None:
         """Stop every thread and close the devices (idempotent; blocks < 1 s)."""
