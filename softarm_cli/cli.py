@@ -50,8 +50,8 @@ class _OneLineErrors(typer.core.TyperGroup):
             sys.exit(exc.exit_code)
         except click.exceptions.ClickException as exc:
             ctx = getattr(exc, "ctx", None)
-            where = f"{ctx.command_path}: " if ctx is not None else ""
-            hint = f"; see `{ctx.command_path} --help`" if ctx is not None else ""
+            path = ctx.command_path if ctx is not None else prog_name
+            where, hint = f"{path}: ", f"; see `{path} --help`"
             text = " ".join(exc.format_message().split()).rstrip(".")
             typer.echo(f"error: {where}{text}{hint}", err=True)
             sys.exit(2 if isinstance(exc, click.exceptions.UsageError) else exc.exit_code)
