@@ -25,7 +25,7 @@ TAIL = 4096
 def short_run(tmp_path_factory, train_run):
     """A 2-step run without camera frames (its summary is most of its last 4 KB)."""
     return train_run(tmp_path_factory.mktemp("fuzz") / "short.mcap", STEPS,
-                     "record.camera_frames=false", "run.snapshot_every=1")
+                     "record.camera_frames=false")
 
 
 def _footer_flip(data: bytes) -> bytearray:
@@ -35,16 +35,19 @@ def _footer_flip(data: bytes) -> bytearray:
     return d
 
 
-def _read_all(path) -> tuple[list[int], list[str], bool]:
-    """What a command reads: the steps, a snapshot, the warnings (a SoftarmError is a
-    clean one-line refusal and allowed; anything else fails the test)."""
+def _read_all(path, snapshot: bool = True) -> tuple[list[int], list[str], bool, list]:
+    """What a command reads: the steps, the snapshots' index (and the final snapshot
+    itself, unless ``snapshot`` is False), the warnings. A SoftarmError from loading the
+    snapshot is a clean one-line refusal and allowed; anything else fails the test."""
     rec = open_recording(path)
     steps = [s.step for s in rec.events(kinds=(StepSummary,))]
-    try:
-        rec.load_snapshot("final")
-    except SoftarmError:
-        pass
-    return steps, rec.warnings, rec.truncated
+    snaps = rec.snapshots()
+    if snapshot:
+        try:
+            rec.load_snapshot("final")
+        except SoftarmError:
+            pass
+    return steps, rec.warnings, rec.truncated, snaps
 
 
 def _record_ends(data: bytes) -> list[int]:
@@ -62,14 +65,18 @@ def test_every_flipped_byte_of_the_last_4kb_reads_every_step(short_run, tmp_path
     data = short_run.read_bytes()
     assert len(data) > TAIL
     want = list(range(STEPS))
+    want_snaps = open_recording(short_run).snapshots()
+    assert want_snaps
     damaged = tmp_path / "flipped.mcap"
     linear = 0
     for i in range(len(data) - TAIL, len(data)):
         d = bytearray(data)
         d[i] ^= 0xFF
         damaged.write_bytes(d)
-        steps, warnings, _truncated = _read_all(damaged)
-        assert steps == want, (i, warnings)
+        # the snapshots' index, not their arrays: the data section is intact, so every
+        # snapshot must still be found (decoding one is the next test's)
+        steps, warnings, _truncated, snaps = _read_all(damaged, snapshot=False)
+        assert steps == want and snaps == want_snaps, (i, warnings)
         if any("read the file linearly" in w for w in warnings):
             linear += 1
     # most of the tail is the summary: its CRC catches the flip, the linear read follows
@@ -79,8 +86,9 @@ def test_every_flipped_byte_of_the_last_4kb_reads_every_step(short_run, tmp_path
 def test_the_footer_flip_of_the_issue_falls_back_to_the_linear_read(short_run, tmp_path):
     damaged = tmp_path / "f.mcap"
     damaged.write_bytes(_footer_flip(short_run.read_bytes()))
-    steps, warnings, truncated = _read_all(damaged)
+    steps, warnings, truncated, snaps = _read_all(damaged)
     assert steps == list(range(STEPS)) and not truncated
+    assert snaps == open_recording(short_run).snapshots()
     (w,) = [w for w in warnings if "linearly" in w]
     assert str(damaged) in w and ("footer" in w or "summary" in w), w
 
@@ -94,7 +102,7 @@ def test_a_cut_at_every_record_boundary_reads_a_prefix(short_run, tmp_path):
     for end in ends:
         cut.write_bytes(data[:end])
         try:
-            steps, _w, truncated = _read_all(cut)
+            steps, _w, truncated, _snaps = _read_all(cut)
         except SoftarmError as exc:  # before the first message: one line, no traceback
             assert "no readable messages" in str(exc)
             assert not prev
