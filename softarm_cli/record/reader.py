@@ -509,11 +509,18 @@ class Recording:
         footer_at = size - MAGIC_SIZE - _FOOTER_RECORD_SIZE
         f.seek(footer_at)
         tail = f.read()
-        if tail[-MAGIC_SIZE:] != MCAP_MAGIC:
-            self.truncated = True
-            return None
         opcode, length, start, _offsets, crc = struct.unpack("<BQQQI",
                                                              tail[:_FOOTER_RECORD_SIZE])
+        if tail[-MAGIC_SIZE:] != MCAP_MAGIC:
+            # cut off -- unless a footer whose summary CRC checks out stands before the
+            # end: then the file was closed and only its last bytes are damaged
+            framed = opcode == 0x02 and length == _FOOTER_RECORD_SIZE - 9
+            if (framed and crc and MAGIC_SIZE <= start <= footer_at
+                    and self._summary_crc_ok(f, size, start, crc)):
+                self._summary_problem = "its closing magic bytes are damaged"
+            else:
+                self.truncated = True
+            return None
         if opcode != 0x02 or length != _FOOTER_RECORD_SIZE - 9:
             self._summary_problem = "its footer record is damaged"
             return None
@@ -523,12 +530,9 @@ class Recording:
             self._summary_problem = (f"its footer points outside the file (summary at byte "
                                      f"{start} of {size})")
             return None
-        if crc:
-            # the CRC covers the summary section and the footer up to the CRC itself
-            f.seek(start)
-            if zlib.crc32(f.read(size - MAGIC_SIZE - 4 - start)) != crc:
-                self._summary_problem = "its summary section is damaged (CRC mismatch)"
-                return None
+        if crc and not self._summary_crc_ok(f, size, start, crc):
+            self._summary_problem = "its summary section is damaged (CRC mismatch)"
+            return None
         try:
             f.seek(0)  # SeekingReader checks the magic where the stream stands
             summary = SeekingReader(f).get_summary()
@@ -538,6 +542,13 @@ class Recording:
         if summary is None or not summary.chunk_indexes:
             return None  # complete, but unindexed: read linearly, not truncated
         return summary
+
+    @staticmethod
+    def _summary_crc_ok(f, size: int, start: int, crc: int) -> bool:
+        """The footer's summary CRC, which covers the summary section and the footer up
+        to the CRC itself, matches."""
+        f.seek(start)
+        return zlib.crc32(f.read(size - MAGIC_SIZE - 4 - start)) == crc
 
     def _reset_index(self) -> None:
         """Forget what a summary that turned out unusable put in (before the linear pass)."""

@@ -75,8 +75,9 @@ def test_every_flipped_byte_of_the_last_4kb_reads_every_step(short_run, tmp_path
         damaged.write_bytes(d)
         # the snapshots' index, not their arrays: the data section is intact, so every
         # snapshot must still be found (decoding one is the next test's)
-        steps, warnings, _truncated, snaps = _read_all(damaged, snapshot=False)
+        steps, warnings, truncated, snaps = _read_all(damaged, snapshot=False)
         assert steps == want and snaps == want_snaps, (i, warnings)
+        assert not truncated, (i, warnings)  # closed, only damaged: not "cut off"
         if any("read the file linearly" in w for w in warnings):
             linear += 1
     # most of the tail is the summary: its CRC catches the flip, the linear read follows
