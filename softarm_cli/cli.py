@@ -1,6 +1,8 @@
 """The `softarm` command: parses options, loads the config, builds and calls. No logic.
 
-Every SoftarmError becomes one line on stderr and exit code 2; nothing else is caught.
+Every SoftarmError becomes one line on stderr (``error: ...``; after a fault mid-run
+also the arm's safe state and what was recorded, a line each) and exit code 2; nothing
+else is caught. Results go to stdout, progress and warnings to stderr (``ui``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import List, Optional
 import typer
 
 from softarm_cli.config import Config, dump_toml, load_config
-from softarm_cli.errors import SoftarmError, UsageError
+from softarm_cli.errors import SoftarmError, UsageError, message_lines
 
 # rich_markup_mode=None: a bad option is reported as click's plain "Error: ..." line
 # rather than a box drawn across the terminal
@@ -79,7 +81,8 @@ def friendly(fn):
         try:
             return fn(*args, **kwargs)
         except SoftarmError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            for line in message_lines(exc):  # the cause; a run's safe state and recording
+                typer.echo(line, err=True)
             raise typer.Exit(2) from None
 
     return wrapper
@@ -143,7 +146,7 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
                          "--resume RUN.mcap")
     result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
-                              say=ui.console.print, warn=_warn, force=force,
+                              say=ui.say, warn=_warn, force=force,
                               at_step=at_step, rest_s=rest_s)
     _print_run(result, 250)
 
@@ -160,13 +163,13 @@ def _print_run(result, long_window: int, grasp: bool = False) -> None:
         raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
     size = long_window if table["step"].size > 2 * long_window else 50
-    ui.console.print(ui.windows_table(report.windows(table, size), f"{result.out}"))
+    ui.out(ui.windows_table(report.windows(table, size), f"{result.out}"))
     if grasp and table["step"].size:
-        ui.console.print(ui.dict_table(report.grasp_stats(table),
+        ui.out(ui.dict_table(report.grasp_stats(table),
                                        "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
     state = "stopped early" if result.outcome.interrupted else "done"
-    ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
-                     f" recorded to {result.out}")
+    ui.out(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
+           f" recorded to {result.out}")
 
 
 # ----------------------------------------------------------------------------- grasp
@@ -187,7 +190,7 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
     result = runner.run_grasp_train(cfg, out, steps, view, sys.argv,
                                     progress_factory=lambda total, first:
                                     ui.StepProgress(total, first, "grasp train"),
-                                    say=ui.console.print, force=force)
+                                    say=ui.say, force=force)
     _print_run(result, 100, grasp=True)
 
 
@@ -215,15 +218,14 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
         state = "ok" if r.success else f"FAILED: {r.cause}"
         held = "" if r.lift_mm != r.lift_mm else (  # NaN: never lifted
             f"  lift {r.lift_mm:6.1f} mm  slip {r.slip_mm:5.2f} mm")
-        ui.console.print(f"trial {r.trial:3d}  {state:32s}{held}".rstrip(), highlight=False)
+        ui.out(f"trial {r.trial:3d}  {state:32s}{held}".rstrip())
 
-    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.console.print,
+    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.say,
                                    warn=_warn, force=force, overrides=list(set_ or []),
                                    on_trial=said)
     done = result.outcome.results
     k, n = result.outcome.successes, len(done)
-    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}",
-                     highlight=False)
+    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}")
 
 
 def _newest_grasp_run() -> Path:
@@ -267,7 +269,7 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
-                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s,
+                                    say=ui.say, warm_up=warm_up, rest_s=rest_s,
                                     warn=_warn, force=force,
                                     overrides=_arm_sets(arm, port, camera1, camera2))
     stats = report.evaluation_stats(summaries)
@@ -275,7 +277,7 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     if as_json:
         typer.echo(json.dumps(stats))
     else:
-        ui.console.print(ui.dict_table(stats, f"evaluate {run} ({start} start)"))
+        ui.out(ui.dict_table(stats, f"evaluate {run} ({start} start)"))
 
 
 # ----------------------------------------------------------------------------- report
@@ -312,21 +314,21 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     if as_json:
         typer.echo(json.dumps(result))
     else:
-        ui.console.print(ui.windows_table(result["windows"], str(run)))
-        ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
-        ui.console.print(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
-                                       "lost lights and neurons"))
+        ui.out(ui.windows_table(result["windows"], str(run)))
+        ui.out(ui.dict_table(result["headline"], "compared with the paper"))
+        ui.out(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
+                             "lost lights and neurons"))
         if "orientation_error_px" in result:
             keys = ("grasp_steps", "grasp_final_error_px", "orientation_error_px",
                     "orientation_error_deg", "grasp_mean_fine_moves")
-            ui.console.print(ui.dict_table({k: result[k] for k in keys},
-                                           "position and orientation (paper IV: ~1 px, ~2 px, "
-                                           "~2 deg after 800 steps)"))
+            ui.out(ui.dict_table({k: result[k] for k in keys},
+                                 "position and orientation (paper IV: ~1 px, ~2 px, "
+                                 "~2 deg after 800 steps)"))
         if base is not None:
             comp = {k: v for k, v in result["comparison"].items() if k != "figure"}
-            ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
+            ui.out(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
-            ui.console.print(f"wrote {p}")
+            ui.out(f"wrote {p}")
 
 
 def _demo_report(rec, as_json: bool) -> None:
@@ -339,23 +341,23 @@ def _demo_report(rec, as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(result))
         return
-    ui.console.print(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
-                     f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}", highlight=False)
+    ui.out(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
+           f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}")
     def f(x, width: int, digits: int) -> str:
         return f"{'-':>{width}}" if x is None else f"{x:{width}.{digits}f}"
 
     for r in result["table"]:
-        ui.console.print(f"{r['trial']:5d} {r['seed']:6d}  "
-                         f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
-                         f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
-                         f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
-                         f"{f(r['detection_error_mm'], 8, 2)}", highlight=False)
+        ui.out(f"{r['trial']:5d} {r['seed']:6d}  "
+               f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
+               f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
+               f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
+               f"{f(r['detection_error_mm'], 8, 2)}")
     k, n = result["successes"], result["trials"]
-    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)", highlight=False)
+    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)")
     summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",
                                             "detection_error_mm") if result[key]}
     if summary:
-        ui.console.print(ui.dict_table(summary, "grasp demo"))
+        ui.out(ui.dict_table(summary, "grasp demo"))
 
 
 # ----------------------------------------------------------------------------- replay
@@ -430,7 +432,7 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
     except ValueError:
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
     info = runner.run_pose(_cfg(config, set_, _arm_sets(arm, port, camera1, camera2)), values,
-                           out_dir, view, say=ui.console.print, force=force)
+                           out_dir, view, say=ui.say, force=force)
     typer.echo(json.dumps(info, indent=1))
 
 
@@ -501,13 +503,13 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
 
     spec = load_spec(_existing(Path(what), "sweep spec"))
     folder = out if out is not None else spec.out_dir
-    say = lambda line: ui.console.print(line, highlight=False, markup=False)  # noqa: E731
-    with ui.TrialProgress(say) as bar:
-        results = cluster.run_sweep(spec, folder, scheduler, workers, say=say,
+    with ui.TrialProgress(ui.say) as bar:
+        results = cluster.run_sweep(spec, folder, scheduler, workers, say=ui.say,
                                     on_plan=bar.start, on_result=bar.update)
     failed = [r for r in results if r.status == "failed"]
-    ui.console.print(f"{len(results) - len(failed)} of {len(results)} trials complete in "
-                     f"{folder}; `softarm sweep report {folder}` aggregates them", highlight=False)
+    ui.out(ui.trials_table(results, folder))
+    ui.out(f"{len(results) - len(failed)} of {len(results)} trials complete in "
+           f"{folder}; `softarm sweep report {folder}` aggregates them")
     if failed:
         typer.echo(f"error: {len(failed)} trial(s) failed: "
                    + "; ".join(f"{r.variant} seed {r.seed}" for r in failed), err=True)
@@ -526,9 +528,9 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path]) -> None:
     if as_json:
         typer.echo(json.dumps(result))
     else:
-        ui.console.print(ui.sweep_table(result))
+        ui.out(ui.sweep_table(result))
         if plot is not None:
-            ui.console.print(f"wrote {plot}")
+            ui.out(f"wrote {plot}")
 
 
 # ----------------------------------------------------------------------------- bench

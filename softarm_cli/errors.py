@@ -32,3 +32,28 @@ class ControllerError(SoftarmError):
 class OutputError(SoftarmError):
     """A file softarm writes cannot be created or written (it exists, the disk is full,
     the folder is read-only or is not a folder)."""
+
+
+# A fault in the middle of a run is told in a few lines, each saying one thing: the
+# error's own message (the cause, once), then lines added on the way out: the arm's
+# safe state ("safe state: ..."), what the recording kept ("recorded: ..."). They ride
+# on the exception as PEP 678 notes, so whoever re-raises it keeps them.
+def add_line(exc: BaseException, line: str) -> None:
+    """Add ``line`` under ``exc``'s message (shown after it, in the order added)."""
+    if line not in getattr(exc, "__notes__", ()):
+        exc.add_note(line)
+
+
+def message_lines(exc: BaseException) -> list[str]:
+    """What the CLI prints for ``exc``: ``error: MESSAGE``, then each added line."""
+    return [f"error: {exc}", *getattr(exc, "__notes__", ())]
+
+
+def recorded_line(path, steps: int, last_step: int | None, removed: bool) -> str:
+    """The ``recorded:`` line after a run stopped by a fault: which steps the file kept."""
+    if not steps or last_step is None:
+        return (f"recorded: nothing: {path} held no learning step and was removed" if removed
+                else f"recorded: no learning step in {path}")
+    first = last_step - steps + 1
+    return (f"recorded: steps {first}..{last_step} in {path}, readable "
+            f"(`softarm report {path}`)")

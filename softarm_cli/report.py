@@ -105,7 +105,8 @@ def lost_lights(table: dict[str, np.ndarray]) -> dict | None:
 
 
 def windows(table: dict[str, np.ndarray], size: int = WINDOW) -> list[dict]:
-    """Statistics over consecutive windows of ``size`` steps: [start, end] inclusive."""
+    """Statistics over consecutive windows of ``size`` steps: [start, end] inclusive (the
+    last window ends at the run's last step: a 60-step run's is 50-59)."""
     out = []
     steps = table["step"]
     if steps.size == 0:
@@ -117,7 +118,7 @@ def windows(table: dict[str, np.ndarray], size: int = WINDOW) -> list[dict]:
             continue
         out.append({
             "start": start,
-            "end": start + size - 1,
+            "end": min(start + size - 1, int(steps.max())),
             "steps": int(m.sum()),
             "mean_fine_moves": float(table["fine_moves"][m].mean()),
             "max_fine_moves": int(table["fine_moves"][m].max()),

@@ -32,7 +32,8 @@ from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config, config_from_toml, dump_toml
 from softarm_cli.control.controller import (Controller, babble_targets, controller_from_arrays,
                                             initial_controller)
-from softarm_cli.errors import OutputError, RecordingError, UsageError
+from softarm_cli.errors import (OutputError, RecordingError, SoftarmError, UsageError, add_line,
+                                recorded_line)
 from softarm_cli.record.events import EventSink, FanOut
 from softarm_cli.sessions.position import (
     PositionSession,
@@ -274,8 +275,12 @@ def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop:
             recorder.close()  # the recording is complete before anyone waits on the viewer
             if recorder.steps_written:
                 _hold(rig.live, stop, say)
-    except BaseException:
+    except BaseException as exc:
         _abandon(recorder, rrd)
+        if isinstance(exc, SoftarmError) and not isinstance(exc, RecordingError):
+            # a RecordingError already says where its file stops
+            add_line(exc, recorded_line(recorder.path, recorder.steps_written,
+                                        recorder.last_step, not recorder.path.exists()))
         raise
     run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
 

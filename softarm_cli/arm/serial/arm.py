@@ -26,7 +26,8 @@ arm time, also against the time-scaled emulator. Calls block on the line (wall t
 
 Safe state: ``safe_stop`` ramps every unit it can still reach to the home pressures and
 opens the gripper, trying every unit even when one fails; ``close`` then closes the
-ports and raises ArmError naming the units that did not confirm. Every unit is also told
+ports and, after a fault, raises ArmError with the cause and one more line on the safe
+state: reached, or which units did not confirm it. Every unit is also told
 (``W``) to vent to the home pressures by itself after ``arm.watchdog_s`` of silence.
 """
 
@@ -45,7 +46,7 @@ from softarm_cli.arm.limits import check_pressures, clamp_pressures, pressure_co
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
-from softarm_cli.errors import ArmError
+from softarm_cli.errors import ArmError, add_line
 
 # what a port that went away raises (pyserial's own, the OS's, and tcflush's)
 _PORT_ERRORS = (serial.SerialException, OSError, termios.error)
@@ -166,7 +167,8 @@ class SerialArm:
                     ln.ser.read(max(1, ln.ser.in_waiting))
             except _PORT_ERRORS as exc:
                 ln.dead = _why(exc)
-                raise _Failure(f"serial port {ln.url} failed ({ln.dead}); the device vanished?",
+                hint = "" if "disconnected" in ln.dead else "; the device vanished?"
+                raise _Failure(f"serial port {ln.url} failed ({ln.dead}){hint}",
                                final=True) from None
             for line in ln.splitter.feed(data):
                 try:
@@ -426,7 +428,12 @@ class SerialArm:
         """A fresh frame from each camera (one taken after this call; blocks ~0.1-0.2 s)."""
         self._check_open()
         assert self._cameras is not None
-        return Frames(t_s=self.now(), images=self._cameras.grab())
+        try:
+            images = self._cameras.grab()
+        except ArmError as exc:
+            self._fault = str(exc)  # close() then reports the safe state after it
+            raise
+        return Frames(t_s=self.now(), images=images)
 
     def rest(self, duration_s: float) -> None:
         """Hold the pressures for ``duration_s`` of arm time, reading the units meanwhile
@@ -492,28 +499,52 @@ class SerialArm:
             ln.close()
         self._closed = True
 
+    def safe_state_line(self) -> str:
+        """One line on the safe state after ``safe_stop``: reached (every unit confirmed
+        the home pressures, gripper open), or which units confirmed it and which did not
+        and why (a unit whose port is gone is said once, not with the port's error again)."""
+        failed = self.units_failed_safe
+        if not failed:
+            return ("safe state: reached: all five units confirmed the home pressures, "
+                    "gripper open")
+        ok = [u for u in range(1, 6) if u not in failed]
+        why: dict[str, list[int]] = {}
+        for u, text in sorted(failed.items()):
+            ln = getattr(self, "_line_of", {}).get(u)
+            why.setdefault("serial port gone" if ln is not None and ln.dead else text,
+                           []).append(u)
+        causes = "; ".join(f"{_units(us)}: {text}" for text, us in why.items())
+        if ok:
+            gripper = "" if self._gripper_unit in failed else ", gripper open"
+            head = f"{_units(ok)} confirmed the home pressures{gripper}; NOT confirmed by "
+        else:
+            head = "NOT confirmed by any unit: "
+        return (f"safe state: {head}{causes}; a unit that hears nothing vents to its home "
+                f"pressures by itself after arm.watchdog_s = {self.cfg.arm.watchdog_s:g} s")
+
     def close(self) -> None:
-        """Safe-stop, close the cameras and ports. Raises ArmError (once, after closing
-        everything) when a unit did not confirm the safe state. Idempotent."""
+        """Safe-stop, close the cameras and ports. Idempotent. After a fault of this arm
+        (a unit or a camera), or when a unit did not confirm the safe state, raises
+        ArmError (once, after closing everything): the fault's message (the cause), with
+        :meth:`safe_state_line` added under it (``errors.add_line``)."""
         if self._closed:
             return
         self.safe_stop()
         self._abandon()
-        failed = self.units_failed_safe
-        if failed:
-            ok = [str(u) for u in range(1, 6) if u not in failed]
-            why = "; ".join(f"unit {u}: {w}" for u, w in sorted(failed.items()))
-            lead = f"{self._fault}; " if self._fault else "serial arm: "
-            sent = f"sent to unit(s) {', '.join(ok)}" if ok else "sent to no unit"
-            raise ArmError(f"{lead}safe state {sent}, NOT confirmed by "
-                           f"{', '.join(map(str, sorted(failed)))} ({why}); those vent by "
-                           f"themselves after arm.watchdog_s = {self.cfg.arm.watchdog_s:g} s")
+        if self._fault or self.units_failed_safe:
+            exc = ArmError(self._fault or "serial arm: the safe state was not confirmed")
+            add_line(exc, self.safe_state_line())
+            raise exc
 
     def __enter__(self) -> "SerialArm":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _units(units: Sequence[int]) -> str:
+    return f"unit {units[0]}" if len(units) == 1 else f"units {', '.join(map(str, units))}"
 
 
 def list_ports() -> list[dict]:
