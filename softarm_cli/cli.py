@@ -286,7 +286,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`, `softarm "
                                                   "grasp train` or `softarm grasp demo`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
-                                                  "(default: RUN-report/ beside the recording)"),
+                                                  "(default: RUN-report/ beside the recording; "
+                                                  "in recordings/ git ignores it)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
                compare: Optional[Path] = typer.Option(
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
@@ -398,19 +399,23 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
                  targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
-                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
+                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result (only "
+                                                    "what is named is written; neither "
+                                                    "--out nor --plot: both, as "
+                                                    "run.out_dir/characterize-NAME.json "
+                                                    "and .png)"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
                  arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
                  camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
     """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
     measure the target workspace (section III-C) in mm and px."""
-    from softarm_cli import runner
+    from softarm_cli import runner, ui
 
     cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
     summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
-    typer.echo(json.dumps(summary))
-    typer.echo(f"wrote {out} and {plot}", err=True)
+    typer.echo(json.dumps({**summary, "json": out and str(out), "figure": plot and str(plot)}))
+    ui.say("wrote " + " and ".join(str(p) for p in (out, plot) if p is not None))
 
 
 # ----------------------------------------------------------------------------- arm pose

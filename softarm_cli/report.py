@@ -179,7 +179,9 @@ def _save(fig, path: Path) -> Path:
 
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=120)
+        # bbox "tight": nothing drawn (a two-line title, an axis label under an
+        # equal-aspect panel) is cut at the figure's edge
+        fig.savefig(path, dpi=120, bbox_inches="tight", pad_inches=0.15)
     except OSError as exc:
         raise OutputError(output.os_error_line(exc, path, "a report figure")) from None
     finally:
@@ -188,6 +190,12 @@ def _save(fig, path: Path) -> Path:
 
 
 save_figure = _save  # for the figures of other reports (a sweep's)
+
+
+def _title(ax, head: str, title: str = "") -> None:
+    """A figure's title: what it shows, and under it (smaller) the run it shows, so a
+    long recording name never pushes the title off the figure."""
+    ax.set_title(f"{head}\n{title}" if title else head, fontsize=10)
 
 
 def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> list[Path]:
@@ -208,33 +216,38 @@ def draw_figures(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -
     ax.set_yscale("log")
     ax.set_xlabel("learning step t")
     ax.set_ylabel("error between position and target [px]")
-    ax.set_title(f"Fig. 7: final error per step {title}")
+    _title(ax, "Fig. 7: final error per step", title)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out_dir / "fig7-final-error.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(steps, table["fine_moves"], ".", ms=2)
+    ax.plot(steps, table["fine_moves"], ".", ms=2, label="fine moves of one step")
     if steps.size >= WINDOW:
         k = np.ones(WINDOW) / WINDOW
         ax.plot(steps[WINDOW - 1:], np.convolve(table["fine_moves"], k, mode="valid"),
                 color="tab:orange", label=f"mean over {WINDOW} steps")
-        ax.legend(loc="upper right")
+    ax.legend(loc="upper right")
     ax.set_xlabel("learning step t")
     ax.set_ylabel("fine moves to reach tolerance")
-    ax.set_title(f"Fig. 8: fine moves per step {title}")
+    _title(ax, "Fig. 8: fine moves per step", title)
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out_dir / "fig8-fine-moves.png"))
 
     mature = (steps >= MATURE_FROM) & (steps <= MATURE_TO)
     sel = table["fine_moves"][mature] if mature.any() else table["fine_moves"][steps > 250]
     label = (f"steps {MATURE_FROM}-{MATURE_TO}" if mature.any() else "steps > 250")
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6.5, 4))
     if sel.size:
         ax.hist(sel, bins=np.arange(0, sel.max() + 2) - 0.5, rwidth=0.8)
+    else:  # a short run: say why the histogram is empty rather than draw bare axes
+        ax.text(0.5, 0.5, f"no step after 250: the run's last step is {int(steps.max())}",
+                ha="center", va="center", transform=ax.transAxes)
+        ax.set_xticks([])
+        ax.set_yticks([])
     ax.set_xlabel("fine moves")
     ax.set_ylabel("targets")
-    ax.set_title(f"Fig. 9: histogram of fine moves, {label} {title}")
+    _title(ax, f"Fig. 9: histogram of fine moves, {label}", title)
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out_dir / "fig9-fine-move-histogram.png"))
     return paths
@@ -280,7 +293,7 @@ def draw_fig11(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> 
     a.plot(steps, table["final_error_px"], ".", ms=2, label="position error (max-norm)")
     a.plot(steps, table["tolerance_px"], "-", lw=1, color="tab:red", label="tolerance")
     a.set_ylabel("position error [px]")
-    a.set_title(f"Fig. 11 (a): positioning error {title}")
+    _title(a, "Fig. 11 (a): positioning error", title)
     b.plot(steps, table["orientation_error_px"], ".", ms=2, label="orientation error [px]")
     b.plot(steps, table["orientation_tolerance_px"], "-", lw=1, color="tab:red",
            label="orientation tolerance [px]")
@@ -290,7 +303,7 @@ def draw_fig11(table: dict[str, np.ndarray], out_dir: Path, title: str = "") -> 
                label="roll error [deg] (ground truth)")
     b.set_ylabel("orientation error [px] / [deg]")
     b.set_xlabel("learning step t")
-    b.set_title(f"Fig. 11 (b): orientation error {title}")
+    b.set_title("Fig. 11 (b): orientation error", fontsize=10)
     for ax in (a, b):
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
@@ -327,7 +340,7 @@ def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Pat
         xy = w[:, 2 * cam:2 * cam + 2]
         if len(e):
             ax.add_collection(LineCollection(xy[e], colors="tab:cyan", linewidths=0.5,
-                                             alpha=0.7))
+                                             alpha=0.7, label=f"{len(e)} edges (neighbours)"))
         ax.plot(xy[~won, 0], xy[~won, 1], "o", ms=3, mfc="none", color="tab:orange",
                 label=f"{int((~won).sum())} neurons" + (" that did not win" if active is not None
                                                         else ""))
@@ -341,7 +354,8 @@ def draw_neural_map(w_px: np.ndarray, edges: np.ndarray, step: int, out_dir: Pat
         ax.set_ylabel(f"y{cam + 1} [px]")
         ax.set_title(f"camera {cam + 1}")
         ax.legend(loc="lower right", fontsize=7)
-    fig.suptitle(f"neural map at step {step}: {len(w)} neurons, {len(e)} edges {title}")
+    fig.suptitle(f"neural map at step {step}: {len(w)} neurons, {len(e)} edges"
+                 + (f"\n{title}" if title else ""), fontsize=11)
     return _save(fig, out_dir / "neural-map.png")
 
 
@@ -536,7 +550,7 @@ def _draw_comparison(table, btable, shared, start: int, out_dir: Path, name: str
     for tab, label, colour in ((btable, base_name, "tab:blue"), (table, name, "tab:red")):
         m = np.isin(tab["step"], shared)
         x, y = tab["step"][m], tab["fine_moves"][m]
-        ax.plot(x, y, ".", ms=3, color=colour, alpha=0.5)
+        ax.plot(x, y, ".", ms=3, color=colour, alpha=0.5, label=f"{label}: one step")
         if k > 1:
             ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, mode="valid"), color=colour,
                     label=f"{label}: mean over {k} steps")
@@ -544,8 +558,8 @@ def _draw_comparison(table, btable, shared, start: int, out_dir: Path, name: str
                label=f"first {steps} steps after the resume point")
     ax.set_xlabel("learning step t")
     ax.set_ylabel("fine moves to reach tolerance")
-    ax.set_title(f"fine moves per step: {name} resumed from {base_name}")
-    ax.legend(loc="upper right", fontsize=8)
+    _title(ax, "fine moves per step", f"{name} resumed from {base_name}")
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     return _save(fig, out_dir / "compare-fine-moves.png")
 

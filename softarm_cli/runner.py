@@ -576,9 +576,10 @@ def run_pose(cfg: Config, pressures_psi: list[float], out_dir: Path, view: str |
     marked) into ``out_dir``; returns the JSON-ready result (psi, px, deg, s). Blocks."""
     import cv2
 
-    from softarm_cli.sessions.pose import pose
+    from softarm_cli.sessions.pose import pose, pose_pressures
     from softarm_cli.vision.lights import draw_detections
 
+    pose_pressures(cfg, pressures_psi)  # refused pressures make no folder
     paths = [out_dir / f"camera{i}.png" for i in (1, 2)]
     output.prepare_folder(paths[0], "camera frames")
     fallback = out_dir / "pose.rrd"
@@ -609,10 +610,13 @@ def _write_bytes(path: Path, data: bytes, what: str) -> None:
 
 # ----------------------------------------------------------------------------- characterize
 def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
-                     plot: Path | None, targets: int = 300) -> tuple[dict, Path, Path]:
+                     plot: Path | None, targets: int = 300
+                     ) -> tuple[dict, Path | None, Path | None]:
     """Measure hysteresis, relaxation or drift of one joint (Figs. 4-6), or the target
     workspace over ``targets`` targets (section III-C); blocks on the arm's clock. Writes
-    the JSON result and the PNG. Returns (summary without the lists, JSON path, PNG path)."""
+    what is named, the JSON result ``out`` and/or the PNG ``plot``; neither named: both,
+    as run.out_dir/characterize-NAME.json and .png. Returns (summary without the lists,
+    JSON path or None, PNG path or None)."""
     from softarm_cli.sessions import characterize as ch
 
     kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
@@ -625,18 +629,24 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
     if kind == "workspace" and targets < 10:
         raise UsageError(f"--targets {targets}: allowed 10 or more")
     name = "workspace" if kind == "workspace" else f"{kind}-joint{joint}"
-    out = out or Path(cfg.run.out_dir) / f"characterize-{name}.json"
-    plot = plot or out.with_suffix(".png")
-    output.prepare_folder(out, "the characterisation result")
-    output.prepare_folder(plot, "the characterisation plot")
+    if out is None and plot is None:
+        out = Path(cfg.run.out_dir) / f"characterize-{name}.json"
+        plot = out.with_suffix(".png")
+    if out is not None:
+        output.prepare_folder(out, "the characterisation result")
+    if plot is not None:
+        output.prepare_folder(plot, "the characterisation plot")
     arm = make_arm(cfg, seed=cfg.run.seed)
     try:
         result = kinds[kind](arm, cfg, joint)
     finally:
         arm.close()
-    _write_bytes(out, json.dumps(result, indent=1).encode(), "the characterisation result")
-    try:
-        ch.plot_characterization(kind, result, plot, cfg)
-    except OSError as exc:
-        raise OutputError(output.os_error_line(exc, plot, "the characterisation plot")) from None
+    if out is not None:
+        _write_bytes(out, json.dumps(result, indent=1).encode(), "the characterisation result")
+    if plot is not None:
+        try:
+            ch.plot_characterization(kind, result, plot, cfg)
+        except OSError as exc:
+            raise OutputError(output.os_error_line(exc, plot, "the characterisation plot")) \
+                from None
     return {k: v for k, v in result.items() if not isinstance(v, list)}, out, plot

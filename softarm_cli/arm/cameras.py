@@ -11,18 +11,68 @@ Devices and streams are read by a background thread that keeps only the newest f
 before the arm settled is never taken. Files are read frame by frame on demand. A
 source that opens with another size than ``width_px`` x ``height_px``, or delivers no
 frame in time, is an ``ArmError``. Frames come out monochrome uint8 (H, W).
+
+A source that does not open is told as what happened: for a stream URL the address is
+asked once more (``why_not_open``): connection refused, the server's HTTP status (404),
+no answer, unknown host; else how long the open took. FFmpeg's and OpenCV's own log
+lines (``[http @ 0x...] Stream ends prematurely``, ``[ WARN:0@...] global cap.cpp``) are
+kept off the terminal (``quiet_opencv``): every failure they describe is one of ours.
 """
 
 from __future__ import annotations
 
+import os
+import socket
 import threading
 import time
+import urllib.error
+import urllib.parse
+import urllib.request
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from softarm_cli.errors import ArmError
+
+
+def quiet_opencv() -> None:
+    """Keep FFmpeg's and OpenCV's own log lines off stderr (a user's own
+    OPENCV_FFMPEG_LOGLEVEL / OPENCV_LOG_LEVEL win: set one to see them). OpenCV reads
+    the FFmpeg level when its FFmpeg backend first starts, so this runs before the
+    first capture is made, not on import."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+    if "OPENCV_LOG_LEVEL" not in os.environ:
+        from cv2.utils import logging as cv_logging
+
+        cv_logging.setLogLevel(cv_logging.LOG_LEVEL_FATAL)  # its failures are told by us
+
+
+def why_not_open(source: str, timeout_s: float) -> str | None:
+    """Why a stream URL did not open, asked of it once more (blocks up to ``timeout_s``):
+    "connection refused ...", "the server answered HTTP 404 Not Found", ...; None for a
+    source that is not http(s) or answers 200 (then FFmpeg could not read what came)."""
+    url = urllib.parse.urlsplit(source)
+    if url.scheme not in ("http", "https"):
+        return None
+    where = url.netloc or source
+    try:
+        with urllib.request.urlopen(source, timeout=timeout_s) as reply:
+            kind = reply.headers.get("Content-Type") or "no content type"
+            return f"{where} answers HTTP {reply.status} with {kind}, which is not a video stream"
+    except urllib.error.HTTPError as exc:
+        return f"the server at {where} answered HTTP {exc.code} {exc.reason}"
+    except urllib.error.URLError as exc:
+        why = exc.reason
+    except OSError as exc:  # a timeout or reset while reading the headers
+        why = exc
+    if isinstance(why, ConnectionRefusedError):
+        return f"connection refused: nothing listens at {where}"
+    if isinstance(why, socket.gaierror):
+        return f"unknown host {url.hostname}"
+    if isinstance(why, (TimeoutError, socket.timeout)):
+        return f"{where} gave no answer within {timeout_s:g} s"
+    return f"{where}: {getattr(why, 'strerror', None) or why}"
 
 
 def _gray(frame: np.ndarray) -> np.ndarray:
@@ -52,10 +102,18 @@ class CameraSource:
         params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, int(cam_cfg.open_timeout_s * 1000),
                   cv2.CAP_PROP_READ_TIMEOUT_MSEC, int(self.read_timeout_s * 1000)]
         backend = cv2.CAP_ANY if isinstance(target, int) else cv2.CAP_FFMPEG
+        quiet_opencv()
+        t0 = time.monotonic()
         self._cap = cv2.VideoCapture(target, backend, params)
         if not self._cap.isOpened():
-            raise ArmError(f"{self._name} did not open within camera{number}.open_timeout_s = "
-                           f"{cam_cfg.open_timeout_s:g} s")
+            took = time.monotonic() - t0
+            why = why_not_open(self.source, float(cam_cfg.open_timeout_s))
+            if why is None and took < 0.9 * cam_cfg.open_timeout_s:
+                why = f"it did not open (gave up after {took:.1f} s)"
+            elif why is None:
+                why = (f"it did not open within camera{number}.open_timeout_s = "
+                       f"{cam_cfg.open_timeout_s:g} s")
+            raise ArmError(f"{self._name}: {why}")
         if isinstance(target, int):  # a device: ask for the size, then check what it gives
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[1])
             self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[0])

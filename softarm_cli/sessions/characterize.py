@@ -347,11 +347,17 @@ def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
             ax.set_xlabel("x (px)")
             ax.set_ylabel("y (px)")
             ax.legend(fontsize=7, loc="lower right")
+        from matplotlib.ticker import MaxNLocator
+
         ax3 = fig.add_subplot(1, 3, 3, projection="3d")
-        ax3.scatter(g[:, 0], g[:, 1], g[:, 2], s=3)
-        ax3.set_xlabel("x (mm)")
-        ax3.set_ylabel("y (mm)")
-        ax3.set_zlabel("z (mm)")
+        ax3.scatter(g[:, 0], g[:, 1], g[:, 2], s=3, label="gripper at a target")
+        for axis in (ax3.xaxis, ax3.yaxis, ax3.zaxis):  # few ticks: labels that do not collide
+            axis.set_major_locator(MaxNLocator(4))
+        ax3.tick_params(labelsize=7)
+        ax3.set_xlabel("x (mm)", labelpad=6)
+        ax3.set_ylabel("y (mm)", labelpad=6)
+        ax3.set_zlabel("z (mm)", labelpad=6)
+        ax3.legend(fontsize=7, loc="upper left")
         e = result["extent_mm"]
         ax3.set_title(f"gripper, 2-98 %: {e['x']:.0f} x {e['y']:.0f} x {e['z']:.0f} mm; "
                       f"lost {100 * result['lost_total_fraction']:.1f} %", fontsize=9)

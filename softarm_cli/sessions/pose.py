@@ -20,11 +20,9 @@ class PoseResult:
     truth: GroundTruth | None
 
 
-def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
-         sink: EventSink | None = None) -> PoseResult:
-    """Joints given (1 to 5 values, psi) are set; the others stay at their home pressures.
-
-    The command, observation and ground truth also go to ``sink`` (a live view) if given."""
+def pose_pressures(cfg: Config, pressures_psi: Sequence[float]) -> list[float]:
+    """All five pressures (psi) of a pose given for joints 1.. (the rest at home); raises
+    UsageError for a wrong count or a value outside the limits (before anything is made)."""
     if not 1 <= len(pressures_psi) <= 5:
         raise UsageError(f"--pressures: give 1 to 5 values in psi, got {len(pressures_psi)}")
     full = list(cfg.arm.home_pressure_psi)
@@ -33,6 +31,15 @@ def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
         if not lo <= p <= hi:
             raise UsageError(f"--pressures: joint {j + 1} pressure {p} psi is outside "
                              f"{lo:g}..{hi:g}")
+    return full
+
+
+def pose(arm: Arm, cfg: Config, pressures_psi: Sequence[float],
+         sink: EventSink | None = None) -> PoseResult:
+    """Joints given (1 to 5 values, psi) are set; the others stay at their home pressures.
+
+    The command, observation and ground truth also go to ``sink`` (a live view) if given."""
+    full = pose_pressures(cfg, pressures_psi)
     kept = ListSink()
     observer = Observer(arm, cfg, FanOut(kept, sink))
     sent = observer.send(full)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import uuid
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -85,8 +86,13 @@ def start_client(scheduler: str | None, workers: int | None,
             raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
                              f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''});"
                              " start one with `dask scheduler`") from None
-    cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
-                           processes=True, dashboard_address=dashboard_address)
+    with warnings.catch_warnings():
+        # a busy dashboard port moves the dashboard to another one; the "dask dashboard:"
+        # line names it, so Dask's own warning about it stays off the terminal
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use",
+                                category=UserWarning)
+        cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
+                               processes=True, dashboard_address=dashboard_address)
     return Client(cluster)
 
 

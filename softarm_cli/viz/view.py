@@ -195,10 +195,17 @@ def preflight(mode: str, view: ViewConfig | None = None, *,
 
 
 def open_hint(rrd: str | Path, reason: str | None = None) -> str:
-    """One line saying where the .rrd is and how to look at it."""
+    """One line saying where the .rrd is and how to look at it: with the `rerun` program
+    softarm itself runs, by its full path, so the command works without an activated
+    virtual environment (and with the viewer version the file was written for)."""
+    import shlex
+
     head = f"{reason}: " if reason else ""
-    return (f"{head}saved the Rerun view to {rrd}; open it with `rerun {rrd}` on a machine "
-            f"with a display, or serve it to a browser with `rerun --serve-web {rrd}`")
+    here = Path(sys.executable).with_name("rerun" + (".exe" if os.name == "nt" else ""))
+    exe = shlex.quote(str(here) if here.exists() else (rerun_executable() or "rerun"))
+    f = shlex.quote(str(rrd))
+    return (f"{head}saved the Rerun view to {rrd}; open it with `{exe} {f}` on a machine "
+            f"with a display, or serve it to a browser with `{exe} --serve-web {f}`")
 
 
 def frame_budget_bytes(view: ViewConfig, cameras: Sequence[CameraConfig]) -> int:

@@ -126,8 +126,10 @@ def test_a_nak_storm_stops_the_arm_and_the_others_still_get_the_safe_state(make_
     assert "unit 2" in str(err.value) and "NAK 01" in str(err.value)
     with pytest.raises(ArmError) as err:
         arm.close()
-    msg = str(err.value)
-    assert "NOT confirmed by 2" in msg and "sent to unit(s) 1, 3, 4, 5" in msg, msg
+    msg, (safe,) = str(err.value), err.value.__notes__  # the cause, then the safe state
+    assert "unit 2" in msg and "NAK 01" in msg and "confirmed" not in msg, msg
+    assert safe.startswith("safe state: units 1, 3, 4, 5 confirmed the home pressures, "
+                           "gripper open; NOT confirmed by unit 2: "), safe
     assert "\n" not in msg
     held = emu.commanded_psi()
     assert held[[0, 2, 3, 4]] == pytest.approx(HOME[[0, 2, 3, 4]], abs=0.02)
@@ -181,7 +183,9 @@ def test_the_device_vanishing_is_an_arm_error_and_close_says_the_safe_state_fail
     assert "failed" in str(err.value) or "gone" in str(err.value)
     with pytest.raises(ArmError) as err:
         arm.close()
-    assert "sent to no unit" in str(err.value) and "watchdog" in str(err.value)
+    (safe,) = err.value.__notes__
+    assert safe.startswith("safe state: NOT confirmed by any unit: units 1, 2, 3, 4, 5: serial "
+                           "port gone;") and "watchdog" in safe, safe
     arm.close()  # idempotent
 
 

@@ -1,15 +1,23 @@
 """`softarm train --arm serial` against the emulator when the line goes wrong, through real
-pseudo-terminals: each fault gives one clear line on stderr and exit code 2, the safe state
-goes out wherever a port still works, and the recording holds everything up to the fault
-and reads with `softarm report`. Also: SIGTERM mid-run reaches the safe state, and the
-whole emulator process being killed."""
+pseudo-terminals: each fault gives exit code 2 and three lines on stderr, the cause (one
+`error:` line, said once), the safe state (reached, or which units did not confirm it)
+and what was recorded (the steps the file keeps); the safe state goes out wherever a port
+still works, and the recording holds everything up to the fault and reads with `softarm
+report`. Also: SIGTERM mid-run reaches the safe state, the whole emulator process being
+killed, a camera stream that stops mid-run and a camera that is refused or answers 404
+(no FFmpeg or OpenCV log lines on the terminal)."""
 
 from __future__ import annotations
 
+import http.server
+import re
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +59,30 @@ def _one_error_line(stderr: str) -> str:
     return errors[0]
 
 
+def _fault_lines(stderr: str, out: Path) -> tuple[str, str, str]:
+    """The three lines of a fault mid-run: (cause, safe state, recorded); the recorded
+    line's steps are the ones the file keeps. No third-party log line on stderr."""
+    cause = _one_error_line(stderr)
+    for noise in ("[http @", "WARN:", "[ERROR:", "OPENCV"):
+        assert noise not in stderr, stderr
+    lines = stderr.splitlines()
+    i = lines.index(cause)
+    assert lines[i + 1].startswith("safe state: ") and lines[i + 2].startswith("recorded: "), \
+        stderr
+    steps = [e.step for e in open_recording(out).events(kinds=(StepSummary,))]
+    assert lines[i + 2].startswith(f"recorded: steps {steps[0]}..{steps[-1]} in {out}"), \
+        (lines[i + 2], steps)
+    return cause, lines[i + 1], lines[i + 2]
+
+
+def _has_a_step(out: Path) -> bool:
+    """Whether the growing recording ``out`` holds a completed learning step yet."""
+    try:
+        return any(True for _ in open_recording(out).events(kinds=(StepSummary,)))
+    except Exception:  # noqa: BLE001 - not there yet, or its first chunk half-written
+        return False
+
+
 def _recording_reads(out: Path) -> dict:
     rec = open_recording(out)
     kinds: dict = {}
@@ -81,14 +113,15 @@ def test_a_line_fault_stops_the_run_cleanly(what, lines, fault, named, make_emul
     out = tmp_path / "run.mcap"
     res = _train(softarm_exe, serial_sets(emu), out)
     assert res.returncode == 2, res.stdout[-2000:] + res.stderr
-    line = _one_error_line(res.stderr)
+    line, safe, _ = _fault_lines(res.stderr, out)
     assert named in line, line
     unit = fault.unit
     assert f"unit {unit}" in line, line
     # the safe state: confirmed by every other unit, and the faulty one is named
     others = [j for j in range(5) if j != unit - 1]
-    assert f"sent to unit(s) {', '.join(str(j + 1) for j in others)}, NOT confirmed by " \
-           f"{unit} " in line, line
+    assert safe.startswith(f"safe state: units {', '.join(str(j + 1) for j in others)} "
+                           f"confirmed the home pressures") and \
+        f"NOT confirmed by unit {unit}: " in safe and "arm.watchdog_s" in safe, safe
     held = emu.commanded_psi()
     assert held[others] == pytest.approx([HOME[j] for j in others], abs=0.02), what
     kinds = _recording_reads(out)
@@ -115,7 +148,8 @@ def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, stderr
-    assert "stopped early" in stderr  # the progress and summary go to stderr
+    assert "stopped early" in stdout  # the summary is the result: stdout
+    assert "stopped early" not in stderr and "stopping after the current move" in stderr
     assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
     rec = open_recording(out)
     assert not rec.truncated
@@ -150,8 +184,8 @@ def test_the_emulator_killed_mid_session(softarm_exe, tmp_path):
              "--port", port, "--camera1", url1, "--camera2", url2],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
-        while (not out.exists() or out.stat().st_size < 250_000) and time.monotonic() < deadline:
-            time.sleep(0.1)
+        while not _has_a_step(out) and time.monotonic() < deadline:
+            time.sleep(0.2)
         emu.kill()  # SIGKILL: no goodbye on the line
         _, stderr = train.communicate(timeout=60)
     finally:
@@ -159,10 +193,114 @@ def test_the_emulator_killed_mid_session(softarm_exe, tmp_path):
             if p.poll() is None:
                 p.kill()
     assert train.returncode == 2, stderr
-    line = _one_error_line(stderr)
-    assert "serial" in line and ("failed" in line or "gone" in line), line
-    assert "sent to no unit" in line and "watchdog" in line, line
+    line, safe, _ = _fault_lines(stderr, out)
+    assert "failed" in line or "gone" in line or "stopped delivering" in line, line
+    assert safe.startswith("safe state: NOT confirmed by any unit: units 1, 2, 3, 4, 5: "
+                           "serial port gone;") and "watchdog" in safe, safe
+    # the cause once: the ports' own error is not repeated for every unit
+    why = re.search(r"\((.*)\)", line).group(1) if "(" in line else line
+    assert stderr.count(why) == 1, stderr
     _recording_reads(out)
+
+
+class _Relay(http.server.ThreadingHTTPServer):
+    """An HTTP server that relays one emulator camera stream until ``cut`` is set, then
+    drops every connection: a camera whose stream stops mid-run."""
+
+    daemon_threads = True
+
+    def __init__(self, url: str) -> None:
+        self.url, self.cut = url, threading.Event()
+        relay = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 - http.server's name
+                with urllib.request.urlopen(relay.url, timeout=10) as src:
+                    self.send_response(200)
+                    self.send_header("Content-Type", src.headers["Content-Type"])
+                    self.end_headers()
+                    while not relay.cut.is_set():
+                        chunk = src.read1(65536)
+                        if not chunk:
+                            return
+                        self.wfile.write(chunk)
+
+            def log_message(self, *args):
+                pass
+
+        super().__init__(("127.0.0.1", 0), Handler)
+        threading.Thread(target=self.serve_forever, daemon=True).start()
+
+    @property
+    def address(self) -> str:
+        return f"http://127.0.0.1:{self.server_port}/camera2.mjpg"
+
+
+def test_a_camera_stream_that_stops_mid_run(make_emulator, softarm_exe, tmp_path):
+    emu = make_emulator("emulator.lines=5", "camera2.read_timeout_s=1.0")
+    relay = _Relay(emu.camera_urls[1])
+    out = tmp_path / "run.mcap"
+    sets = [s for s in serial_sets(emu) if not s.startswith("camera2.source")]
+    cmd = [softarm_exe, "train", "--steps", "500", "--seed", "3", "--out", str(out),
+           "--set", f'camera2.source="{relay.address}"', "--set", "camera2.read_timeout_s=1.0"]
+    for s in sets:
+        cmd += ["--set", s]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not _has_a_step(out) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+        relay.cut.set()
+        _, stderr = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        relay.shutdown()
+    assert proc.returncode == 2, stderr
+    line, safe, _ = _fault_lines(stderr, out)
+    assert line.startswith(f"error: camera 2 ({relay.address}): stopped delivering frames"), line
+    assert safe == ("safe state: reached: all five units confirmed the home pressures, "
+                    "gripper open"), safe
+    assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
+    _recording_reads(out)
+
+
+class _NotFound(http.server.BaseHTTPRequestHandler):
+    def do_GET(self):  # noqa: N802 - http.server's name
+        self.send_error(404)
+
+    def log_message(self, *args):
+        pass
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("case", ["refused", "404"])
+def test_a_camera_that_does_not_open_says_why(case, make_emulator, softarm_exe, tmp_path):
+    emu = make_emulator("emulator.lines=5")
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _NotFound)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    port = _free_port() if case == "refused" else srv.server_port
+    url = f"http://127.0.0.1:{port}/camera2.mjpg"
+    sets = [s for s in serial_sets(emu) if not s.startswith("camera2.source")]
+    try:
+        res = _train(softarm_exe, sets + [f'camera2.source="{url}"'], tmp_path / "run.mcap")
+    finally:
+        srv.shutdown()
+    assert res.returncode == 2, res.stderr
+    line = _one_error_line(res.stderr)
+    why = (f"connection refused: nothing listens at 127.0.0.1:{port}" if case == "refused"
+           else f"the server at 127.0.0.1:{port} answered HTTP 404 Not Found")
+    assert line == f"error: camera 2 ({url}): {why}", line
+    assert "did not open within" not in res.stderr
+    for noise in ("[http @", "WARN:", "[ERROR:"):
+        assert noise not in res.stderr, res.stderr
+    assert not (tmp_path / "run.mcap").exists()  # no step: nothing kept
+    assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
 
 
 def test_softarm_emulate_prints_its_device_and_cameras_and_stops_on_sigint(softarm_exe):
