@@ -249,10 +249,10 @@ TRIALS_NOTE = (
     "fine moves: the mean number of fine moves a target needed to come within the "
     "tolerance (fewer = the map has learned more); final error: the median distance, px "
     "in the image (max-norm), between the gripper's lights and the target after the last "
-    "move. 'train' is over the run's last 50 learning steps (or steps after 250), while "
-    "the tolerance still shrinks; 'evaluate' reaches fresh targets with learning frozen "
-    "at the final tolerance (fine.max_moves caps a target's fine moves; a target that "
-    "hits the cap is a failure).")
+    "move. 'train': over the run's last 50 learning steps (or all steps after 250), "
+    "learning on; 'evaluate': fresh targets reached with the final network, learning "
+    "frozen, at the final tolerance (a target that needs fine.max_moves fine moves is a "
+    "failure).")
 
 
 def trials_table(results: list, folder) -> Tabular:

@@ -194,11 +194,17 @@ def test_cli_sweeps_on_a_scheduler_and_reports(tmp_path, client):
     res = runner.invoke(app, ["sweep", str(tmp_path / "spec.toml"), "--out", str(out),
                               "--scheduler", client.scheduler.address])
     assert res.exit_code == 0, res.output + str(res.exception)
+    # progress (each trial as it ends) on stderr; the result, the trials' table, on stdout
     assert "paper seed 5: done" in res.stderr and "small seed 5: done" in res.stderr
     assert "dask dashboard:" in res.stderr
+    rows = [ln.split() for ln in res.stdout.splitlines()]
+    assert ["paper", "seed", "5", "done"] in [r[:4] for r in rows], res.stdout
+    assert ["small", "seed", "5", "done"] in [r[:4] for r in rows], res.stdout
+    assert "fine moves: the mean number of fine moves" in res.stdout
     assert sorted(p.name for p in out.glob("*.mcap")) == ["paper-seed5.mcap", "small-seed5.mcap"]
     res = runner.invoke(app, ["sweep", "report", str(out)])
-    assert res.exit_code == 0 and "last_window_mean_fine_moves" in res.stderr
+    assert res.exit_code == 0 and "last_window_mean_fine_moves" in res.stdout
+    assert "last_window_mean_fine_moves" not in res.stderr
 
 
 def test_the_pause_stage_resumes_the_trial_after_a_rest(tmp_path, client):

@@ -58,8 +58,15 @@ def test_shipped_smoke_spec_loads():
     spec = load_spec(REPO / "configs" / "sweep-smoke.toml")
     trials = spec.trials()
     assert len(spec.variants) == 2 and len(spec.seeds) == 2 and len(trials) == 4
-    assert spec.session.steps == 40
-    assert all(not config_from_toml(t.config_toml).record.camera_frames for t in trials)
+    assert spec.session.steps == 120 and spec.session.evaluate_targets > 0
+    for t in trials:
+        cfg = config_from_toml(t.config_toml)
+        assert not cfg.record.camera_frames
+        # it shows learning: the tolerance is at its floor well before the last 50 steps
+        # (with the paper's schedule it is still ~100 px there and no fine move is made)
+        from softarm_cli.control.schedules import tolerance_px
+
+        assert tolerance_px(spec.session.steps - 50, cfg.tolerance) < 1.05 * cfg.tolerance.floor_px
 
 
 def test_shipped_controllers_spec_loads():
