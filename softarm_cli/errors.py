@@ -49,11 +49,9 @@ def message_lines(exc: BaseException) -> list[str]:
     return [f"error: {exc}", *getattr(exc, "__notes__", ())]
 
 
-def recorded_line(path, steps: int, last_step: int | None, removed: bool) -> str:
-    """The ``recorded:`` line after a run stopped by a fault: which steps the file kept."""
-    if not steps or last_step is None:
-        return (f"recorded: nothing: {path} held no learning step and was removed" if removed
-                else f"recorded: no learning step in {path}")
+def recorded_line(path, steps: int, last_step: int) -> str:
+    """The ``recorded:`` line after a run stopped by a fault: the steps the file kept
+    (``steps`` of them, consecutive, the last ``last_step``)."""
     first = last_step - steps + 1
     return (f"recorded: steps {first}..{last_step} in {path}, readable "
             f"(`softarm report {path}`)")

@@ -277,10 +277,12 @@ def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop:
                 _hold(rig.live, stop, say)
     except BaseException as exc:
         _abandon(recorder, rrd)
-        if isinstance(exc, SoftarmError) and not isinstance(exc, RecordingError):
-            # a RecordingError already says where its file stops
+        if isinstance(exc, SoftarmError) and not isinstance(exc, RecordingError) \
+                and recorder.steps_written and recorder.last_step is not None:
+            # what the file keeps (a RecordingError says where its file stops itself;
+            # a file without a step is gone, and a failed start stays one line)
             add_line(exc, recorded_line(recorder.path, recorder.steps_written,
-                                        recorder.last_step, not recorder.path.exists()))
+                                        recorder.last_step))
         raise
     run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
 

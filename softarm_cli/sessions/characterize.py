@@ -319,7 +319,8 @@ def _figure(**kwargs):
 def _save(fig, path: str | Path) -> Path:
     fig.tight_layout()
     out = Path(path)
-    fig.savefig(out)
+    # bbox "tight": a 3-D panel's axis labels reach past its box; nothing is cut
+    fig.savefig(out, bbox_inches="tight", pad_inches=0.2)
     return out
 
 
@@ -357,6 +358,7 @@ def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
         ax3.set_xlabel("x (mm)", labelpad=6)
         ax3.set_ylabel("y (mm)", labelpad=6)
         ax3.set_zlabel("z (mm)", labelpad=6)
+        ax3.set_box_aspect(None, zoom=0.85)  # room for the labels inside the panel
         ax3.legend(fontsize=7, loc="upper left")
         e = result["extent_mm"]
         ax3.set_title(f"gripper, 2-98 %: {e['x']:.0f} x {e['y']:.0f} x {e['z']:.0f} mm; "

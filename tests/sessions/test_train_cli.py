@@ -93,7 +93,8 @@ def test_report_json_and_figures(small_run, tmp_path):
     res = runner.invoke(app, ["report", str(small_run), "--out", str(tmp_path), "--json"])
     assert res.exit_code == 0, res.output
     data = json.loads(res.stdout)
-    assert data["windows"][0]["start"] == 0 and data["windows"][0]["end"] == 49
+    # a run shorter than a window: its window ends at its last step, not at 49
+    assert data["windows"][0]["start"] == 0 and data["windows"][0]["end"] == min(49, STEPS - 1)
     w = data["windows"][0]
     for key in ("mean_fine_moves", "max_fine_moves", "median_final_error_px",
                 "median_coarse_error_px"):
