@@ -125,6 +125,7 @@ class SerialArm:
         self.retries_used = 0
         self.units_failed_safe: dict[int, str] = {}
         self._fault: str | None = None
+        self._fault_exc: ArmError | None = None  # the fault raised; close() adds the safe state
         self._closed = False
         self._commanded = False  # a P went out: the watchdog now guards every unit
         self._sent_psi = self._home.copy()
@@ -259,16 +260,21 @@ class SerialArm:
         if failures and not tolerate:
             unit = min(failures)
             ln = self._line_of[unit]
-            self._fault = f"serial arm: unit {unit} on {ln.url}: {failures[unit]}"
-            raise ArmError(self._fault)
+            self._fail(f"serial arm: unit {unit} on {ln.url}: {failures[unit]}")
         return replies, failures
+
+    def _fail(self, message: str) -> None:
+        """Raise the fault ``message`` as ArmError, kept so that ``close`` can add the
+        safe state it reached to it."""
+        self._fault = message
+        self._fault_exc = ArmError(message)
+        raise self._fault_exc
 
     def _note_flags(self, reply: sp.Reply) -> None:
         if reply.flags & sp.FLAG_VENTED and self._commanded and not isinstance(reply, sp.Nak):
-            self._fault = (f"serial arm: unit {reply.unit}'s watchdog vented it (the host was "
-                           f"silent for more than arm.watchdog_s = {self.cfg.arm.watchdog_s:g} "
-                           "s); the arm is no longer where it was commanded")
-            raise ArmError(self._fault)
+            self._fail(f"serial arm: unit {reply.unit}'s watchdog vented it (the host was "
+                       f"silent for more than arm.watchdog_s = {self.cfg.arm.watchdog_s:g} "
+                       "s); the arm is no longer where it was commanded")
 
     # -------------------------------------------------------------- connect
     def _connect(self) -> None:
@@ -407,9 +413,8 @@ class SerialArm:
                 # a unit whose clock stands still is hung (or starved of CPU, for the emulator)
                 stuck = time.monotonic() - wall_prev
                 if stuck > max(5.0, st.timeout_s):
-                    self._fault = (f"serial arm: the units' clocks stood still for {stuck:.0f} s "
-                                   "of wall time")
-                    raise ArmError(self._fault)
+                    self._fail(f"serial arm: the units' clocks stood still for {stuck:.0f} s "
+                               "of wall time")
                 continue
             wall_prev = time.monotonic()
             # each joint's speed on its own unit's clock, deg/s of arm time
@@ -431,7 +436,7 @@ class SerialArm:
         try:
             images = self._cameras.grab()
         except ArmError as exc:
-            self._fault = str(exc)  # close() then reports the safe state after it
+            self._fault, self._fault_exc = str(exc), exc  # close() adds the safe state to it
             raise
         return Frames(t_s=self.now(), images=images)
 
@@ -524,16 +529,23 @@ class SerialArm:
 
     def close(self) -> None:
         """Safe-stop, close the cameras and ports. Idempotent. After a fault of this arm
-        (a unit or a camera), or when a unit did not confirm the safe state, raises
-        ArmError (once, after closing everything): the fault's message (the cause), with
-        :meth:`safe_state_line` added under it (``errors.add_line``)."""
+        (a unit or a camera) :meth:`safe_state_line` is added under the fault's ArmError
+        (``errors.add_line``: it is usually on its way out, and the CLI prints it). When
+        a unit did not confirm the safe state, raises ArmError (once, after closing
+        everything): the fault's message, or that the safe state was not confirmed, with
+        that line under it."""
         if self._closed:
             return
         self.safe_stop()
         self._abandon()
-        if self._fault or self.units_failed_safe:
+        if not (self._fault or self.units_failed_safe):
+            return
+        line = self.safe_state_line()
+        if self._fault_exc is not None:
+            add_line(self._fault_exc, line)
+        if self.units_failed_safe:
             exc = ArmError(self._fault or "serial arm: the safe state was not confirmed")
-            add_line(exc, self.safe_state_line())
+            add_line(exc, line)
             raise exc
 
     def __enter__(self) -> "SerialArm":

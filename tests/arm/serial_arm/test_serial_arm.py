@@ -172,6 +172,9 @@ def test_the_watchdog_vents_when_the_host_goes_silent(make_emulator):
     finally:
         arm.close()  # the safe state still goes out
     assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
+    # and the fault, on its way out, says so under its cause
+    assert err.value.__notes__ == ["safe state: reached: all five units confirmed the home "
+                                   "pressures, gripper open"]
 
 
 def test_the_device_vanishing_is_an_arm_error_and_close_says_the_safe_state_failed(make_emulator):
