@@ -1,9 +1,11 @@
 """The `softarm` command: parses options, loads the config, builds and calls. No logic.
 
-Every SoftarmError becomes one line on stderr and exit code 2; nothing else is caught.
-So does every usage error of the command line itself (a misspelt option, a value out
-of range or of the wrong type, a missing argument: :class:`_OneLineErrors`, once for
-every command), and an argument that is not valid UTF-8.
+Every SoftarmError becomes one line on stderr (``error: ...``; after a fault mid-run
+also the arm's safe state and what was recorded, a line each) and exit code 2; nothing
+else is caught. So does every usage error of the command line itself (a misspelt
+option, a value out of range or of the wrong type, a missing argument:
+:class:`_OneLineErrors`, once for every command), and an argument that is not valid
+UTF-8. Results go to stdout, progress and warnings to stderr (``ui``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import typer
 from typer import _click as click
 
 from softarm_cli.config import Config, dump_toml, load_config
-from softarm_cli.errors import Interrupted, SoftarmError, UsageError
+from softarm_cli.errors import Interrupted, SoftarmError, UsageError, message_lines
 
 
 
@@ -144,7 +146,8 @@ def friendly(fn):
             typer.echo(f"stopped {exc}", err=True)
             raise typer.Exit(128 + exc.signum) from None
         except SoftarmError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            for line in message_lines(exc):  # the cause; a run's safe state and recording
+                typer.echo(line, err=True)
             raise typer.Exit(2) from None
 
     return wrapper
@@ -208,7 +211,7 @@ def train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt
                          "--resume RUN.mcap")
     result = runner.run_train(cfg, out, resume, steps, view, sys.argv,
                               progress_factory=lambda total, first: ui.StepProgress(total, first),
-                              say=ui.console.print, warn=_warn, force=force,
+                              say=ui.say, warn=_warn, force=force,
                               at_step=at_step, rest_s=rest_s)
     _print_run(result, 250)
 
@@ -225,13 +228,13 @@ def _print_run(result, long_window: int, grasp: bool = False) -> None:
         raise typer.Exit(1)
     table = report.step_table(result.outcome.summaries)
     size = long_window if table["step"].size > 2 * long_window else 50
-    ui.console.print(ui.windows_table(report.windows(table, size), f"{result.out}"))
+    ui.out(ui.windows_table(report.windows(table, size), f"{result.out}"))
     if grasp and table["step"].size:
-        ui.console.print(ui.dict_table(report.grasp_stats(table),
+        ui.out(ui.dict_table(report.grasp_stats(table),
                                        "the last 100 steps (paper IV: ~1 px, ~2 px, ~2 deg)"))
     state = "stopped early" if result.outcome.interrupted else "done"
-    ui.console.print(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
-                     f" recorded to {result.out}")
+    ui.out(f"{state}: steps {result.outcome.first_step}..{result.outcome.next_step - 1}"
+           f" recorded to {result.out}")
 
 
 # ----------------------------------------------------------------------------- grasp
@@ -252,7 +255,7 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
     result = runner.run_grasp_train(cfg, out, steps, view, sys.argv,
                                     progress_factory=lambda total, first:
                                     ui.StepProgress(total, first, "grasp train"),
-                                    say=ui.console.print, force=force)
+                                    say=ui.say, force=force)
     _print_run(result, 100, grasp=True)
 
 
@@ -280,15 +283,14 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
         state = "ok" if r.success else f"FAILED: {r.cause}"
         held = "" if r.lift_mm != r.lift_mm else (  # NaN: never lifted
             f"  lift {r.lift_mm:6.1f} mm  slip {r.slip_mm:5.2f} mm")
-        ui.console.print(f"trial {r.trial:3d}  {state:32s}{held}".rstrip(), highlight=False)
+        ui.out(f"trial {r.trial:3d}  {state:32s}{held}".rstrip())
 
-    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.console.print,
+    result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.say,
                                    warn=_warn, force=force, overrides=list(set_ or []),
                                    on_trial=said)
     done = result.outcome.results
     k, n = result.outcome.successes, len(done)
-    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}",
-                     highlight=False)
+    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}")
 
 
 def _newest_grasp_run() -> Path:
@@ -332,7 +334,7 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     _existing(run)
     progress = None if as_json else (lambda total, first: ui.StepProgress(total, first, "evaluate"))
     summaries = runner.run_evaluate(run, targets, seed, start, view, progress_factory=progress,
-                                    say=ui.console.print, warm_up=warm_up, rest_s=rest_s,
+                                    say=ui.say, warm_up=warm_up, rest_s=rest_s,
                                     warn=_warn, force=force,
                                     overrides=_arm_sets(arm, port, camera1, camera2))
     stats = report.evaluation_stats(summaries)
@@ -340,7 +342,7 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
     if as_json:
         typer.echo(json.dumps(stats))
     else:
-        ui.console.print(ui.dict_table(stats, f"evaluate {run} ({start} start)"))
+        ui.out(ui.dict_table(stats, f"evaluate {run} ({start} start)"))
 
 
 # ----------------------------------------------------------------------------- report
@@ -349,7 +351,8 @@ def evaluate(run: Path = typer.Argument(..., help="a recording of `softarm train
 def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm train`, `softarm "
                                                   "grasp train` or `softarm grasp demo`"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder for the figures "
-                                                  "(default: RUN-report/ beside the recording)"),
+                                                  "(default: RUN-report/ beside the recording; "
+                                                  "in recordings/ git ignores it)"),
                as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
                compare: Optional[Path] = typer.Option(
                    None, "--compare", help="the run RUN was resumed from: compare their fine "
@@ -377,21 +380,21 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     if as_json:
         typer.echo(json.dumps(result))
     else:
-        ui.console.print(ui.windows_table(result["windows"], str(run)))
-        ui.console.print(ui.dict_table(result["headline"], "compared with the paper"))
-        ui.console.print(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
-                                       "lost lights and neurons"))
+        ui.out(ui.windows_table(result["windows"], str(run)))
+        ui.out(ui.dict_table(result["headline"], "compared with the paper"))
+        ui.out(ui.dict_table({k: result[k] for k in ("lost_lights", "active_neurons")},
+                             "lost lights and neurons"))
         if "orientation_error_px" in result:
             keys = ("grasp_steps", "grasp_final_error_px", "orientation_error_px",
                     "orientation_error_deg", "grasp_mean_fine_moves")
-            ui.console.print(ui.dict_table({k: result[k] for k in keys},
-                                           "position and orientation (paper IV: ~1 px, ~2 px, "
-                                           "~2 deg after 800 steps)"))
+            ui.out(ui.dict_table({k: result[k] for k in keys},
+                                 "position and orientation (paper IV: ~1 px, ~2 px, "
+                                 "~2 deg after 800 steps)"))
         if base is not None:
             comp = {k: v for k, v in result["comparison"].items() if k != "figure"}
-            ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
+            ui.out(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
-            ui.console.print(f"wrote {p}")
+            ui.out(f"wrote {p}")
 
 
 def _demo_report(rec, as_json: bool) -> None:
@@ -404,23 +407,23 @@ def _demo_report(rec, as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps(result))
         return
-    ui.console.print(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
-                     f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}", highlight=False)
+    ui.out(f"{'trial':>5} {'seed':>6}  {'result':19s} {'lift mm':>8} {'slip mm':>8} "
+           f"{'moves':>5} {'pos px':>6} {'ori px':>6} {'found mm':>8}")
     def f(x, width: int, digits: int) -> str:
         return f"{'-':>{width}}" if x is None else f"{x:{width}.{digits}f}"
 
     for r in result["table"]:
-        ui.console.print(f"{r['trial']:5d} {r['seed']:6d}  "
-                         f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
-                         f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
-                         f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
-                         f"{f(r['detection_error_mm'], 8, 2)}", highlight=False)
+        ui.out(f"{r['trial']:5d} {r['seed']:6d}  "
+               f"{'ok' if r['success'] else r['cause']:19s} {f(r['lift_mm'], 8, 1)} "
+               f"{f(r['slip_mm'], 8, 2)} {r['moves']:5d} "
+               f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
+               f"{f(r['detection_error_mm'], 8, 2)}")
     k, n = result["successes"], result["trials"]
-    ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)", highlight=False)
+    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)")
     summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",
                                             "detection_error_mm") if result[key]}
     if summary:
-        ui.console.print(ui.dict_table(summary, "grasp demo"))
+        ui.out(ui.dict_table(summary, "grasp demo"))
 
 
 # ----------------------------------------------------------------------------- replay
@@ -464,19 +467,23 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
                  targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
-                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
+                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result (only "
+                                                    "what is named is written; neither "
+                                                    "--out nor --plot: both, as "
+                                                    "run.out_dir/characterize-NAME.json "
+                                                    "and .png)"),
                  plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
                  arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
                  camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
     """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
     measure the target workspace (section III-C) in mm and px."""
-    from softarm_cli import runner
+    from softarm_cli import runner, ui
 
     cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
     summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
-    typer.echo(json.dumps(summary))
-    typer.echo(f"wrote {out} and {plot}", err=True)
+    typer.echo(json.dumps({**summary, "json": out and str(out), "figure": plot and str(plot)}))
+    ui.say("wrote " + " and ".join(str(p) for p in (out, plot) if p is not None))
 
 
 # ----------------------------------------------------------------------------- arm pose
@@ -498,7 +505,7 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
     except ValueError:
         raise UsageError(f"--pressures {pressures!r}: expected numbers separated by commas") from None
     info = runner.run_pose(_cfg(config, set_, _arm_sets(arm, port, camera1, camera2)), values,
-                           out_dir, view, say=ui.console.print, force=force)
+                           out_dir, view, say=ui.say, force=force)
     typer.echo(json.dumps(info, indent=1))
 
 
@@ -569,13 +576,13 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
 
     spec = load_spec(_existing(Path(what), "sweep spec"))
     folder = out if out is not None else spec.out_dir
-    say = lambda line: ui.console.print(line, highlight=False, markup=False)  # noqa: E731
-    with ui.TrialProgress(say) as bar:
-        results = cluster.run_sweep(spec, folder, scheduler, workers, say=say,
+    with ui.TrialProgress(ui.say) as bar:
+        results = cluster.run_sweep(spec, folder, scheduler, workers, say=ui.say,
                                     on_plan=bar.start, on_result=bar.update)
     failed = [r for r in results if r.status == "failed"]
-    ui.console.print(f"{len(results) - len(failed)} of {len(results)} trials complete in "
-                     f"{folder}; `softarm sweep report {folder}` aggregates them", highlight=False)
+    ui.out(ui.trials_table(results, folder))
+    ui.out(f"{len(results) - len(failed)} of {len(results)} trials complete in "
+           f"{folder}; `softarm sweep report {folder}` aggregates them")
     if failed:
         typer.echo(f"error: {len(failed)} trial(s) failed: "
                    + "; ".join(f"{r.variant} seed {r.seed}" for r in failed), err=True)
@@ -594,9 +601,9 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path]) -> None:
     if as_json:
         typer.echo(json.dumps(result))
     else:
-        ui.console.print(ui.sweep_table(result))
+        ui.out(ui.sweep_table(result))
         if plot is not None:
-            ui.console.print(f"wrote {plot}")
+            ui.out(f"wrote {plot}")
 
 
 # ----------------------------------------------------------------------------- bench

@@ -31,6 +31,7 @@ import os
 import signal
 import threading
 import uuid
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -98,8 +99,13 @@ def start_client(scheduler: str | None, workers: int | None,
     main = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
-                               processes=True, dashboard_address=dashboard_address)
+        with warnings.catch_warnings():
+            # a busy dashboard port moves the dashboard to another one; the "dask dashboard:"
+            # line names it, so Dask's own warning about it stays off the terminal
+            warnings.filterwarnings("ignore", message=r"Port \d+ is already in use",
+                                    category=UserWarning)
+            cluster = LocalCluster(n_workers=workers or usable_cpus(), threads_per_worker=1,
+                                   processes=True, dashboard_address=dashboard_address)
     finally:
         if main:
             signal.signal(signal.SIGINT, old)

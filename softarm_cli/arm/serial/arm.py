@@ -26,7 +26,8 @@ arm time, also against the time-scaled emulator. Calls block on the line (wall t
 
 Safe state: ``safe_stop`` ramps every unit it can still reach to the home pressures and
 opens the gripper, trying every unit even when one fails; ``close`` then closes the
-ports and raises ArmError naming the units that did not confirm. Every unit is also told
+ports and, after a fault, raises ArmError with the cause and one more line on the safe
+state: reached, or which units did not confirm it. Every unit is also told
 (``W``) to vent to the home pressures by itself after ``arm.watchdog_s`` of silence.
 """
 
@@ -45,7 +46,7 @@ from softarm_cli.arm.limits import check_pressures, clamp_pressures, pressure_co
 from softarm_cli.arm.protocol import Frames, GroundTruth, PressureCommand, SettleResult
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
-from softarm_cli.errors import ArmError
+from softarm_cli.errors import ArmError, add_line
 
 # what a port that went away raises (pyserial's own, the OS's, and tcflush's)
 _PORT_ERRORS = (serial.SerialException, OSError, termios.error)
@@ -124,6 +125,7 @@ class SerialArm:
         self.retries_used = 0
         self.units_failed_safe: dict[int, str] = {}
         self._fault: str | None = None
+        self._fault_exc: ArmError | None = None  # the fault raised; close() adds the safe state
         self._closed = False
         self._commanded = False  # a P went out: the watchdog now guards every unit
         self._sent_psi = self._home.copy()
@@ -166,7 +168,8 @@ class SerialArm:
                     ln.ser.read(max(1, ln.ser.in_waiting))
             except _PORT_ERRORS as exc:
                 ln.dead = _why(exc)
-                raise _Failure(f"serial port {ln.url} failed ({ln.dead}); the device vanished?",
+                hint = "" if "disconnected" in ln.dead else "; the device vanished?"
+                raise _Failure(f"serial port {ln.url} failed ({ln.dead}){hint}",
                                final=True) from None
             for line in ln.splitter.feed(data):
                 try:
@@ -257,16 +260,21 @@ class SerialArm:
         if failures and not tolerate:
             unit = min(failures)
             ln = self._line_of[unit]
-            self._fault = f"serial arm: unit {unit} on {ln.url}: {failures[unit]}"
-            raise ArmError(self._fault)
+            self._fail(f"serial arm: unit {unit} on {ln.url}: {failures[unit]}")
         return replies, failures
+
+    def _fail(self, message: str) -> None:
+        """Raise the fault ``message`` as ArmError, kept so that ``close`` can add the
+        safe state it reached to it."""
+        self._fault = message
+        self._fault_exc = ArmError(message)
+        raise self._fault_exc
 
     def _note_flags(self, reply: sp.Reply) -> None:
         if reply.flags & sp.FLAG_VENTED and self._commanded and not isinstance(reply, sp.Nak):
-            self._fault = (f"serial arm: unit {reply.unit}'s watchdog vented it (the host was "
-                           f"silent for more than arm.watchdog_s = {self.cfg.arm.watchdog_s:g} "
-                           "s); the arm is no longer where it was commanded")
-            raise ArmError(self._fault)
+            self._fail(f"serial arm: unit {reply.unit}'s watchdog vented it (the host was "
+                       f"silent for more than arm.watchdog_s = {self.cfg.arm.watchdog_s:g} "
+                       "s); the arm is no longer where it was commanded")
 
     # -------------------------------------------------------------- connect
     def _connect(self) -> None:
@@ -405,9 +413,8 @@ class SerialArm:
                 # a unit whose clock stands still is hung (or starved of CPU, for the emulator)
                 stuck = time.monotonic() - wall_prev
                 if stuck > max(5.0, st.timeout_s):
-                    self._fault = (f"serial arm: the units' clocks stood still for {stuck:.0f} s "
-                                   "of wall time")
-                    raise ArmError(self._fault)
+                    self._fail(f"serial arm: the units' clocks stood still for {stuck:.0f} s "
+                               "of wall time")
                 continue
             wall_prev = time.monotonic()
             # each joint's speed on its own unit's clock, deg/s of arm time
@@ -426,7 +433,12 @@ class SerialArm:
         """A fresh frame from each camera (one taken after this call; blocks ~0.1-0.2 s)."""
         self._check_open()
         assert self._cameras is not None
-        return Frames(t_s=self.now(), images=self._cameras.grab())
+        try:
+            images = self._cameras.grab()
+        except ArmError as exc:
+            self._fault, self._fault_exc = str(exc), exc  # close() adds the safe state to it
+            raise
+        return Frames(t_s=self.now(), images=images)
 
     def rest(self, duration_s: float) -> None:
         """Hold the pressures for ``duration_s`` of arm time, reading the units meanwhile
@@ -492,28 +504,59 @@ class SerialArm:
             ln.close()
         self._closed = True
 
+    def safe_state_line(self) -> str:
+        """One line on the safe state after ``safe_stop``: reached (every unit confirmed
+        the home pressures, gripper open), or which units confirmed it and which did not
+        and why (a unit whose port is gone is said once, not with the port's error again)."""
+        failed = self.units_failed_safe
+        if not failed:
+            return ("safe state: reached: all five units confirmed the home pressures, "
+                    "gripper open")
+        ok = [u for u in range(1, 6) if u not in failed]
+        why: dict[str, list[int]] = {}
+        for u, text in sorted(failed.items()):
+            ln = getattr(self, "_line_of", {}).get(u)
+            why.setdefault("serial port gone" if ln is not None and ln.dead else text,
+                           []).append(u)
+        causes = "; ".join(f"{_units(us)}: {text}" for text, us in why.items())
+        if ok:
+            gripper = "" if self._gripper_unit in failed else ", gripper open"
+            head = f"{_units(ok)} confirmed the home pressures{gripper}; NOT confirmed by "
+        else:
+            head = "NOT confirmed by any unit: "
+        return (f"safe state: {head}{causes}; a unit that hears nothing vents to its home "
+                f"pressures by itself after arm.watchdog_s = {self.cfg.arm.watchdog_s:g} s")
+
     def close(self) -> None:
-        """Safe-stop, close the cameras and ports. Raises ArmError (once, after closing
-        everything) when a unit did not confirm the safe state. Idempotent."""
+        """Safe-stop, close the cameras and ports. Idempotent. After a fault of this arm
+        (a unit or a camera) :meth:`safe_state_line` is added under the fault's ArmError
+        (``errors.add_line``: it is usually on its way out, and the CLI prints it). When
+        a unit did not confirm the safe state, raises ArmError (once, after closing
+        everything): the fault's message, or that the safe state was not confirmed, with
+        that line under it."""
         if self._closed:
             return
         self.safe_stop()
         self._abandon()
-        failed = self.units_failed_safe
-        if failed:
-            ok = [str(u) for u in range(1, 6) if u not in failed]
-            why = "; ".join(f"unit {u}: {w}" for u, w in sorted(failed.items()))
-            lead = f"{self._fault}; " if self._fault else "serial arm: "
-            sent = f"sent to unit(s) {', '.join(ok)}" if ok else "sent to no unit"
-            raise ArmError(f"{lead}safe state {sent}, NOT confirmed by "
-                           f"{', '.join(map(str, sorted(failed)))} ({why}); those vent by "
-                           f"themselves after arm.watchdog_s = {self.cfg.arm.watchdog_s:g} s")
+        if not (self._fault or self.units_failed_safe):
+            return
+        line = self.safe_state_line()
+        if self._fault_exc is not None:
+            add_line(self._fault_exc, line)
+        if self.units_failed_safe:
+            exc = ArmError(self._fault or "serial arm: the safe state was not confirmed")
+            add_line(exc, line)
+            raise exc
 
     def __enter__(self) -> "SerialArm":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _units(units: Sequence[int]) -> str:
+    return f"unit {units[0]}" if len(units) == 1 else f"units {', '.join(map(str, units))}"
 
 
 def list_ports() -> list[dict]:
