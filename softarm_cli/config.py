@@ -80,6 +80,12 @@ class ArmConfig:
     slew_max_psi: float = _f(20.0, "largest change of a tube-1 pressure one serial command may "
                              "make; larger changes are sent as a ramp of commands", 0.1, 100.0)
     gripper_unit: int = _f(5, "the servo-drive unit that switches the gripper valves", 1, 5)
+    # a list of tables, each {kind = "...", its parameters}, checked by _coerce_wrappers
+    wrappers: tuple = field(default=(), metadata={
+        "help": "changes to the plant, applied around the arm (innermost first), each "
+                "{kind = NAME, its parameters}: e.g. [{kind = \"knock-camera\", camera = 1, "
+                "dx_px = 4.0, dy_px = -3.0, at_s = 11000.0}]; kinds and parameters: "
+                "docs/plant.md", "wrappers": True})
 
 
 @dataclass(frozen=True)
@@ -599,6 +605,35 @@ def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
     return scalar(value, tp, where)
 
 
+def _coerce_wrappers(value: Any, source: str, key: str) -> tuple:
+    """``arm.wrappers``: a list of tables, each a ``kind`` registered in
+    arm/wrappers.py's ARM_WRAPPERS (built in or by entry point) and that kind's
+    parameters, checked against its ``Params`` as config keys are. Returns a tuple of
+    (kind, Params) pairs; pairs already built pass as they are."""
+    from softarm_cli.arm.wrappers import wrapper_class
+
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{source}: {key}: expected a list of tables "
+                          f"[{{kind = \"knock-camera\", ...}}], got {value!r}")
+    out = []
+    for i, entry in enumerate(value):
+        where = f"{key}[{i}]"
+        if (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
+                and dataclasses.is_dataclass(entry[1])):
+            out.append(entry)
+            continue
+        if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
+            raise ConfigError(f"{source}: {where}: expected a table with kind = NAME and "
+                              f"the kind's parameters, got {entry!r}")
+        try:
+            cls = wrapper_class(entry["kind"], key=f"{where}.kind")
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+        params = {k: v for k, v in entry.items() if k != "kind"}
+        out.append((entry["kind"], _build(cls.Params, params, f"{where}.", source)))
+    return tuple(out)
+
+
 def _coerce_ports(value: Any, n: int, where: str) -> str | tuple[str, ...]:
     """One port (a non-empty string) or a list of ``n`` of them."""
     if isinstance(value, str) and value.strip():
@@ -630,6 +665,8 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
             # section defaults (e.g. camera positions) stay unless overridden
             merged = {**_as_dict(sub), **value}
             kwargs[name] = _build(type(sub), merged, f"{prefix}{name}.", source)
+        elif f.metadata.get("wrappers"):
+            kwargs[name] = _coerce_wrappers(value, source, f"{prefix}{name}")
         else:
             kwargs[name] = _coerce(value, f, where)
     return cls(**kwargs)
@@ -811,6 +848,11 @@ def _toml_value(v: Any) -> str:
         return repr(v)
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str) \
+            and dataclasses.is_dataclass(v[1]):  # an arm wrapper: (kind, its Params)
+        items = [("kind", v[0])] + [(f.name, getattr(v[1], f.name))
+                                    for f in dataclasses.fields(v[1])]
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in items) + "}"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(type(v))

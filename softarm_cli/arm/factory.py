@@ -9,8 +9,16 @@ from softarm_cli.errors import ArmError, ConfigError
 
 def make_arm(cfg: Config, seed: int = 0, workcell: bool = False) -> Arm:
     """The simulated SoftArm (``arm.backend = "sim"``) or a real one on its serial
-    port(s) (``"serial"``: connects, blocks ~1 s). ``workcell``: the simulator with the
-    grasp demo's cylinder and contacts (see :func:`make_workcell`)."""
+    port(s) (``"serial"``: connects, blocks ~1 s), inside the arm wrappers the config
+    names (``arm.wrappers``, arm/wrappers.py: a change to the plant, e.g. a camera
+    knocked at a given time). ``workcell``: the simulator with the grasp demo's cylinder
+    and contacts (see :func:`make_workcell`)."""
+    from softarm_cli.arm.wrappers import apply_wrappers
+
+    return apply_wrappers(_backend(cfg, seed, workcell), cfg.arm.wrappers)
+
+
+def _backend(cfg: Config, seed: int, workcell: bool) -> Arm:
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim import SimArm
 
@@ -32,8 +40,10 @@ def make_workcell(cfg: Config, arm: Arm, draw_pressures=None) -> Workcell:
     ground truth; until then it is refused with a ConfigError."""
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim.workcell import SimWorkcell
+        from softarm_cli.arm.wrappers import unwrap
 
-        return SimWorkcell(arm, cfg, draw_pressures)
+        # the scene is built into the simulator itself, inside any wrappers
+        return SimWorkcell(unwrap(arm), cfg, draw_pressures)
     raise ConfigError(f"`softarm grasp demo` needs the simulated workcell (arm.backend = sim); "
                       f"arm.backend = {cfg.arm.backend!r} has no one to place the cylinder and "
                       "judge the grasp")

@@ -68,7 +68,8 @@ class SimArm:
     (``ccd.*``), each from its own stream. Extras outside the protocol:
     ``timings`` (cumulative wall seconds of "physics" and "render"),
     ``physics_steps`` (MuJoCo steps taken), ``last_command``, ``joint_angles_deg()``,
-    ``joint_speeds_deg_s()``, ``advance()``, ``project()``, ``model``/``data``.
+    ``joint_speeds_deg_s()``, ``advance()``, ``project()``, ``replace_tube()``,
+    ``model``/``data``.
     """
 
     n_joints = 5
@@ -311,6 +312,16 @@ class SimArm:
         self._fresh = False
 
     # ----------------------------------------------------------------- sensing
+
+    def replace_tube(self, joint: int, force_scale: float) -> None:
+        """Replace joint ``joint``'s (1-5) tube pair now by a fresh, cool one that pulls
+        ``force_scale`` times as hard per psi (``TubeModel.replace_pair``); the arm then
+        moves to its new balance at the next settle. The seam of the ``replace-tube``
+        arm wrapper (arm/wrappers.py). Returns at once."""
+        self._check_open()
+        self.tubes.replace_pair(joint, force_scale)
+        self._apply_torque()
+        self._fresh = False
 
     def now(self) -> float:
         """The arm's clock, s (simulated time)."""

@@ -128,6 +128,16 @@ class TubeModel:
         # computes the effective pressures
         self._step(0.0, 1.0, [[1.0] * len(self.creep_f)] * self.n)
 
+    def replace_pair(self, joint: int, force_scale: float) -> None:
+        """Joint ``joint``'s (1-5) tube pair replaced by one that pulls ``force_scale``
+        times as hard per psi (eq. 2's force per psi: a stiffer rubber), fresh and cool:
+        its rise above ambient goes to 0. The hysteresis and creep states stay (they are
+        the valve's and the command's history as much as the rubber's)."""
+        j = int(joint) - 1
+        self.n_per_psi[j] *= float(force_scale)
+        self.rise[j] = 0.0
+        self._shift_rise[j] = math.nan  # the joint's creep decays follow the new rise
+
     def set_command(self, pressures_psi: Sequence[float]) -> None:
         """The pressure the valves now aim for, tube 1 per joint (psi)."""
         self.cmd = [float(x) for x in pressures_psi]
