@@ -39,8 +39,20 @@ def _serial_over_emulator(cfg):
     return make_arm(cfg)
 
 
+def _wrapped_sim(cfg):
+    """The simulator inside both built-in arm wrappers, already in effect (arm/wrappers.py):
+    a wrapper is an Arm and keeps the whole contract."""
+    wrappers = ('[{kind = "knock-camera", camera = 1, dx_px = 4.0, dy_px = -3.0, at_s = 0.0}, '
+                '{kind = "replace-tube", joint = 2, force_scale = 1.3, at_s = 0.0}]')
+    wrapped = load_config(None, [f"arm.wrappers={wrappers}"])
+    arm = make_arm(dataclasses.replace(cfg, arm=wrapped.arm), seed=0)
+    assert type(arm).__name__ == "ReplaceTube" and type(arm.arm).__name__ == "KnockCamera"
+    return arm
+
+
 BACKENDS = [
     ("sim", lambda cfg: SimArm(cfg, seed=0), 0.02),
+    ("sim-wrapped", _wrapped_sim, 0.02),
     ("serial-emulated", _serial_over_emulator, 3.0),
 ]
 
