@@ -479,18 +479,24 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
                                                 "worker processes (default: one per core)"),
           as_json: bool = typer.Option(False, "--json", help="report: print one JSON object"),
           plot: Optional[Path] = typer.Option(None, "--plot", help="report: the figure of fine "
-                                              "moves per step over seeds (.png)")) -> None:
+                                              "moves per step over seeds (.png)"),
+          table: Optional[str] = typer.Option(None, "--table", metavar="learning|evaluate|pause",
+                                              help="report: print one Markdown table (the "
+                                              "docs' tables)")) -> None:
     """Run every trial (variant x seed) of SPEC.toml on Dask, or, as `sweep report DIR`,
     give per variant the mean ± sd over seeds read back from DIR's recordings."""
     if what == "report":
         if folder is None:
             raise UsageError("sweep report: give the sweep's folder, DIR")
         if out is not None or scheduler is not None or workers is not None:
-            raise UsageError("sweep report DIR takes --json and --plot only")
-        _sweep_report(folder, as_json, plot)
+            raise UsageError("sweep report DIR takes --json, --table and --plot only")
+        if as_json and table is not None:
+            raise UsageError("sweep report: --json or --table, not both")
+        _sweep_report(folder, as_json, plot, table)
         return
-    if folder is not None or as_json or plot is not None:
-        raise UsageError(f"sweep {what}: DIR, --json and --plot belong to `sweep report DIR`; "
+    if folder is not None or as_json or plot is not None or table is not None:
+        raise UsageError(f"sweep {what}: DIR, --json, --table and --plot belong to "
+                         "`sweep report DIR`; "
                          "a spec takes --out, --scheduler and --workers")
     if scheduler is not None and workers is not None:
         raise UsageError("--workers sizes the LocalCluster; with --scheduler the cluster "
@@ -514,11 +520,24 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
         raise typer.Exit(1)
 
 
-def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path]) -> None:
+def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
+                  table: Optional[str] = None) -> None:
     from softarm_cli import ui
     from softarm_cli.sweep import report as sr
 
+    if table is not None and table not in sr.TABLES:
+        raise UsageError(f"--table {table!r}: allowed {', '.join(sr.TABLES)}")
     result = sr.sweep_report(folder)
+    if table is not None:
+        text = sr.markdown_table(result, table)
+        if plot is not None:
+            sr.draw_fine_moves(result, plot)
+        for w in result["warnings"]:
+            _warn(w)
+        typer.echo(text)
+        if plot is not None:
+            typer.echo(f"wrote {plot}", err=True)
+        return
     if plot is not None:
         result["figure"] = str(sr.draw_fine_moves(result, plot))
     for w in result["warnings"]:

@@ -7,7 +7,8 @@ steps over the wall time the steps took, s) are defined here. ``sweep_report`` f
 the recordings of a folder by their run information (``sweep_variant``, ``sweep_seed``,
 ``sweep_stage``, written by the trial), measures every trial and gives per variant the
 mean and the sample standard deviation over its seeds of each measure (None where no
-trial has it, sd None for one seed); ``draw_fine_moves`` is the figure. Errors are
+trial has it, sd None for one seed); ``draw_fine_moves`` is the figure and
+``markdown_table`` the docs' tables (``--table learning|evaluate|pause``). Errors are
 image pixels (max-norm), distances mm. Every call blocks on reading.
 """
 
@@ -191,6 +192,12 @@ def sweep_report(folder: Path) -> dict:
     if not trials:
         raise UsageError(f"{folder}: holds no recording of a sweep trial (softarm sweep "
                          "SPEC --out DIR writes them)")
+    return aggregate(folder, trials, warnings)
+
+
+def aggregate(folder: Path, trials: list[dict], warnings: list[str]) -> dict:
+    """``sweep_report``'s result from the trials' measures ({"variant", "seed",
+    "recordings", "measures"} each): per variant the mean ± sd over its seeds. Pure."""
     variants: dict = {}
     for t in trials:  # in name order; first seen first
         variants.setdefault(t["variant"], []).append(t)
@@ -320,3 +327,86 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return report.save_figure(fig, path)
+
+
+# ----------------------------------------------------------------------------- tables
+# `softarm sweep report DIR --table NAME`: the docs' Markdown tables. Per table, its
+# columns: (header, measure, format, scale). Every cell is the mean ± sd over the
+# variant's seeds (the sample sd; no sd for one seed); "-" where no seed has it.
+TABLES = {
+    "learning": (
+        ("fine moves, t > 250", "mean_fine_moves_after_250", "{:.2f}", 1),
+        ("most, 485-1484", "max_fine_moves_485_1484", "{:.1f}", 1),
+        ("coarse error px, t > 250", "median_coarse_error_px_after_250", "{:.2f}", 1),
+        ("final error px", "median_final_error_px_after_250", "{:.3f}", 1),
+        ("final error mm", "median_final_error_mm_after_250", "{:.2f}", 1),
+        ("fine moves, last 50", "last_window_mean_fine_moves", "{:.2f}", 1),
+        ("lost targets %", "lost_targets_fraction", "{:.2f}", 100),
+        ("steps/s", "steps_per_s", "{:.1f}", 1),
+    ),
+    "evaluate": (
+        ("evaluate: fine moves", "eval_mean_fine_moves", "{:.2f}", 1),
+        ("evaluate: coarse px", "eval_median_coarse_error_px", "{:.2f}", 1),
+        ("evaluate: final px", "eval_median_final_error_px", "{:.3f}", 1),
+        ("evaluate: final mm", "eval_final_error_mm_median", "{:.2f}", 1),
+        ("evaluate: failures", "eval_failures", "{:.1f}", 1),
+    ),
+    "pause": (
+        ("fine moves 950-999", "pause_before_mean_fine_moves", "{:.2f}", 1),
+        ("1000-1049 after the rest", "pause_after_mean_fine_moves", "{:.2f}", 1),
+        ("ratio", "pause_ratio", "{:.2f}", 1),
+        ("ratio, 1025-1049", "pause_late_ratio", "{:.2f}", 1),
+        ("steps to within 1.5 x", "pause_recovery_steps", "{:.1f}", 1),
+        ("1000-1049 without the rest", "no_pause_after_mean_fine_moves", "{:.2f}", 1),
+    ),
+}
+WHAT = {"learning": "training (session.steps)", "evaluate": "an evaluate stage "
+        "(session.evaluate_targets)", "pause": "a pause stage (session.pause_at_step)"}
+
+
+def _cell(m: dict, fmt: str, scale: float) -> str:
+    if m["mean"] is None:
+        return "-"
+    text = fmt.format(m["mean"] * scale)
+    if m["sd"] is not None and m["n"] > 1:
+        text += " ± " + fmt.format(m["sd"] * scale)
+    return text
+
+
+def _row_order(name: str) -> tuple:
+    """The paper's map first, then the variants named after it, then the rest; by name."""
+    return (0 if name == "neural-map" else 1 if name.startswith("neural-map") else 2, name)
+
+
+def _headers(result: dict, which: str) -> list[str]:
+    """The table's column headers; the learning table's "most" names the steps it had
+    (485-1099 for 1100-step trials: report.headline's Fig. 9 range, cut at the last step)."""
+    heads = [c[0] for c in TABLES[which]]
+    if which == "learning":
+        last = max((t["measures"]["steps"] or 0) for t in result["trials"]) - 1
+        if report.MATURE_FROM <= last < report.MATURE_TO:
+            heads[1] = f"most, {report.MATURE_FROM}-{last}"
+    return heads
+
+
+def markdown_table(result: dict, which: str) -> str:
+    """``sweep_report``'s result as one Markdown table (TABLES[which]): a row per variant
+    that has any of its measures, the paper's map first, columns "variant", "seeds" (the
+    most seeds any cell has) and the table's. UsageError when no variant has any (e.g.
+    ``evaluate`` for a sweep without an evaluate stage). Pure text work."""
+    if which not in TABLES:
+        raise UsageError(f"--table {which!r}: allowed {', '.join(TABLES)}")
+    columns = TABLES[which]
+    lines = ["| variant | seeds | " + " | ".join(_headers(result, which)) + " |",
+             "|---" * (len(columns) + 2) + "|"]
+    for name in sorted(result["variants"], key=_row_order):
+        measures = result["variants"][name]["measures"]
+        cells = [_cell(measures[key], fmt, scale) for _, key, fmt, scale in columns]
+        if all(c == "-" for c in cells):
+            continue  # e.g. a variant without the pause stage, in the pause table
+        seeds = max(measures[key]["n"] for _, key, _, _ in columns)
+        lines.append(f"| {name} | {seeds} | " + " | ".join(cells) + " |")
+    if len(lines) == 2:
+        raise UsageError(f"{result['folder']}: no trial has {WHAT[which]}; nothing for "
+                         f"--table {which}")
+    return "\n".join(lines)
