@@ -30,7 +30,7 @@ when learning had stopped). Four components, each a [controller] key:
   paper-scale target range the same pressures, reached from 5 random postures,
   put the lights 8.2 px (max-norm, mean over 12 targets) from where they arrive on
   average, against 0.4 px when each joint comes up from 16 psi below
-  (``measure/approach_repeatability.py``): the play elements of the
+  (``softarm characterize repeatability``): the play elements of the
   Prandtl-Ishlinskii operator, 2 x 8 psi wide at most, then all sit on their rising
   edge. So the map learns one branch of the hysteresis instead of a blur of both,
   and a fine move changes the posture by what its Jacobian learnt.

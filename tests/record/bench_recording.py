@@ -1,6 +1,6 @@
 """Benchmark of the MCAP recorder and reader (not a test; pytest does not collect it).
 
-    /work/venv/bin/python tests/record/bench_recording.py [--observations 600]
+    python tests/record/bench_recording.py [--observations 600]
 
 Writes a run shaped like training (each observation: pressure command, two 565x350
 frames, lights, ground truth, move; a StepSummary with flush every 5 observations),

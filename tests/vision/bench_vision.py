@@ -1,6 +1,6 @@
 """Benchmark (not a test): microseconds per frame of detect_lights and locate.
 
-Run:  /work/venv/bin/python tests/vision/bench_vision.py [--sim] [--accuracy N] [--jitter N]
+Run:  python tests/vision/bench_vision.py [--sim] [--accuracy N] [--jitter N]
 
 Synthetic 565x350 frames with two anti-aliased lights on a noisy background; with
 ``--sim`` also frames rendered by the MuJoCo simulator. Target: well under 2 ms a frame.
