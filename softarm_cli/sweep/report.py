@@ -348,8 +348,6 @@ TABLES = {
         ("evaluate: fine moves", "eval_mean_fine_moves", "{:.2f}", 1),
         ("evaluate: coarse px", "eval_median_coarse_error_px", "{:.2f}", 1),
         ("evaluate: final px", "eval_median_final_error_px", "{:.3f}", 1),
-        ("evaluate: final mm", "eval_final_error_mm_median", "{:.2f}", 1),
-        ("evaluate: failures", "eval_failures", "{:.1f}", 1),
     ),
     "pause": (
         ("fine moves 950-999", "pause_before_mean_fine_moves", "{:.2f}", 1),

@@ -83,9 +83,9 @@ def test_the_learning_table_is_the_hand_counted_means_and_sds(result):
 def test_the_evaluate_and_pause_tables_only_list_variants_that_ran_them(result):
     ev = markdown_table(result, "evaluate").splitlines()
     assert ev[0] == ("| variant | seeds | evaluate: fine moves | evaluate: coarse px | "
-                     "evaluate: final px | evaluate: final mm | evaluate: failures |")
-    # after the warm-up: 1, 2 and 30 fine moves (mean 11), the 30 capped: one failure
-    assert ev[2:] == ["| neural-map+ | 1 | 11.00 | 5.00 | 0.600 | 2.50 | 1.0 |"]
+                     "evaluate: final px |")
+    # after the warm-up (the first target's 7 not counted): 1, 2 and 30 fine moves, mean 11
+    assert ev[2:] == ["| neural-map+ | 1 | 11.00 | 5.00 | 0.600 |"]
     pause = markdown_table(result, "pause").splitlines()
     # before: steps 950-999, 1 each; after: 10 x 3 + 40 x 1 = 70/50 = 1.4; steps
     # 1025-1049: 1 (ratio 1.0); the first 25-step window from the rest within 1.5: the
