@@ -163,6 +163,15 @@ def test_a_backend_is_picked_in_one_place():
                 and _under(i.source, ("softarm_cli.arm.protocol", "softarm_cli.arm.limits"))]
 
 
+def test_arm_wrappers_know_the_protocol_not_a_backend_or_the_config():
+    """arm/wrappers.py wraps any Arm through its protocol; the config imports it to check
+    the wrappers' parameters, so it must not import the config back (no circle)."""
+    assert not _broken("softarm_cli.arm.wrappers", forbidden=(
+        *BACKENDS, "softarm_cli.config", "softarm_cli.arm.factory", "mujoco", "serial"))
+    assert ("softarm_cli.arm.factory", "softarm_cli.arm.wrappers", "apply_wrappers") in {
+        (i.source, i.module, i.name) for i in ALL}
+
+
 def test_nothing_imports_the_cli():
     assert not [f"{i.where}: {i.source}" for i in ALL
                 if i.module == "softarm_cli.cli" or (i.module == "softarm_cli" and i.name == "cli")]
