@@ -166,8 +166,12 @@ def test_bad_base_config_names_the_base(tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (["sweep", "{missing}"], "no such sweep spec"),
     (["sweep", "report"], "give the sweep's folder"),
-    (["sweep", "report", "{tmp}", "--workers", "2"], "takes --json and --plot only"),
+    (["sweep", "report", "{tmp}", "--workers", "2"], "takes --json, --table and --plot only"),
     (["sweep", "{spec}", "--json"], "belong to `sweep report DIR`"),
+    (["sweep", "{spec}", "--table", "learning"], "belong to `sweep report DIR`"),
+    (["sweep", "report", "{tmp}", "--json", "--table", "pause"], "--json or --table, not both"),
+    (["sweep", "report", "{tmp}", "--table", "fig9"],
+     "--table 'fig9': allowed learning, evaluate, pause"),
     (["sweep", "{spec}", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"],
      "--workers sizes the LocalCluster"),
     (["sweep", "report", "{tmp}"], "holds no recording of a sweep trial"),
