@@ -866,6 +866,11 @@ def dump_toml(cfg: Config) -> str:
         lines.append("")
         lines.append(f"[{sec.name}]")
         for f in dataclasses.fields(obj):
+            if f.metadata.get("wrappers") and not getattr(obj, f.name):
+                # no arm wrappers: written only when there are some, so a config without
+                # them is the same text as before the key existed (a sweep compares its
+                # trials' recorded configs as text when it resumes)
+                continue
             help_ = f.metadata.get("help", "")
             lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {help_}")
     return "\n".join(lines) + "\n"

@@ -37,6 +37,8 @@ def test_the_config_checks_wrappers_on_load_and_writes_them_back():
     assert (k2, p2.joint, p2.force_scale) == ("replace-tube", 3, 1.5)
     assert config_from_toml(dump_toml(cfg)) == cfg  # a recording's config reads back
     assert load_config(None).arm.wrappers == ()
+    # without wrappers the key is not written: the text is the one recorded before it existed
+    assert "wrappers" not in dump_toml(load_config(None))
     with pytest.raises(ConfigError, match=r"arm\.wrappers\[0\]\.kind = 'dent': no such arm "
                                           r"wrapper; installed: knock-camera, replace-tube$"):
         _cfg('{kind = "dent"}')
