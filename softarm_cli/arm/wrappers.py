@@ -9,7 +9,7 @@ config applies them (``arm.wrappers``, a list of tables, innermost first; docs/p
     camera = 1
     dx_px = 4.0
     dy_px = -3.0
-    at_s = 11000.0          # on the arm's clock (about step 1000 of `softarm train`)
+    at_s = 11000.0          # on the arm's clock (step 957 of the paper's map at seed 1)
 
 and ``arm/factory.make_arm`` builds them around the backend, so sessions see one ``Arm``
 and never know. Built in: ``knock-camera`` (a camera knocked at a given time: every frame
@@ -174,8 +174,8 @@ class KnockCameraParams:
     dx_px: float = param(4.0, "how far its image moves to the right, px (a few px: a small "
                          "turn of the camera; about 3.1 mm per px at the workspace)", -50.0, 50.0)
     dy_px: float = param(-3.0, "how far its image moves down, px (negative: up)", -50.0, 50.0)
-    at_s: float = param(11000.0, "when, on the arm's clock, s (about 11 s a learning step: "
-                        "11000 is about step 1000 of the paper's map)", 0.0)
+    at_s: float = param(11000.0, "when, on the arm's clock, s (about 11.4 s a learning step "
+                        "with the paper's map, 16 with neural-map+)", 0.0)
 
 
 @register("knock-camera")
@@ -236,8 +236,8 @@ class ReplaceTubeParams:
     joint: int = param(2, "the joint whose tube pair is replaced (1 = shoulder .. 5)", 1, 5)
     force_scale: float = param(1.3, "the new pair's pull per psi over the old one's (eq. 2; "
                                "above 1: stiffer)", 0.2, 5.0)
-    at_s: float = param(11000.0, "when, on the arm's clock, s (about 11 s a learning step)",
-                        0.0)
+    at_s: float = param(11000.0, "when, on the arm's clock, s (about 11.4 s a learning step "
+                        "with the paper's map, 16 with neural-map+)", 0.0)
 
 
 @register("replace-tube")
