@@ -438,14 +438,47 @@ class ViewConfig:
                         1, 65535)
 
 
+FRAME_MODES = ("video", "png", "none")
+
+
 @dataclass(frozen=True)
 class RecordConfig:
     """What a recording keeps besides the events every report reads."""
 
-    camera_frames: bool = _f(True, "store both camera frames of every observation (PNG; most of "
-                             "a recording's size: ~0.8 GB for 1500 steps). false: the lights "
-                             "found, the moves and every other event are kept, the images not "
-                             "(report, evaluate and resume still work; replay shows no frames)")
+    frames: str = _f("video", "how both camera frames of every observation are stored: \"video\" "
+                     "(H.264 per camera, ~1/30 of png's size, lights move < 0.1 px), \"png\" "
+                     "(lossless, for vision work: ~0.8 GB for 1500 steps) or \"none\" (the lights "
+                     "found and every other event are kept, the images not; report, evaluate "
+                     "and resume still work, replay shows no frames)", choices=FRAME_MODES)
+
+    # Older spellings, still read in configs, sweep specs and the recorded configs of
+    # older recordings: old key -> (new key, {old value: new value}).
+    RENAMED = {"camera_frames": ("frames", {True: "png", False: "none"})}
+
+    @classmethod
+    def rename(cls, key: str, value: Any, where: str) -> tuple[str, Any]:
+        """(key, value) in today's spelling; an old key's value is checked first."""
+        if key not in cls.RENAMED:
+            return key, value
+        new, values = cls.RENAMED[key]
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r} (record.{key} "
+                              f"is the old spelling of record.{new})")
+        return new, values[value]
+
+    @classmethod
+    def upgrade(cls, table: dict, where: str) -> dict:
+        """A ``[record]`` table with old keys in today's spelling. Both spellings in one
+        table must agree (``camera_frames = true`` agrees with any stored frames)."""
+        out = {k: v for k, v in table.items() if k not in cls.RENAMED}
+        for old in cls.RENAMED.keys() & table.keys():
+            new, value = cls.rename(old, table[old], f"{where}.{old}")
+            if new in out and (out[new] == "none") != (value == "none"):
+                raise ConfigError(f"{where}: {old} = {str(table[old]).lower()} contradicts "
+                                  f"{new} = {out[new]!r}; give {new} alone (allowed: "
+                                  f"{', '.join(FRAME_MODES)})")
+            out.setdefault(new, value)
+        return out
 
 
 @dataclass(frozen=True)
@@ -627,6 +660,8 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
         if dataclasses.is_dataclass(sub):
             if not isinstance(value, dict):
                 raise ConfigError(f"{where}: expected a table [{prefix}{name}]")
+            if hasattr(type(sub), "upgrade"):  # keys of older versions
+                value = type(sub).upgrade(value, where)
             # section defaults (e.g. camera positions) stay unless overridden
             merged = {**_as_dict(sub), **value}
             kwargs[name] = _build(type(sub), merged, f"{prefix}{name}.", source)
@@ -775,7 +810,13 @@ def set_key(data: dict, keys: typing.Sequence[str], value: Any, where: str) -> N
         node = node.setdefault(k, {})
         if not isinstance(node, dict):
             raise ConfigError(f"{where}: '{k}' is not a section")
-    node[keys[-1]] = value
+    key = keys[-1]
+    if list(keys[:-1]) == ["record"]:  # an old key given last replaces the new one
+        key, value = RecordConfig.rename(key, value, where)
+        for old, (new, _) in RecordConfig.RENAMED.items():
+            if new == key:
+                node.pop(old, None)
+    node[key] = value
 
 
 def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:

@@ -221,13 +221,13 @@ def _create_recording(cfg: Config, out: Path | None, info: dict, prefix: str = "
     from softarm_cli.record.writer import McapRecorder
 
     toml = dump_toml(cfg)
-    frames = cfg.record.camera_frames
+    frames = cfg.record.frames
     if out is not None:
-        return McapRecorder(out, toml, info, camera_frames=frames)
+        return McapRecorder(out, toml, info, frames=frames)
     folder = Path(cfg.run.out_dir)
     output.prepare_folder(folder / "x.mcap", "the recording")
     path, f = output.create_unique(folder, prefix, ".mcap", "recording")
-    return McapRecorder(path, toml, info, file=f, camera_frames=frames)
+    return McapRecorder(path, toml, info, file=f, frames=frames)
 
 
 def _check_out(out: Path | None, cfg: Config) -> None:

@@ -108,7 +108,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
         # outside the Arm protocol: the simulator's own split of its time, if it has one
         sim_before = dict(getattr(arm, "timings", {}))
         recorder = McapRecorder(path, dump_toml(cfg), {"kind": "bench"},
-                                camera_frames=cfg.record.camera_frames)
+                                frames=cfg.record.frames)
         try:
             session = PositionSession(arm, initial_network(cfg, rng), cfg, recorder, rng,
                                       learn=True, start=cfg.targets.start, timer=timer)

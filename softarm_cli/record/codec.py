@@ -1,5 +1,5 @@
-"""Events <-> MCAP payloads: JSON messages and their JSON Schemas, PNG camera frames,
-npz network snapshots. Pure: no files, no clock.
+"""Events <-> MCAP payloads: JSON messages and their JSON Schemas, camera frames (PNG,
+or H.264 video through PyAV), npz network snapshots. Pure: no files, no clock.
 
 The JSON side is driven by the dataclasses of ``events.py`` and their type hints, so a
 field added there is written, read back and described in the schema without touching
@@ -18,6 +18,7 @@ import io
 import json
 import math
 import types
+from fractions import Fraction
 import typing
 from collections.abc import Callable
 from functools import cache
@@ -489,6 +490,132 @@ def decode_png(data: bytes) -> np.ndarray:
     if img is None:
         raise RecordingError("a camera frame in the recording is not a readable image")
     return img
+
+
+# ------------------------------------------------------------------------ camera video
+
+# H.264 for ``record.frames = "video"`` (docs/recording.md, "Camera topics"). Tuned on
+# default-run frames (`softarm bench video`): CRF 14 keeps the lights' centroids within
+# 0.1 px at p99; preset ultrafast and tune zerolatency give one packet out per frame in
+# (no lookahead, no B-frames), so every observation is one message at its own log time.
+VIDEO_FORMAT = "h264"
+VIDEO_CRF = 14
+VIDEO_PRESET = "ultrafast"
+VIDEO_GOP = 250  # longest run of frames between keyframes; every step starts with one too
+_NAL_IDR, _NAL_SPS, _NAL_PPS = 5, 7, 8
+
+
+def nal_types(data: bytes) -> list[int]:
+    """The NAL unit types of an H.264 Annex B access unit, in order (5 IDR slice, 1 other
+    slice, 7 SPS, 8 PPS, 9 access unit delimiter, 6 SEI)."""
+    out, i, n = [], 0, len(data)
+    while True:
+        i = data.find(b"\x00\x00\x01", i)
+        if i < 0 or i + 3 >= n:
+            return out
+        out.append(data[i + 3] & 0x1F)
+        i += 3
+
+
+def is_keyframe(data: bytes) -> bool:
+    """True when an H.264 Annex B access unit is an IDR picture with its SPS and PPS in
+    band: a decoder can start at it with no earlier state."""
+    types = nal_types(data)
+    return _NAL_IDR in types and _NAL_SPS in types and _NAL_PPS in types
+
+
+def _even(n: int) -> int:
+    return n + (n & 1)
+
+
+class VideoEncoder:
+    """One camera's grey uint8 (H, W) frames -> H.264 Annex B access units, one per frame
+    (libx264 through PyAV). 4:2:0 needs even sizes: an odd width or height is padded by
+    repeating the last column or row (``crop`` gives the frame back); chroma is flat grey
+    and the luma full range (0-255, flagged in the stream), so the grey values go in and
+    out unchanged but for the codec's loss. Not thread-safe; blocks ~2 ms a frame."""
+
+    def __init__(self, width: int, height: int, *, crf: int = VIDEO_CRF,
+                 preset: str = VIDEO_PRESET, gop: int = VIDEO_GOP, threads: int = 1) -> None:
+        import av
+
+        self.width, self.height = int(width), int(height)
+        w, h = _even(self.width), _even(self.height)
+        ctx = av.CodecContext.create("libx264", "w")
+        ctx.width, ctx.height, ctx.pix_fmt = w, h, "yuv420p"
+        ctx.time_base = Fraction(1, 1000)
+        ctx.framerate = Fraction(10, 1)
+        ctx.gop_size = int(gop)
+        ctx.max_b_frames = 0
+        ctx.thread_count = int(threads)
+        ctx.color_range = 2  # AVCOL_RANGE_JPEG: full-range luma, grey values as they are
+        ctx.options = {"preset": preset, "tune": "zerolatency", "crf": str(int(crf)),
+                       "forced-idr": "1", "x264-params": "bframes=0:repeat-headers=1"}
+        ctx.open()
+        self._ctx = ctx
+        self._av = av
+        self._chroma = np.full(2 * (h // 2) * (w // 2), 128, np.uint8)
+        self._count = 0
+
+    def encode(self, frame: np.ndarray, keyframe: bool = False) -> bytes:
+        """The access unit of one frame; ``keyframe`` forces an IDR picture (with SPS and
+        PPS). The first frame is always one. RecordingError for a frame of another size
+        or kind, or when the encoder holds a frame back (it must not, with zerolatency)."""
+        frame = np.asarray(frame)
+        if frame.dtype != np.uint8 or frame.shape != (self.height, self.width):
+            raise RecordingError(f"video frames of this camera are uint8 ({self.height}, "
+                                 f"{self.width}); got {frame.dtype} {frame.shape} "
+                                 "(record.frames = \"png\" stores other frames)")
+        if frame.shape[1] != self._ctx.width:
+            frame = np.pad(frame, ((0, 0), (0, 1)), mode="edge")
+        if frame.shape[0] != self._ctx.height:
+            frame = np.pad(frame, ((0, 1), (0, 0)), mode="edge")
+        yuv = np.concatenate([frame.reshape(-1), self._chroma])
+        vf = self._av.VideoFrame.from_ndarray(
+            yuv.reshape(self._ctx.height * 3 // 2, self._ctx.width), format="yuv420p")
+        vf.pts = self._count
+        vf.color_range = 2
+        if keyframe or self._count == 0:
+            vf.pict_type = self._av.video.frame.PictureType.I
+        self._count += 1
+        packets = self._ctx.encode(vf)
+        if len(packets) != 1:
+            raise RecordingError(f"the H.264 encoder gave {len(packets)} packets for one "
+                                 "frame; it must give exactly one (tune zerolatency)")
+        return bytes(packets[0])
+
+
+class VideoDecoder:
+    """One camera's H.264 Annex B access units -> grey uint8 (H, W) frames (the luma,
+    cropped to ``width`` x ``height`` when given: the encoder's padding goes). Decoding
+    must start at a keyframe (:func:`is_keyframe`); after a gap in the stream call
+    :meth:`reset` and feed from the next keyframe. Blocks ~1 ms a frame."""
+
+    def __init__(self, width: int | None = None, height: int | None = None) -> None:
+        self.width, self.height = width, height
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all decoder state: the next access unit must be a keyframe."""
+        import av
+
+        self._ctx = av.CodecContext.create("h264", "r")
+        self._ctx.thread_count = 1  # frame threads would hold frames back
+        self._av = av
+
+    def decode(self, data: bytes) -> np.ndarray:
+        """The frame of one access unit (RecordingError when it does not decode to one)."""
+        try:
+            frames = self._ctx.decode(self._av.Packet(data))
+        except self._av.error.FFmpegError as exc:
+            raise RecordingError(f"a camera video frame does not decode ({exc})") from None
+        if len(frames) != 1:
+            raise RecordingError(f"a camera video message decoded to {len(frames)} frames, "
+                                 "not one")
+        plane = frames[0].planes[0]
+        h, w = frames[0].height, frames[0].width
+        y = np.frombuffer(plane, np.uint8).reshape(h, plane.line_size)[:, :w]
+        return np.array(y[:self.height or h, :self.width or w])
 
 
 # ------------------------------------------------------------------------ snapshots (npz)

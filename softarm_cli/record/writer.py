@@ -1,16 +1,19 @@
 """The MCAP recorder: an EventSink that writes one run into one MCAP file.
 
-Layout (docs/recording.md has the details): camera frames as ``foxglove.CompressedImage``
-(protobuf, PNG) on one topic per camera; every other event type on its own JSON channel
+Layout (docs/recording.md has the details): camera frames on one topic per camera, as
+``foxglove.CompressedVideo`` (protobuf, H.264 Annex B, one access unit per observation,
+an IDR keyframe at the first observation of every learning step; ``frames = "video"``,
+the default) or ``foxglove.CompressedImage`` (PNG, lossless; ``frames = "png"``); every other event type on its own JSON channel
 with a JSON Schema; the config and run information as metadata records; network
 snapshots as npz attachments. Chunked and zstd-compressed; every message's log_time
 and publish_time are the arm's clock (``int(t_s * 1e9)`` ns).
 
 Writer thread: ``emit`` checks an event and encodes its JSON at once (so an event that
 cannot be recorded is refused on the caller's thread, and the recorder stays usable),
-then hands it to the recorder's own thread, which PNG-encodes the frames, adds the
-messages and compresses and writes the chunks (OpenCV, zstd and the file write release
-the GIL, so this runs beside the session's physics on the second core). One FIFO
+then hands it to the recorder's own thread, which encodes the frames (H.264 through PyAV,
+or PNG through OpenCV), adds the messages and compresses and writes the chunks (libx264,
+OpenCV, zstd and the file write release the GIL, so this runs beside the session's
+physics on the second core). One FIFO
 queue in emit order, and the sequence numbers are given at emit: the file is the same
 as if it had been written on the caller's thread. The queue holds at most
 ``queue_events`` events; ``emit`` blocks while it is full, so a writer slower than
@@ -55,6 +58,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -83,6 +87,9 @@ JSON_TOPICS: dict[type, str] = {
 
 SNAPSHOT_MEDIA_TYPE = "application/x-npz"
 CAMERA_FRAME_IDS = ("camera1", "camera2")
+FRAME_MODES = ("video", "png", "none")  # record.frames
+# camera channel metadata: the frames' true size (video pads odd sizes to even)
+WIDTH_KEY, HEIGHT_KEY = "width_px", "height_px"
 
 # Distribution names whose versions go into the run record (first installed one wins).
 _VERSION_DISTS = {
@@ -152,19 +159,31 @@ class McapRecorder:
     Blocks while it creates the file and writes the header and metadata.
     ``run_info``: command line, seed, ... (any values; stored as strings).
     ``chunk_size``: bytes of uncompressed messages before a chunk is closed early.
-    ``camera_frames``: False leaves the camera images out (``record.camera_frames``): an
-    observation keeps its lights, u and settling, with an empty ``frame_sequence``, and
-    reads back with no frames; the images are ~97 % of a default recording's size.
+    ``frames``: how camera frames are stored (``record.frames``): "video" (H.264 per
+    camera, ``foxglove.CompressedVideo``; grey (H, W) frames of a fixed size per camera),
+    "png" (lossless ``foxglove.CompressedImage``) or "none": an observation then keeps
+    its lights, u and settling, with an empty ``frame_sequence``, and reads back with no
+    frames. ``video_options``: keyword arguments of ``codec.VideoEncoder`` (crf, preset,
+    gop, threads), for benchmarks.
     ``queue_events``: events accepted but not yet written, at most (>= 1).
     """
 
     def __init__(self, path, config_toml: str, run_info: dict | None = None, *,
                  file: BinaryIO | None = None, chunk_size: int = 1024 * 1024,
-                 camera_frames: bool = True, queue_events: int = 32) -> None:
+                 frames: str = "video", queue_events: int = 32,
+                 video_options: dict | None = None) -> None:
         if int(queue_events) < 1:
             raise ValueError(f"queue_events must be >= 1, got {queue_events!r}")
+        if frames not in FRAME_MODES:
+            raise ValueError(f"frames must be one of {', '.join(FRAME_MODES)}, got {frames!r}")
         self.path = Path(path)
-        self.camera_frames = camera_frames
+        self.frames = frames
+        self.camera_frames = frames != "none"
+        self._video_options = dict(video_options or {})
+        # per camera, made at its first frame (on the caller's thread: the size is checked
+        # there) and then used on the writer thread only
+        self._encoders: list = [None] * len(topics.CAMERA_TOPICS)
+        self._video_step: int | None = None  # the step of the last observation encoded
         if file is None:
             output.prepare_folder(self.path, "the recording")
             file = output.create_exclusive(
@@ -198,12 +217,16 @@ class McapRecorder:
         self._writer.add_metadata(topics.META_CONFIG, {"toml": str(config_toml)})
         self._writer.add_metadata(topics.META_RUN, run_metadata(run_info))
 
-        fds = build_file_descriptor_set(CompressedImage).SerializeToString()
-        image_schema = self._writer.register_schema(
-            CompressedImage.DESCRIPTOR.full_name, "protobuf", fds)
-        self._camera_channels = tuple(
-            self._writer.register_channel(topic, "protobuf", image_schema)
-            for topic in topics.CAMERA_TOPICS)
+        msg = CompressedVideo if self.frames == "video" else CompressedImage
+        fds = build_file_descriptor_set(msg).SerializeToString()
+        self._camera_schema = self._writer.register_schema(
+            msg.DESCRIPTOR.full_name, "protobuf", fds)
+        # video: each camera's channel is registered at its first frame, with the frames'
+        # size in its metadata (the stream pads odd sizes); png, none: now, as always
+        self._camera_channels: list[int | None] = [
+            None if self.frames == "video" else
+            self._writer.register_channel(topic, "protobuf", self._camera_schema)
+            for topic in topics.CAMERA_TOPICS]
         self._json_channels: dict[type, int] = {}
         for cls, topic in JSON_TOPICS.items():
             schema = codec.json_schema(cls)
@@ -393,6 +416,24 @@ class McapRecorder:
         lights = codec.event_json(obs)
         frames = ([codec.check_frame(f) for f in obs.frames] if self.camera_frames
                   else [])
+        if self.frames == "video":
+            for i, f in enumerate(frames):
+                if self._encoders[i] is None:
+                    if f.ndim != 2:
+                        raise RecordingError(
+                            f"camera {i + 1}: record.frames = \"video\" stores grey (H, W) "
+                            f"frames, got {f.shape}; use record.frames = \"png\"")
+                    self._encoders[i] = codec.VideoEncoder(f.shape[1], f.shape[0],
+                                                           **self._video_options)
+                enc = self._encoders[i]
+                if f.shape != (enc.height, enc.width):
+                    raise RecordingError(
+                        f"camera {i + 1}: a {f.shape[1]}x{f.shape[0]} frame after "
+                        f"{enc.width}x{enc.height} ones; a video keeps one size per camera")
+        # a keyframe at each step's first observation: a reader (or a killed run's file)
+        # can start decoding at any step
+        keyframe = obs.step != self._video_step
+        self._video_step = obs.step
         seqs = [self._sequence + i for i in range(len(frames))]
         lights["frame_sequence"] = seqs
         lights_data = codec.dumps(lights)
@@ -400,14 +441,27 @@ class McapRecorder:
         write_lights = self._message(self._json_channels[ev.Observation], log_time, lights_data)
         stamp = (log_time // 1_000_000_000, log_time % 1_000_000_000)
         return functools.partial(self._write_observation, frames, seqs, log_time, stamp,
-                                 write_lights)
+                                 write_lights, keyframe)
 
-    def _write_observation(self, frames, seqs, log_time: int, stamp, write_lights) -> None:
+    def _camera_channel(self, i: int, frame) -> int:
+        if self._camera_channels[i] is None:
+            meta = {WIDTH_KEY: str(frame.shape[1]), HEIGHT_KEY: str(frame.shape[0])}
+            self._camera_channels[i] = self._writer.register_channel(
+                topics.CAMERA_TOPICS[i], "protobuf", self._camera_schema, metadata=meta)
+        return self._camera_channels[i]
+
+    def _write_observation(self, frames, seqs, log_time: int, stamp, write_lights,
+                           keyframe: bool) -> None:
         for i, (frame, seq) in enumerate(zip(frames, seqs)):
-            msg = CompressedImage(timestamp=Timestamp(seconds=stamp[0], nanos=stamp[1]),
-                                  frame_id=CAMERA_FRAME_IDS[i], data=codec.encode_png(frame),
-                                  format="png")
-            self._writer.add_message(self._camera_channels[i], log_time=log_time,
+            ts = Timestamp(seconds=stamp[0], nanos=stamp[1])
+            if self.frames == "video":
+                msg = CompressedVideo(timestamp=ts, frame_id=CAMERA_FRAME_IDS[i],
+                                      data=self._encoders[i].encode(frame, keyframe),
+                                      format=codec.VIDEO_FORMAT)
+            else:
+                msg = CompressedImage(timestamp=ts, frame_id=CAMERA_FRAME_IDS[i],
+                                      data=codec.encode_png(frame), format="png")
+            self._writer.add_message(self._camera_channel(i, frame), log_time=log_time,
                                      data=msg.SerializeToString(), publish_time=log_time,
                                      sequence=seq)
         write_lights()
