@@ -495,11 +495,12 @@ def decode_png(data: bytes) -> np.ndarray:
 # ------------------------------------------------------------------------ camera video
 
 # H.264 for ``record.frames = "video"`` (docs/recording.md, "Camera topics"). Tuned on
-# default-run frames (`softarm bench video`): CRF 14 keeps the lights' centroids within
-# 0.1 px at p99; preset ultrafast and tune zerolatency give one packet out per frame in
+# default-run frames with `softarm bench video`: at CRF 24 the lights found again in the
+# decoded frames move 0.02-0.04 px at p99 (the bound is 0.1) for ~2 kB a frame; slower
+# presets are larger and no closer. Tune zerolatency gives one packet out per frame in
 # (no lookahead, no B-frames), so every observation is one message at its own log time.
 VIDEO_FORMAT = "h264"
-VIDEO_CRF = 14
+VIDEO_CRF = 24
 VIDEO_PRESET = "ultrafast"
 VIDEO_GOP = 250  # longest run of frames between keyframes; every step starts with one too
 _NAL_IDR, _NAL_SPS, _NAL_PPS = 5, 7, 8

@@ -22,6 +22,12 @@ file). The order is mcap's own -- (log time, chunk offset, place in the chunk) -
 keyed by plain tuples: ``SeekingReader.iter_messages`` compares its queue entries in
 Python and spent about a quarter of a replay's reading time doing so.
 
+Camera frames: ``foxglove.CompressedImage`` (PNG) messages decode one by one;
+``foxglove.CompressedVideo`` (H.264) ones through one decoder per camera, in file
+order, from the first keyframe. A damaged chunk is a gap in that stream: the decoder
+restarts at the next keyframe (the first observation of the next learning step, at the
+latest) and the observations in between are skipped with the other incomplete ones.
+
 Opening reads the file's index (or, when truncated, scans it once, decompressing the
 chunks); ``events()`` blocks while it reads and decodes each chunk.
 """
@@ -42,6 +48,7 @@ from pathlib import Path
 
 import zstandard
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from mcap.exceptions import McapError, RecordLengthLimitExceeded
 from mcap.reader import SeekingReader
 from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata,
@@ -101,6 +108,8 @@ EVENT_TOPICS: dict[type, tuple[str, ...]] = {
     ev.GraspTrial: (topics.GRASP_TRIAL,),
     ev.NetworkSnapshot: (),
 }
+_VIDEO_SCHEMA = CompressedVideo.DESCRIPTOR.full_name
+_GAP = ""  # the topic of the marker a damaged chunk leaves in the message stream
 _TOPIC_EVENT = {t: cls for cls, ts in EVENT_TOPICS.items() for t in ts
                 if t not in topics.CAMERA_TOPICS}
 ALL_EVENT_TYPES = tuple(EVENT_TOPICS)
@@ -162,6 +171,7 @@ class Recording:
         self.metadata: dict[str, dict[str, str]] = {}
         self.truncated = False
         self._channels: dict[int, Channel] = {}
+        self._schema_names: dict[int, str] = {}  # schema id -> name (foxglove.Compressed...)
         self._chunks: list[_ChunkRef] = []
         self._attachments: list[_AttachmentRef] = []
         self._snapshot_cache: list[tuple[int, int, int, bool, _AttachmentRef]] | None = None
@@ -210,6 +220,18 @@ class Recording:
         return rec["toml"]
 
     @property
+    def frames(self) -> str:
+        """How the camera frames are stored: "video" (H.264), "png", or "none" (no camera
+        message)."""
+        kinds = {self._camera_kind(cid) for cid, ch in self._channels.items()
+                 if ch.topic in topics.CAMERA_TOPICS and self.message_counts.get(ch.topic)}
+        return "video" if "video" in kinds else "png" if kinds else "none"
+
+    def _camera_kind(self, channel_id: int) -> str:
+        ch = self._channels[channel_id]
+        return "video" if self._schema_names.get(ch.schema_id) == _VIDEO_SCHEMA else "png"
+
+    @property
     def run_info(self) -> dict[str, str]:
         """Command line, seed, software versions and start time of the run ({} if absent)."""
         return dict(self.metadata.get(topics.META_RUN, {}))
@@ -224,12 +246,14 @@ class Recording:
         Observation is asked for, camera messages are skipped and no PNG is decoded
         (their chunks are still decompressed), which makes such a pass ~7-10x faster.
 
-        ``encoded_frames``: when True, an Observation's ``frames`` are the PNG bytes of
-        its camera messages (the ``data`` of each ``foxglove.CompressedImage``, one per
-        camera, as recorded) instead of decoded uint8 (H, W) arrays; nothing is decoded.
-        For passing frames on as they are (``softarm replay`` logs them to Rerun as
-        ``EncodedImage``); ``codec.decode_png`` turns one into the array. Everything
-        else about the events is the same.
+        ``encoded_frames``: when True, an Observation's ``frames`` are the bytes of its
+        camera messages (the ``data`` of each ``foxglove.CompressedImage`` or
+        ``foxglove.CompressedVideo``, one per camera, as recorded: PNG files, or H.264
+        Annex B access units) instead of decoded uint8 (H, W) arrays; nothing is
+        decoded. For passing frames on as they are (``softarm replay`` logs PNG to Rerun
+        as ``EncodedImage`` and H.264 as ``VideoStream`` samples); ``codec.decode_png``
+        turns a PNG into the array, a ``codec.VideoDecoder`` fed every access unit from a
+        keyframe on the video's frames. Everything else about the events is the same.
         Blocks per chunk.
         """
         wanted = ALL_EVENT_TYPES if kinds is None else tuple(kinds)
@@ -250,15 +274,20 @@ class Recording:
         yield from self._decode(stream, encoded_frames)
 
     def _decode(self, stream, encoded_frames: bool = False) -> Iterator[ev.Event]:
-        pending_frames: dict[int, bytes] = {}
+        pending_frames: dict[int, tuple[int, bytes]] = {}  # sequence -> (channel, data)
+        decoders: dict[int, codec.VideoDecoder] = {}  # video channel -> its decoder
+        synced: set[int] = set()  # video channels whose decoder follows the stream
         incomplete = 0
         for _t, _seq, source, item in stream:
             if source == 1:
                 yield self._read_snapshot(item)
                 continue
             topic, msg = item
+            if topic == _GAP:  # a damaged chunk: every video restarts at a keyframe
+                synced.clear()
+                continue
             if topic in topics.CAMERA_TOPICS:
-                pending_frames[msg.sequence] = msg.data
+                pending_frames[msg.sequence] = (msg.channel_id, msg.data)
                 continue
             cls = _TOPIC_EVENT.get(topic)
             if cls is None:
@@ -267,18 +296,42 @@ class Recording:
             if cls is ev.Observation:
                 try:
                     images = [pending_frames.pop(s) for s in obj["frame_sequence"]]
-                except KeyError:
+                    frames = tuple(self._frame(cid, data, encoded_frames, decoders, synced)
+                                   for cid, data in images)
+                except (KeyError, RecordingError):
                     incomplete += 1
                     continue
-                pngs = (CompressedImage.FromString(b).data for b in images)
-                frames = (tuple(pngs) if encoded_frames
-                          else tuple(codec.decode_png(png) for png in pngs))
                 yield codec.event_from_json(cls, obj, frames=frames)
             else:
                 yield codec.event_from_json(cls, obj)
         if incomplete or pending_frames:
             self._warn(f"{self.path}: skipped {incomplete + len(pending_frames)} incomplete "
                        "observation part(s) (camera frame or lights message missing)")
+
+    def _frame(self, cid: int, data: bytes, encoded: bool, decoders: dict, synced: set):
+        """One camera message's frame: its PNG or H.264 bytes (``encoded``) or the uint8
+        array. KeyError/RecordingError when it cannot be had (video: no keyframe since a
+        gap, or it does not decode): the observation is then incomplete."""
+        if self._camera_kind(cid) == "png":
+            png = CompressedImage.FromString(data).data
+            return png if encoded else codec.decode_png(png)
+        unit = CompressedVideo.FromString(data).data
+        if cid not in synced:
+            if not codec.is_keyframe(unit):
+                raise KeyError(cid)  # its reference frames are in the damaged chunk
+            synced.add(cid)
+            if not encoded:
+                meta = self._channels[cid].metadata
+                w, h = meta.get("width_px"), meta.get("height_px")
+                decoders[cid] = codec.VideoDecoder(int(w) if w else None,
+                                                   int(h) if h else None)
+        if encoded:
+            return unit
+        try:
+            return decoders[cid].decode(unit)
+        except RecordingError:
+            synced.discard(cid)
+            raise
 
     def _warn(self, text: str) -> None:
         if text not in self.warnings:  # events() may run more than once
@@ -315,6 +368,10 @@ class Recording:
                 except _DAMAGE_ERRORS as exc:
                     damage[i] = _damage_reason(exc)
                     records = ()
+                    # a marker where the chunk was: video decoders restart after it
+                    heapq.heappush(heap, (ref.start_ns, next(order),
+                                          Message(channel_id=-1, log_time=ref.start_ns, data=b"",
+                                                  publish_time=ref.start_ns, sequence=-1)))
                 steps: list[int] = []
                 for rec in records:
                     if isinstance(rec, Message):
@@ -325,7 +382,8 @@ class Recording:
                 steps_in.append(None if i in damage else [s for s in steps if s is not None])
                 while heap and heap[0][0] <= later_start[i + 1]:
                     _t, _o, rec = heapq.heappop(heap)
-                    yield self._channels[rec.channel_id].topic, rec
+                    yield (_GAP if rec.channel_id == -1
+                           else self._channels[rec.channel_id].topic), rec
         if damage:
             self._warn(self._damage_warning(chunks, steps_in, damage))
 
@@ -495,6 +553,7 @@ class Recording:
 
     def _load_indexed(self, f, summary) -> None:
         self._channels = dict(summary.channels)
+        self._schema_names = {sid: sc.name for sid, sc in summary.schemas.items()}
         f.seek(0)
         for md in SeekingReader(f).iter_metadata():
             self.metadata[md.name] = dict(md.metadata)
@@ -541,6 +600,8 @@ class Recording:
                 for r in inner:
                     if isinstance(r, Channel):
                         self._channels[r.id] = r
+                    elif isinstance(r, Schema):
+                        self._schema_names[r.id] = r.name
                     elif isinstance(r, Message):
                         counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
                         in_chunk.add(r.channel_id)
@@ -550,7 +611,7 @@ class Recording:
             elif isinstance(rec, Channel):
                 self._channels[rec.id] = rec
             elif isinstance(rec, Schema):
-                pass
+                self._schema_names[rec.id] = rec.name
             elif isinstance(rec, Metadata):
                 self.metadata[rec.name] = dict(rec.metadata)
             elif isinstance(rec, Attachment):

@@ -1,0 +1,81 @@
+"""``softarm bench video RUN.mcap``: how H.264 settings trade size, encode time and the
+lights' accuracy, on the camera frames of a recording made with ``record.frames = "png"``.
+
+For each setting (CRF, preset, keyframe interval) both cameras' frames are encoded as
+the recorder would (a keyframe at the first observation of every learning step, and at
+most ``gop`` frames apart), decoded back, and the lights found again in the decoded
+frames with the run's own vision config; the shift of every light against the
+detection in the lossless frame is the accuracy. Prints one JSON row per setting.
+Blocks for about 10 ms per frame and setting.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from softarm_cli.config import config_from_toml
+from softarm_cli.record import codec
+from softarm_cli.record.events import Observation
+from softarm_cli.record.reader import open_recording
+from softarm_cli.vision.lights import detect_lights
+
+
+def light_shifts(detections, frames, vision_cfg) -> list[float]:
+    """Per light: the distance (px) between its recorded centroid and the one found in
+    ``frames`` (the same observation's frames, e.g. decoded from video), for every
+    camera whose detection found the same number of lights in both."""
+    out = []
+    for det in detections:
+        again = detect_lights(frames[det.camera - 1], vision_cfg, det.camera)
+        if len(again.lights_px) != len(det.lights_px):
+            out.append(float("inf"))  # a light appeared or vanished: counted as a miss
+            continue
+        for a, b in zip(det.lights_px, again.lights_px):
+            out.append(float(np.hypot(a[0] - b[0], a[1] - b[1])))
+    return out
+
+
+def bench_video(run, settings: list[dict]) -> list[dict]:
+    """One row per setting (keys crf, preset, gop, threads): bytes per frame, encode and
+    decode ms per frame, PSNR (dB), light shift median / p99 / max (px)."""
+    rec = open_recording(run)
+    cfg = config_from_toml(rec.config_toml)
+    obs = [e for e in rec.events((Observation,)) if e.frames]
+    if not obs:
+        raise ValueError(f"{run} holds no camera frames; record one with record.frames=png")
+    rows = []
+    for s in settings:
+        h, w = obs[0].frames[0].shape
+        encs = [codec.VideoEncoder(w, h, **s) for _ in obs[0].frames]
+        decs = [codec.VideoDecoder(w, h) for _ in obs[0].frames]
+        size = enc_s = dec_s = 0.0
+        sq_err, shifts, last_step = [], [], None
+        for o in obs:
+            key = o.step != last_step
+            last_step = o.step
+            decoded = []
+            for i, f in enumerate(o.frames):
+                t0 = time.perf_counter()
+                unit = encs[i].encode(f, key)
+                t1 = time.perf_counter()
+                g = decs[i].decode(unit)
+                dec_s += time.perf_counter() - t1
+                enc_s += t1 - t0
+                size += len(unit)
+                sq_err.append(np.mean((g.astype(float) - f) ** 2))
+                decoded.append(g)
+            shifts += light_shifts(o.detections, decoded, cfg.vision)
+        n = len(obs) * len(obs[0].frames)
+        mse = float(np.mean(sq_err))
+        sh = np.asarray(shifts)
+        rows.append({**s, "frames": n, "bytes_per_frame": round(size / n),
+                     "encode_ms": round(1e3 * enc_s / n, 2),
+                     "decode_ms": round(1e3 * dec_s / n, 2),
+                     "psnr_db": round(10 * np.log10(255 ** 2 / mse), 2) if mse else None,
+                     "lights": int(sh.size), "missed": int(np.sum(~np.isfinite(sh))),
+                     "shift_median_px": round(float(np.median(sh)), 4),
+                     "shift_p99_px": round(float(np.percentile(sh, 99)), 4),
+                     "shift_max_px": round(float(np.max(sh)), 4)})
+    return rows
