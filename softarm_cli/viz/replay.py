@@ -4,8 +4,11 @@ The recording is read with the record package's reader (``record/reader.py``,
 ``open_recording``): events in log-time order (the order the session emitted them),
 a truncated file (a killed run) up to the last complete learning step, with a
 warning. The reader is asked for encoded frames (``events(encoded_frames=True)``), so
-camera frames stay the PNG bytes of their ``foxglove.CompressedImage`` and go to
-Rerun as ``EncodedImage`` without being decoded, which is what makes replay fast.
+camera frames stay as recorded and are never decoded: the H.264 access units of a
+``foxglove.CompressedVideo`` go to Rerun as ``VideoStream`` samples (the viewer decodes
+them, in sync with the step/move/arm_time timelines like every overlay), the PNG bytes
+of a ``foxglove.CompressedImage`` as ``EncodedImage``. That is what makes replay fast and
+keeps the .rrd about the size of the MCAP.
 Every event then goes through :class:`~softarm_cli.viz.view.RerunView`, the same code
 as the live view. Network snapshots are not read: the view draws nothing for them.
 """
@@ -88,7 +91,7 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
     steps = set()
     last = None
     try:
-        # An Observation's frames are PNG bytes here; log_frame logs bytes as they are.
+        # An Observation's frames are H.264 or PNG bytes here; log_frame logs them as they are.
         for e in rec.events(REPLAY_KINDS, encoded_frames=True):
             rv.emit(e)
             events += 1
@@ -99,8 +102,8 @@ def replay(path: str | Path, mode: str | None = None, *, web_port: int | None = 
         # words them, then where the replay got to
         warnings = list(rec.warnings)
         if events and rv.frames_logged == 0 and rec.message_counts.get(topics.LIGHTS):
-            warnings.append(f"{p} holds no camera frames (recorded with record.camera_frames "
-                            "= false): the views show the lights, moves and map only")
+            warnings.append(f"{p} holds no camera frames (recorded with record.frames = "
+                            "\"none\"): the views show the lights, moves and map only")
         if rec.truncated:
             where = f"step {last.step}, move {last.move}" if last is not None else "the start"
             warn = f"{p} is truncated; replayed what is readable, up to {where}"

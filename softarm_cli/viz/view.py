@@ -27,12 +27,15 @@ Modes (``--view MODE``):
   interface, so the CLI is used.)
 - ``"save:PATH.rrd"``: write everything to an .rrd file (``rerun PATH.rrd`` opens it).
 
-Camera frames may be raw ``uint8`` (H, W) arrays (live) or encoded PNG bytes (replay,
-straight from the MCAP without decoding). Raw frames are PNG-encoded here before they
-are logged when ``view.encode_frames`` is true (the default; ~0.6 ms and ~5 kB for a
-simulator frame, against 198 kB raw), which keeps the viewer's memory and the .rrd
-small; the entity then holds an ``EncodedImage`` (media type image/png), or with
-encoding off an ``Image``.
+Camera frames may be raw ``uint8`` (H, W) arrays (live) or encoded bytes (replay,
+straight from the MCAP without decoding): H.264 Annex B access units (a
+``record.frames = "video"`` recording), logged as ``VideoStream`` samples, or PNG files
+(``"png"``), logged as ``EncodedImage``. Raw frames are H.264-encoded here, one encoder
+per camera with a keyframe at every learning step's first observation as the recorder
+does, when ``view.encode_frames`` is true (the default; ~1 ms and ~2 kB a frame,
+against 198 kB raw), which keeps the viewer's memory and the .rrd small; with encoding
+off the entity holds an ``Image``. A camera's stream is either video or PNG, never
+both (Rerun shows one or the other per entity).
 
 Memory, with ``view.history_frames = K`` and 1 byte per pixel:
 ``budget = K x (sum of camera pixels) + 256 MiB`` for the rest (neural maps, curves).
@@ -73,6 +76,7 @@ from softarm_cli import output
 from softarm_cli.config import CameraConfig, Config, ViewConfig
 from softarm_cli.errors import OutputError, UsageError
 from softarm_cli.geometry import camera_axes
+from softarm_cli.record import codec
 from softarm_cli.record.events import (
     CylinderDetection,
     CylinderTruth,
@@ -400,6 +404,8 @@ def _archetype(kind: str, value):
         return rr.Clear.flat()
     if kind == "png":
         return [rr.components.BlobBatch(value).described(rr.EncodedImage.descriptor_blob())]
+    if kind == "video":  # (access unit, is keyframe)
+        return rr.VideoStream.from_fields(sample=value[0], is_keyframe=value[1])
     raise ValueError(f"unknown row kind {kind!r}")
 
 
@@ -407,6 +413,9 @@ def _columns(kind: str, values: Sequence):
     if kind == "png":
         return [rr.components.BlobBatch(list(values)).described(
             rr.EncodedImage.descriptor_blob()).partition(np.ones(len(values), dtype=np.int32))]
+    if kind == "video":
+        samples, keys = zip(*values)
+        return rr.VideoStream.columns(sample=list(samples), is_keyframe=list(keys))
     if kind == "clear":
         return rr.Clear.columns(is_recursive=[False] * len(values))
     if kind == "scalars":
@@ -525,7 +534,9 @@ class RerunView:
         self._last_truth: GroundTruthEvent | None = None
         self._series_named: set[str] = set()
         self._light_colour: list = [None, None]
-        self._png_entities = [False, False]
+        self._frame_kind: list[str | None] = [None, None]  # "png", "video", "image"
+        self._encoders: list[codec.VideoEncoder | None] = [None, None]  # live video
+        self._video_step: list[int | None] = [None, None]
         self.frames_logged = 0
         self._log_static_scene()
 
@@ -719,24 +730,37 @@ class RerunView:
 
     # ------------------------------------------------------------------ events
     def log_frame(self, camera: int, frame: np.ndarray | bytes) -> None:
-        """Log one camera frame (camera 0 or 1) at the current time: raw uint8 (H, W)
-        array or PNG bytes (logged as they are, without decoding)."""
+        """Log one camera frame (camera 0 or 1) at the current time: a raw uint8 (H, W)
+        array (H.264-encoded first when ``view.encode_frames``), or bytes logged as they
+        are, without decoding: PNG as an ``EncodedImage``, an H.264 Annex B access unit as
+        a ``VideoStream`` sample. A camera's video must start at a keyframe."""
         ent = f"{paths.CAMERAS[camera]}/{paths.IMAGE}"
+        step = self._rows.times[0]
         if not isinstance(frame, (bytes, bytearray, memoryview)) and self.view.encode_frames:
-            import cv2  # only the live path needs it
-
-            ok, buf = cv2.imencode(".png", np.asarray(frame))
-            if not ok:
-                raise ValueError(f"camera {camera + 1}: cannot PNG-encode a frame of shape "
-                                 f"{np.shape(frame)}; expected uint8 (H, W)")
-            frame = buf.tobytes()
+            frame = np.asarray(frame)
+            enc = self._encoders[camera]
+            if enc is None or frame.shape != (enc.height, enc.width):
+                if frame.dtype != np.uint8 or frame.ndim != 2:
+                    raise ValueError(f"camera {camera + 1}: cannot encode a frame of "
+                                     f"{frame.dtype} {frame.shape}; expected uint8 (H, W)")
+                # a new size starts a new stream (the first frame is a keyframe)
+                enc = self._encoders[camera] = codec.VideoEncoder(frame.shape[1],
+                                                                  frame.shape[0])
+            # a keyframe at each step's first observation, as in the recording: the
+            # viewer can drop older samples (its memory limit) and still decode
+            key = step != self._video_step[camera]
+            self._video_step[camera] = step
+            frame = enc.encode(frame, keyframe=key)
         if isinstance(frame, (bytes, bytearray, memoryview)):
-            # the blob alone: the media type (image/png) is static, logged once
-            if not self._png_entities[camera]:
-                self._png_entities[camera] = True
-                self.rec.log(ent, rr.EncodedImage.from_fields(media_type="image/png"),
-                             static=True)
-            self._rows.add("png", ent, bytes(frame))
+            data = bytes(frame)
+            kind = "png" if data.startswith(b"\x89PNG") else "video"
+            if self._frame_kind[camera] != kind:
+                # the blob alone: the media type or codec is static, logged once
+                self._frame_kind[camera] = kind
+                self.rec.log(ent, rr.EncodedImage.from_fields(media_type="image/png")
+                             if kind == "png" else
+                             rr.VideoStream.from_fields(codec=rr.VideoCodec.H264), static=True)
+            self._rows.add(kind, ent, data if kind == "png" else (data, codec.is_keyframe(data)))
         else:
             self._now()
             self.rec.log(ent, rr.Image(np.asarray(frame), color_model="L"))
