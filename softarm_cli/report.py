@@ -391,7 +391,7 @@ def build_report(rec, out_dir: Path) -> dict:
     `softarm report`. Raises UsageError when it holds no completed learning step."""
     from softarm_cli.config import config_from_toml
     from softarm_cli.errors import SoftarmError, UsageError
-    from softarm_cli.record.codec import decode_png
+    from softarm_cli.record.codec import decode_frame
 
     summaries, use = [], MapUse()
     # frames stay PNG bytes: only the one drawn beneath the map is decoded
@@ -414,7 +414,7 @@ def build_report(rec, out_dir: Path) -> dict:
             sizes = ((565, 350), (565, 350))
         active = use.active()
         frames = (None if use.frames_png is None
-                  else [decode_png(png) for png in use.frames_png])
+                  else [decode_frame(png) for png in use.frames_png])
         span = active["active_neurons_steps"]
         label = f"in steps {span['from']}-{span['to']}" if span else ""
         paths.append(draw_neural_map(last_map.w_px, last_map.edges, last_map.step, out_dir,

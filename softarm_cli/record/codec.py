@@ -619,6 +619,36 @@ class VideoDecoder:
         return np.array(y[:self.height or h, :self.width or w])
 
 
+class VideoUnit(bytes):
+    """An H.264 access unit as read from a recording (``events(encoded_frames=True)``):
+    the bytes themselves, plus ``chain``, the units of its camera from the last keyframe
+    up to it (empty for a keyframe), and the frame's true ``width`` and ``height`` (px),
+    so that :func:`decode_frame` can decode this one frame later on its own."""
+
+    chain: tuple[bytes, ...]
+    width: int | None
+    height: int | None
+
+    def __new__(cls, data: bytes, chain: tuple[bytes, ...] = (), width: int | None = None,
+                height: int | None = None) -> "VideoUnit":
+        unit = super().__new__(cls, data)
+        unit.chain, unit.width, unit.height = tuple(chain), width, height
+        return unit
+
+
+def decode_frame(data: bytes) -> np.ndarray:
+    """The uint8 frame of one encoded camera frame as an encoded read gives it: a PNG, a
+    :class:`VideoUnit` (decoded from its keyframe on; blocks ~1 ms a unit) or a bare
+    H.264 keyframe. RecordingError when it does not decode."""
+    if bytes(data[:8]) == b"\x89PNG\r\n\x1a\n":
+        return decode_png(data)
+    chain = getattr(data, "chain", ())
+    dec = VideoDecoder(getattr(data, "width", None), getattr(data, "height", None))
+    for unit in chain:
+        dec.decode(unit)
+    return dec.decode(bytes(data))
+
+
 # ------------------------------------------------------------------------ snapshots (npz)
 
 SNAPSHOT_META_KEY = "__softarm__"  # JSON {step, move, t_s, final, sequence} inside the npz

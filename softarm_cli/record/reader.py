@@ -275,7 +275,8 @@ class Recording:
 
     def _decode(self, stream, encoded_frames: bool = False) -> Iterator[ev.Event]:
         pending_frames: dict[int, tuple[int, bytes]] = {}  # sequence -> (channel, data)
-        decoders: dict[int, codec.VideoDecoder] = {}  # video channel -> its decoder
+        decoders: dict[int, codec.VideoDecoder | list] = {}  # video channel -> its decoder
+        # (encoded reads: the units since its last keyframe)
         synced: set[int] = set()  # video channels whose decoder follows the stream
         incomplete = 0
         for _t, _seq, source, item in stream:
@@ -316,17 +317,22 @@ class Recording:
             png = CompressedImage.FromString(data).data
             return png if encoded else codec.decode_png(png)
         unit = CompressedVideo.FromString(data).data
+        key = codec.is_keyframe(unit)
+        meta = self._channels[cid].metadata
+        w, h = meta.get("width_px"), meta.get("height_px")
+        w, h = (int(w) if w else None), (int(h) if h else None)
         if cid not in synced:
-            if not codec.is_keyframe(unit):
+            if not key:
                 raise KeyError(cid)  # its reference frames are in the damaged chunk
             synced.add(cid)
-            if not encoded:
-                meta = self._channels[cid].metadata
-                w, h = meta.get("width_px"), meta.get("height_px")
-                decoders[cid] = codec.VideoDecoder(int(w) if w else None,
-                                                   int(h) if h else None)
+            decoders[cid] = [] if encoded else codec.VideoDecoder(w, h)
         if encoded:
-            return unit
+            gop = decoders[cid]
+            if key:
+                gop.clear()
+            out = codec.VideoUnit(unit, tuple(gop), w, h)
+            gop.append(unit)
+            return out
         try:
             return decoders[cid].decode(unit)
         except RecordingError:

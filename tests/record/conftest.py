@@ -115,6 +115,9 @@ def _assert_same(a, b, where="event"):
 
 def _write_run(path, events, *, config="[plant]\njoints = 5\n", run_info=None, **kw):
     from softarm_cli.record.writer import McapRecorder
+    # noise frames compared pixel for pixel: lossless PNG (test_recording_video.py has
+    # the H.264 path)
+    kw.setdefault("frames", "png")
     rec = McapRecorder(path, config, run_info or {"seed": 7}, **kw)
     for e in events:
         rec.emit(e)

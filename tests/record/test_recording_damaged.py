@@ -103,7 +103,8 @@ def test_a_damaged_chunk_is_skipped_and_named_by_report_replay_and_bench(
     from softarm_cli.viz.rrd import read_rrd
     n_obs = sum(1 for _ in open_recording(bad).events(kinds=(Observation,)))
     assert n_obs > 0
-    frames = read_rrd(rrd).rows(f"{paths.CAMERAS[0]}/{paths.IMAGE}", "EncodedImage:blob")
+    # the default recording: H.264, replayed as VideoStream samples
+    frames = read_rrd(rrd).rows(f"{paths.CAMERAS[0]}/{paths.IMAGE}", "VideoStream:sample")
     assert len(frames) == n_obs
 
     res = runner.invoke(app, ["bench", "replay", str(bad)])

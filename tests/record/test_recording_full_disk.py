@@ -54,7 +54,9 @@ def test_train_on_a_full_disk_says_where_and_up_to_which_step(small_disk):
 
 def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path):
     run = tmp_path / "run.mcap"
-    res = runner.invoke(app, ["train", "--steps", "12", "--out", str(run)])
+    # PNG frames: an .rrd of a few MB, which the small disk cannot hold
+    res = runner.invoke(app, ["train", "--steps", "12", "--out", str(run),
+                              "--set", "record.frames=png"])
     assert res.exit_code == 0, res.output
     # an .rrd that does not fit, and one whose end alone does not fit
     rrd_size = None

@@ -1,5 +1,6 @@
-"""A run recorded with ``record.camera_frames = false``: no camera message, every other
-event as with frames; report, evaluate, replay and resume read it cleanly."""
+"""A run recorded with ``record.frames = "none"`` (here through the old key,
+``record.camera_frames = false``): no camera message, every other event as with frames;
+report, evaluate, replay and resume read it cleanly."""
 
 from __future__ import annotations
 
@@ -20,7 +21,9 @@ STEPS = 8
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, train_run):
     tmp = tmp_path_factory.mktemp("frames")
-    with_frames = train_run(tmp / "frames.mcap", STEPS, "run.snapshot_every=4")
+    # the old key's true is lossless PNG, as it was
+    with_frames = train_run(tmp / "frames.mcap", STEPS, "run.snapshot_every=4",
+                            "record.camera_frames=true")
     without = train_run(tmp / "noframes.mcap", STEPS, "run.snapshot_every=4",
                         "record.camera_frames=false")
     return with_frames, without
@@ -29,6 +32,7 @@ def runs(tmp_path_factory, train_run):
 def test_only_the_images_are_left_out(runs):
     with_frames, without = runs
     a, b = open_recording(with_frames), open_recording(without)
+    assert (a.frames, b.frames) == ("png", "none")
     assert all(b.message_counts.get(t, 0) == 0 for t in topics.CAMERA_TOPICS)
     assert all(a.message_counts[t] > 0 for t in topics.CAMERA_TOPICS)
     def others(rec):

@@ -52,7 +52,7 @@ def test_encoded_frames_are_the_recorded_png_bytes(tmp_path, run_file, run_event
         stop = next(i for i, e in enumerate(run_events) if isinstance(e, ev.Target)
                     and e.step == 2)
         live = tmp_path / "live.mcap"
-        rec = McapRecorder(live, "k = 1", {})
+        rec = McapRecorder(live, "k = 1", {}, frames="png")
         for e in run_events[:stop + 4]:
             rec.emit(e)
         path = tmp_path / "killed.mcap"
@@ -158,7 +158,7 @@ def test_numpy_values_are_recorded_as_plain_numbers(tmp_path):
                          np.array([1.0, 2.0, 3.0, 4.0]), None, np.bool_(True), np.float32(0.5))
     move = ev.Move(0, 0, 0.25, "coarse", 0, np.array([1.0, 2.0, 3.0]), (np.float64(0.1),) * 3,
                    (1.0, 2.0, 3.0, 4.0), np.float64(2.0), 3.0, np.float64(2.5), np.bool_(True))
-    rec = McapRecorder(tmp_path / "np.mcap", "", {})
+    rec = McapRecorder(tmp_path / "np.mcap", "", {}, frames="png")
     rec.emit(obs)
     rec.emit(move)
     rec.close()

@@ -124,7 +124,8 @@ def test_a_failure_on_the_thread_after_the_last_emit_is_raised_by_flush_or_close
 def test_the_queue_is_bounded_and_the_order_kept(tmp_path, assert_same):
     path = tmp_path / "stall.mcap"
     disk = StallingDisk(path)
-    rec = McapRecorder(path, "k = 1", {}, file=disk, chunk_size=1000, queue_events=4)
+    rec = McapRecorder(path, "k = 1", {}, file=disk, chunk_size=1000, queue_events=4,
+                       frames="png")
     assert rec.backlog == 0
     disk.gate.clear()  # from now on the writer thread stalls at its first write
     events = _observations(20)

@@ -33,7 +33,8 @@ def test_copy_taken_while_recording_after_a_step(tmp_path, make_run, assert_same
     events = make_run(steps=4, seed=3, final=False)
     cut_at = next(i for i, e in enumerate(events) if isinstance(e, ev.Target) and e.step == 2)
     live = tmp_path / "live.mcap"
-    rec = McapRecorder(live, "k = 1", {"seed": 3}, chunk_size=chunk_size)
+    rec = McapRecorder(live, "k = 1", {"seed": 3}, chunk_size=chunk_size,
+                       frames="png")
     for e in events[:cut_at + 4]:  # step 2's target and its first move, unfinished
         rec.emit(e)
     copy = tmp_path / "killed.mcap"
@@ -106,7 +107,7 @@ def test_cut_anywhere_reads_a_prefix_or_refuses(tmp_path, make_run, assert_same,
 
 def test_cut_before_the_first_step_has_no_messages(tmp_path):
     live = tmp_path / "early.mcap"
-    rec = McapRecorder(live, "k = 1", {})
+    rec = McapRecorder(live, "k = 1", {}, frames="png")
     rec.emit(ev.Note(0, 0, 0.0, "info", "only buffered, never flushed"))
     shutil.copyfile(live, tmp_path / "early-copy.mcap")
     rec.close()
