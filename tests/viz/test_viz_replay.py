@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.CompressedVideo_pb2 import CompressedVideo
 from mcap.reader import make_reader
 
 from softarm_cli.config import dump_toml
@@ -26,6 +27,12 @@ from softarm_cli.viz import paths
 from softarm_cli.viz.view import RerunView
 
 from .conftest import STEPS
+
+
+def _camera_units(path, topic):
+    with open(path, "rb") as f:
+        return [CompressedVideo.FromString(m.data).data
+                for _s, _c, m in make_reader(f).iter_messages(topics=[topic])]
 
 
 def _camera_pngs(path, topic):
@@ -73,20 +80,47 @@ def test_replay_logs_what_the_live_view_logs(replayed, live):
         assert a == b, key
 
 
-def test_replay_frames_are_the_recorded_png_bytes(replayed, live, recording):
-    """Straight from the MCAP: not decoded, not re-encoded; same pixels as live."""
+def test_replay_frames_are_the_recorded_video_samples(replayed, live, recording, events):
+    """Straight from the MCAP: the H.264 access units as recorded, not decoded, not
+    re-encoded, one VideoStream sample per observation and camera at its time, keyframes
+    flagged; they decode to exactly the frames the reader decodes."""
     _, rep = replayed
-    for cam, topic in zip(paths.CAMERAS, topics.CAMERA_TOPICS):
+    obs = [e for e in events if isinstance(e, ev.Observation)]
+    for i, (cam, topic) in enumerate(zip(paths.CAMERAS, topics.CAMERA_TOPICS)):
         ent = f"{cam}/{paths.IMAGE}"
-        blobs = rep.values(ent, "EncodedImage:blob")
-        assert blobs == _camera_pngs(recording, topic)
-        live_rows = live.rows(ent, "EncodedImage:blob")
-        rep_rows = rep.rows(ent, "EncodedImage:blob")
+        samples = rep.values(ent, "VideoStream:sample")
+        assert samples == _camera_units(recording, topic)
+        assert [k[0] for k in rep.values(ent, "VideoStream:is_keyframe")] == \
+            [codec.is_keyframe(s) for s in samples]
+        live_rows = live.rows(ent, "VideoStream:sample")
+        rep_rows = rep.rows(ent, "VideoStream:sample")
         assert [r.times for r in live_rows] == [r.times for r in rep_rows]
-        for a, b in list(zip(live_rows, rep_rows))[::7]:
-            pa = cv2.imdecode(np.frombuffer(a.value, np.uint8), cv2.IMREAD_UNCHANGED)
-            pb = cv2.imdecode(np.frombuffer(b.value, np.uint8), cv2.IMREAD_UNCHANGED)
-            np.testing.assert_array_equal(pa, pb)
+        dec = codec.VideoDecoder(565, 350)
+        for s, o in zip(samples, obs):
+            np.testing.assert_array_equal(dec.decode(s), o.frames[i])
+
+
+def test_png_recording_replays_as_encoded_images(tmp_path, cfg, events):
+    """record.frames = "png": the PNG bytes go to Rerun as EncodedImage, as recorded."""
+    path = tmp_path / "png.mcap"
+    rec = McapRecorder(path, dump_toml(cfg), {"seed": 3}, frames="png")
+    for e in events:
+        rec.emit(e)
+    rec.close()
+    out = tmp_path / "png.rrd"
+    result = replay(path, f"save:{out}", hold=False)
+    rrd = read_rrd(out)
+    obs = [e for e in events if isinstance(e, ev.Observation)]
+    assert result.frames == 2 * len(obs)
+    for i, (cam, topic) in enumerate(zip(paths.CAMERAS, topics.CAMERA_TOPICS)):
+        ent = f"{cam}/{paths.IMAGE}"
+        blobs = rrd.values(ent, "EncodedImage:blob")
+        assert blobs == _camera_pngs(path, topic)
+        assert not rrd.rows(ent, "VideoStream:sample")
+        assert rrd.static_value(ent, "EncodedImage:media_type") == ["image/png"]
+        for b, o in list(zip(blobs, obs))[::7]:
+            pb = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED)
+            np.testing.assert_array_equal(pb, o.frames[i])
 
 
 def test_truncated_recording_replays_what_is_readable(tmp_path, cfg, events):
@@ -130,7 +164,8 @@ def test_not_a_recording(tmp_path):
 
 def test_replay_reads_every_drawn_event_in_emit_order(recording, events):
     """What replay feeds the view: the reader's events, snapshots left out, frames the
-    recorded PNG bytes (never decoded) of the very pixels the live view got."""
+    recorded H.264 units (never decoded), which decode to the very pixels the live view
+    got (codec.decode_frame: each unit carries its chain from the step's keyframe)."""
     got = list(open_recording(recording).events(REPLAY_KINDS, encoded_frames=True))
     want = [e for e in events if not isinstance(e, ev.NetworkSnapshot)]
     assert [type(e) for e in got] == [type(e) for e in want]
@@ -139,9 +174,9 @@ def test_replay_reads_every_drawn_event_in_emit_order(recording, events):
         assert (a.step, a.move, a.t_s) == (b.step, b.move, b.t_s)
         if isinstance(b, ev.Observation):
             n_obs += 1
-            assert all(type(f) is bytes for f in b.frames) and len(b.frames) == 2
+            assert all(type(f) is codec.VideoUnit for f in b.frames) and len(b.frames) == 2
             for fa, fb in zip(a.frames, b.frames):
-                np.testing.assert_array_equal(codec.decode_png(fb), fa)
+                np.testing.assert_array_equal(codec.decode_frame(fb), fa)
             assert dataclasses.replace(a, frames=()) == dataclasses.replace(b, frames=())
         elif not isinstance(b, ev.NeuralMapEvent):  # arrays: compared in the .rrd tests
             assert a == b
@@ -179,7 +214,7 @@ def test_bench_counts_what_the_recording_holds(recording, events, tmp_path):
     assert res["mcap_mb"] == round(recording.stat().st_size / 2**20, 1)
     assert res["rrd_mb"] == round(rrd_path.stat().st_size / 2**20, 1)
     rrd = read_rrd(rrd_path)  # the frames counted are in the file
-    assert sum(len(rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob"))
+    assert sum(len(rrd.rows(f"{cam}/{paths.IMAGE}", "VideoStream:sample"))
                for cam in paths.CAMERAS) == camera_msgs
 
 

@@ -15,6 +15,7 @@ import rerun as rr
 
 from softarm_cli.config import CameraConfig, ViewConfig
 from softarm_cli.errors import UsageError
+from softarm_cli.record import codec
 from softarm_cli.record import events as ev
 from softarm_cli.viz import paths
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
@@ -65,20 +66,40 @@ def test_entity_paths(saved, events):
     assert not missing
 
 
-def test_one_frame_per_camera_and_observation_lossless(saved, events):
+def test_one_video_sample_per_camera_and_observation(saved, events):
+    """Live frames are H.264-encoded per camera: one VideoStream sample per observation at
+    its step, move and arm time, a keyframe at each step's first observation, and the
+    samples decode back to the frames that went in (lossy: within a grey level or so)."""
     _, rrd, v = saved
     obs = _of(events, ev.Observation)
     assert v.frames_logged == 2 * len(obs)
+    first_of_step = [k == 0 or o.step != obs[k - 1].step for k, o in enumerate(obs)]
     for i, cam in enumerate(CAM):
-        rows = rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")
+        ent = f"{cam}/{paths.IMAGE}"
+        rows = rrd.rows(ent, "VideoStream:sample")
         assert [r.times["move"] for r in rows] == [o.move for o in obs]
         assert [r.times["step"] for r in rows] == [o.step for o in obs]
         np.testing.assert_allclose([r.times["arm_time"] for r in rows], [o.t_s for o in obs],
                                    atol=1e-9)
-        for r, o in list(zip(rows, obs))[:: max(1, len(obs) // 5)]:
-            img = cv2.imdecode(np.frombuffer(r.value, np.uint8), cv2.IMREAD_UNCHANGED)
-            np.testing.assert_array_equal(img, o.frames[i])
-        assert rrd.static_value(f"{cam}/{paths.IMAGE}", "EncodedImage:media_type") == ["image/png"]
+        assert [codec.is_keyframe(r.value) for r in rows] == first_of_step
+        assert [k[0] for k in rrd.values(ent, "VideoStream:is_keyframe")] == first_of_step
+        assert rrd.static_value(ent, "VideoStream:codec") == [rr.VideoCodec.H264.value]
+        dec = codec.VideoDecoder(565, 350)
+        for r, o in zip(rows, obs):
+            img = dec.decode(r.value)
+            assert img.shape == o.frames[i].shape
+            assert np.abs(img.astype(int) - o.frames[i]).mean() < 1.5
+
+
+def test_raw_frames_stay_images_without_encoding(tmp_path, events, cfg):
+    """view.encode_frames = false: the frames are logged as they are, as Image."""
+    obs = _of(events, ev.Observation)[:3]
+    path = tmp_path / "raw.rrd"
+    _save(path, obs, view=ViewConfig(encode_frames=False), scene=cfg)
+    rrd = read_rrd(path)
+    for cam in CAM:
+        assert len(rrd.rows(f"{cam}/{paths.IMAGE}", "Image:buffer")) == len(obs)
+        assert not rrd.rows(f"{cam}/{paths.IMAGE}", "VideoStream:sample")
 
 
 def test_detected_lights_per_observation(saved, events):
