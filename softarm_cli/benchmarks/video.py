@@ -79,3 +79,32 @@ def bench_video(run, settings: list[dict]) -> list[dict]:
                      "shift_p99_px": round(float(np.percentile(sh, 99)), 4),
                      "shift_max_px": round(float(np.max(sh)), 4)})
     return rows
+
+
+def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
+    """The session's time per learning step against the bare observations it makes
+    (issue 19 item 6): ``softarm bench train`` for ``steps`` steps with the config's
+    ``record.frames``, then ``softarm bench observe`` in the same process, and the
+    bare time of the same mix of observations: one target-sized observation per step,
+    the rest fine-sized. ``ratio`` = train ms per step / that bare ms per step.
+    ``observe_n``: observations of each size (default: as many as the run made, at
+    least 50). Blocks for the run and the observations; wall times."""
+    from softarm_cli.benchmarks.session import bench_observe, bench_train
+
+    train = bench_train(cfg, steps)
+    per_step = train["observations_per_step"]
+    n = observe_n or max(50, int(train["observations"] / 2))
+    obs = bench_observe(cfg, n)
+    bare_ms = (obs["target_moves"]["ms_per_observation"]
+               + (per_step - 1) * obs["fine_moves"]["ms_per_observation"])
+    train_ms = 1e3 * train["wall_s"] / train["steps"]
+    return {"frames": cfg.record.frames, "steps": train["steps"],
+            "observations_per_step": round(per_step, 3),
+            "train_ms_per_step": round(train_ms, 2),
+            "observe_target_ms": round(obs["target_moves"]["ms_per_observation"], 2),
+            "observe_fine_ms": round(obs["fine_moves"]["ms_per_observation"], 2),
+            "bare_ms_per_step": round(bare_ms, 2),
+            "ratio": round(train_ms / bare_ms, 3),
+            "recording_mb": round(train["recording_mb"], 2),
+            "writer_thread_share": round(train["writer_thread_share"], 3),
+            "share": {k: round(v, 3) for k, v in train["share"].items()}}
