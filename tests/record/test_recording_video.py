@@ -6,10 +6,13 @@ and softarm's reader."""
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -272,7 +275,6 @@ def _records(path):
 
 
 def _steps_in(path):
-    import json
     done, seen = set(), set()
     for topic, m in _records(path):
         if topic == topics.STEP:
@@ -285,7 +287,6 @@ def _steps_in(path):
 @pytest.mark.slow
 def test_a_run_killed_mid_step_decodes_every_frame_of_every_complete_step(tmp_path,
                                                                           softarm_exe):
-    import json
     out = tmp_path / "killed.mcap"
     proc = subprocess.Popen([softarm_exe, "train", "--steps", "500", "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
@@ -322,3 +323,84 @@ def test_a_run_killed_mid_step_decodes_every_frame_of_every_complete_step(tmp_pa
     # of the step in progress, what reached the disk decodes up to where it was cut
     partial = [o for o in obs if o.step > last]
     assert len(partial) <= lights_of.get(last + 1, 0)
+
+
+# ------------------------------------------------------------- other readers
+
+NODE_PACKAGES = ("@mcap/core@2", "@mcap/support@1", "protobufjs@7")
+NODE_SCRIPT = Path(__file__).with_name("node") / "foxglove_read.mjs"
+
+
+@pytest.fixture(scope="session")
+def foxglove_reader():
+    """`node foxglove_read.mjs`, with Foxglove's @mcap/core (and @mcap/support for
+    zstd, protobufjs for the camera schema) installed by npm into a cache folder outside
+    the repository (SOFTARM_NODE_CACHE, default ~/.cache/softarm-tests/node) once. Skips
+    only when node or npm is missing or the npm registry cannot be reached."""
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or npm is None:
+        pytest.skip("node and npm are needed for Foxglove's TypeScript reader (@mcap/core)")
+    cache = Path(os.environ.get("SOFTARM_NODE_CACHE",
+                                Path.home() / ".cache" / "softarm-tests" / "node"))
+    cache.mkdir(parents=True, exist_ok=True)
+    if not all((cache / "node_modules" / p.rsplit("@", 1)[0]).is_dir() for p in NODE_PACKAGES):
+        done = subprocess.run([npm, "install", "--prefix", str(cache), "--no-audit", "--no-fund",
+                               "--no-save", *NODE_PACKAGES], capture_output=True, text=True,
+                              timeout=600)
+        if done.returncode != 0:
+            why = [ln for ln in done.stderr.splitlines() if ln.strip()][-1:]
+            pytest.skip(f"npm install {' '.join(NODE_PACKAGES)} failed (no registry?): {why}")
+    script = cache / NODE_SCRIPT.name  # beside its node_modules, where node resolves them
+    shutil.copyfile(NODE_SCRIPT, script)
+
+    def read(path: Path) -> dict:
+        done = subprocess.run([node, str(script), str(path)], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout)
+
+    return read
+
+
+@pytest.mark.slow
+def test_foxglove_typescript_reader_reads_every_message_and_the_video_schema(
+        video_run, foxglove_reader):
+    got = foxglove_reader(video_run)
+    rec = open_recording(video_run)
+    assert {t: v["count"] for t, v in got["topics"].items()} == rec.message_counts
+    msgs, _ = _camera_messages(video_run)
+    for cam, topic in enumerate(topics.CAMERA_TOPICS):
+        t = got["topics"][topic]
+        assert (t["schema"], t["schema_encoding"], t["message_encoding"]) == \
+            ("foxglove.CompressedVideo", "protobuf", "protobuf")
+        assert t["fields"] == ["timestamp:.google.protobuf.Timestamp", "frame_id:string",
+                               "data:bytes", "format:string"]
+        assert t["formats"] == ["h264"] and t["frame_ids"] == [f"camera{cam + 1}"]
+        assert t["stamp_is_log_time"] and t["annex_b"] == t["count"] == len(msgs[topic])
+        assert t["data_bytes"] == sum(len(m.data) for _l, _s, m in msgs[topic])
+        assert t["metadata"] == {"width_px": "565", "height_px": "350"}
+    for topic, t in got["topics"].items():
+        if topic not in topics.CAMERA_TOPICS:
+            assert (t["schema_encoding"], t["message_encoding"]) == ("jsonschema", "json")
+    assert set(got["metadata"]) == {topics.META_CONFIG, topics.META_RUN}
+    assert set(got["attachments"]) == {name for _s, name in rec.snapshots()}
+
+
+@pytest.mark.slow
+def test_rerun_mcap_convert_imports_the_video_channels(video_run, tmp_path):
+    """The installed Rerun's own MCAP import (`rerun mcap convert`) turns each
+    foxglove.CompressedVideo channel into a VideoStream of the very access units."""
+    from softarm_cli.viz.rrd import read_rrd
+    from softarm_cli.viz.view import rerun_executable
+
+    out = tmp_path / "converted.rrd"
+    done = subprocess.run([rerun_executable(), "mcap", "convert", str(video_run), "-o", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rrd = read_rrd(out)
+    msgs, _ = _camera_messages(video_run)
+    for topic in topics.CAMERA_TOPICS:
+        samples = rrd.values(topic, "VideoStream:sample")
+        assert samples == [m.data for _l, _s, m in msgs[topic]]
+        assert {c[0] for c in rrd.values(topic, "VideoStream:codec")} == \
+            {__import__("rerun").VideoCodec.H264.value}
