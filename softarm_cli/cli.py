@@ -580,6 +580,34 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
     typer.echo(json.dumps(br(_existing(run)), indent=1))
 
 
+@bench_app.command("overhead")
+@friendly
+def bench_overhead(steps: int = typer.Option(300, "--steps", min=1),
+                   config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Train ms per step against the same mix of bare observations (1 target-sized a step)."""
+    from softarm_cli.benchmarks.video import bench_overhead as bo
+
+    typer.echo(json.dumps(bo(_cfg(config, set_), steps), indent=1))
+
+
+@bench_app.command("video")
+@friendly
+def bench_video(run: Path = typer.Argument(..., help="a recording made with record.frames=png"),
+                crf: str = typer.Option("18,22,24,26", "--crf", help="CRFs, joined by commas"),
+                preset: str = typer.Option("ultrafast", "--preset", help="x264 presets, by commas"),
+                gop: int = typer.Option(250, "--gop", min=1)) -> None:
+    """H.264 settings on a recording's frames: bytes, encode ms, PSNR, light shift (px)."""
+    from softarm_cli.benchmarks.video import bench_video as bv
+
+    try:
+        settings = [dict(crf=int(c), preset=p.strip(), gop=gop)
+                    for c in crf.split(",") for p in preset.split(",")]
+    except ValueError:
+        raise UsageError(f"--crf {crf!r}: expected integers joined by commas") from None
+    for row in bv(_existing(run), settings):
+        typer.echo(json.dumps(row))
+
+
 @bench_app.command("view-memory")
 @friendly
 def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1),

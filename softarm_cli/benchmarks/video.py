@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from softarm_cli.config import config_from_toml
+from softarm_cli.errors import UsageError
 from softarm_cli.record import codec
 from softarm_cli.record.events import Observation
 from softarm_cli.record.reader import open_recording
@@ -41,10 +42,12 @@ def bench_video(run, settings: list[dict]) -> list[dict]:
     """One row per setting (keys crf, preset, gop, threads): bytes per frame, encode and
     decode ms per frame, PSNR (dB), light shift median / p99 / max (px)."""
     rec = open_recording(run)
+    if rec.frames != "png":
+        raise UsageError(f"{run} holds {'no' if rec.frames == 'none' else 'H.264'} camera "
+                         "frames; the probe needs lossless ones: record a run with "
+                         "--set record.frames=png")
     cfg = config_from_toml(rec.config_toml)
     obs = [e for e in rec.events((Observation,)) if e.frames]
-    if not obs:
-        raise ValueError(f"{run} holds no camera frames; record one with record.frames=png")
     rows = []
     for s in settings:
         h, w = obs[0].frames[0].shape
