@@ -20,7 +20,7 @@ PURE_STDLIB = {"__future__", "abc", "collections", "dataclasses", "enum", "funct
 PURE_THIRD_PARTY = {"numpy"}
 # The outside world: simulator, recorder, viewer, devices, images, plots.
 OUTSIDE = ("mujoco", "mcap", "mcap_protobuf", "foxglove_schemas_protobuf", "google.protobuf",
-           "rerun", "rerun_cli", "serial", "cv2", "matplotlib", "zstandard", "pyarrow")
+           "rerun", "rerun_cli", "serial", "cv2", "matplotlib", "zstandard", "pyarrow", "av")
 BACKENDS = ("softarm_cli.arm.sim", "softarm_cli.arm.serial")
 
 

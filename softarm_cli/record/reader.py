@@ -319,7 +319,7 @@ class Recording:
         unit = CompressedVideo.FromString(data).data
         key = codec.is_keyframe(unit)
         meta = self._channels[cid].metadata
-        w, h = meta.get("width_px"), meta.get("height_px")
+        w, h = meta.get(topics.CAMERA_WIDTH_KEY), meta.get(topics.CAMERA_HEIGHT_KEY)
         w, h = (int(w) if w else None), (int(h) if h else None)
         if cid not in synced:
             if not key:

@@ -4,7 +4,10 @@ Rerun entity paths are the view's business and live in ``viz/paths.py``.
 """
 
 # MCAP topics
-CAMERA_TOPICS = ("/camera1/image", "/camera2/image")  # foxglove.CompressedImage (PNG)
+# foxglove.CompressedVideo (H.264) or foxglove.CompressedImage (PNG), by record.frames
+CAMERA_TOPICS = ("/camera1/image", "/camera2/image")
+# a video camera channel's metadata: the frames' true size, px (the stream pads odd sizes)
+CAMERA_WIDTH_KEY, CAMERA_HEIGHT_KEY = "width_px", "height_px"
 TARGET = "/softarm/target"
 MOVE = "/softarm/move"
 PRESSURE_COMMAND = "/softarm/pressure_command"

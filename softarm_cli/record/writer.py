@@ -3,19 +3,20 @@
 Layout (docs/recording.md has the details): camera frames on one topic per camera, as
 ``foxglove.CompressedVideo`` (protobuf, H.264 Annex B, one access unit per observation,
 an IDR keyframe at the first observation of every learning step; ``frames = "video"``,
-the default) or ``foxglove.CompressedImage`` (PNG, lossless; ``frames = "png"``); every other event type on its own JSON channel
-with a JSON Schema; the config and run information as metadata records; network
-snapshots as npz attachments. Chunked and zstd-compressed; every message's log_time
-and publish_time are the arm's clock (``int(t_s * 1e9)`` ns).
+the default) or ``foxglove.CompressedImage`` (PNG, lossless; ``frames = "png"``); every
+other event type on its own JSON channel with a JSON Schema; the config and run
+information as metadata records; network snapshots as npz attachments. Chunked and
+zstd-compressed; every message's log_time and publish_time are the arm's clock
+(``int(t_s * 1e9)`` ns).
 
 Writer thread: ``emit`` checks an event and encodes its JSON at once (so an event that
 cannot be recorded is refused on the caller's thread, and the recorder stays usable),
 then hands it to the recorder's own thread, which encodes the frames (H.264 through PyAV,
 or PNG through OpenCV), adds the messages and compresses and writes the chunks (libx264,
 OpenCV, zstd and the file write release the GIL, so this runs beside the session's
-physics on the second core). One FIFO
-queue in emit order, and the sequence numbers are given at emit: the file is the same
-as if it had been written on the caller's thread. The queue holds at most
+physics on the second core). One FIFO queue in emit order, and the sequence numbers
+are given at emit: the file is the same as if it had been written on the caller's
+thread. The queue holds at most
 ``queue_events`` events; ``emit`` blocks while it is full, so a writer slower than
 the session slows the session down instead of filling memory.
 
@@ -88,8 +89,6 @@ JSON_TOPICS: dict[type, str] = {
 SNAPSHOT_MEDIA_TYPE = "application/x-npz"
 CAMERA_FRAME_IDS = ("camera1", "camera2")
 FRAME_MODES = ("video", "png", "none")  # record.frames
-# camera channel metadata: the frames' true size (video pads odd sizes to even)
-WIDTH_KEY, HEIGHT_KEY = "width_px", "height_px"
 
 # Distribution names whose versions go into the run record (first installed one wins).
 _VERSION_DISTS = {
@@ -445,7 +444,8 @@ class McapRecorder:
 
     def _camera_channel(self, i: int, frame) -> int:
         if self._camera_channels[i] is None:
-            meta = {WIDTH_KEY: str(frame.shape[1]), HEIGHT_KEY: str(frame.shape[0])}
+            meta = {topics.CAMERA_WIDTH_KEY: str(frame.shape[1]),
+                    topics.CAMERA_HEIGHT_KEY: str(frame.shape[0])}
             self._camera_channels[i] = self._writer.register_channel(
                 topics.CAMERA_TOPICS[i], "protobuf", self._camera_schema, metadata=meta)
         return self._camera_channels[i]
