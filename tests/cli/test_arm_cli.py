@@ -78,4 +78,4 @@ def test_arm_pose_live_view_saves_rrd(tmp_path):
     assert res.exit_code == 0, res.output
     contents = read_rrd(rrd)
     for cam in paths.CAMERAS:
-        assert len(contents.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")) == 1
+        assert len(contents.rows(f"{cam}/{paths.IMAGE}", "VideoStream:sample")) == 1

@@ -207,7 +207,7 @@ def test_replay_cli_saves_rrd_with_every_frame(small_run, tmp_path, monkeypatch)
     assert verify_rrd(out).returncode == 0
     rrd = read_rrd(out)
     for cam in paths.CAMERAS:
-        assert len(rrd.rows(f"{cam}/{paths.IMAGE}", "EncodedImage:blob")) == n_obs
+        assert len(rrd.rows(f"{cam}/{paths.IMAGE}", "VideoStream:sample")) == n_obs
     # without a display the default is to save RUN.rrd beside the recording and say so
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -227,4 +227,4 @@ def test_train_live_view_saves_rrd(tmp_path):
     assert res.exit_code == 0, res.output
     n_obs = sum(1 for _ in open_recording(out).events(kinds=(Observation,)))
     rrd = read_rrd(rrd_path)
-    assert len(rrd.rows(f"{paths.CAMERAS[0]}/{paths.IMAGE}", "EncodedImage:blob")) == n_obs
+    assert len(rrd.rows(f"{paths.CAMERAS[0]}/{paths.IMAGE}", "VideoStream:sample")) == n_obs

@@ -46,7 +46,7 @@ def test_trials_are_variants_times_seeds_with_their_configs(tmp_path):
                                         "small-seed4", "wide+-seed3", "wide+-seed4"]
     cfgs = [config_from_toml(t.config_toml) for t in trials]
     assert [c.run.seed for c in cfgs] == [3, 4] * 3
-    assert all(c.run.steps == 12 and not c.record.camera_frames for c in cfgs)
+    assert all(c.run.steps == 12 and c.record.frames == "none" for c in cfgs)
     assert [c.network.neurons for c in cfgs] == [200, 200, 20, 20, 200, 200]
     assert cfgs[4].network.sigma == 8.0
     assert trials[0].stages() == ("train", "evaluate")
@@ -59,7 +59,7 @@ def test_shipped_smoke_spec_loads():
     trials = spec.trials()
     assert len(spec.variants) == 2 and len(spec.seeds) == 2 and len(trials) == 4
     assert spec.session.steps == 40
-    assert all(not config_from_toml(t.config_toml).record.camera_frames for t in trials)
+    assert all(config_from_toml(t.config_toml).record.frames == "none" for t in trials)
 
 
 def test_shipped_controllers_spec_loads():
