@@ -446,10 +446,11 @@ class RecordConfig:
     """What a recording keeps besides the events every report reads."""
 
     frames: str = _f("video", "how both camera frames of every observation are stored: \"video\" "
-                     "(H.264 per camera, ~1/30 of png's size, lights move < 0.1 px), \"png\" "
-                     "(lossless, for vision work: ~0.8 GB for 1500 steps) or \"none\" (the lights "
-                     "found and every other event are kept, the images not; report, evaluate "
-                     "and resume still work, replay shows no frames)", choices=FRAME_MODES)
+                     "(H.264 per camera: ~42 MB for 1500 steps, the lights found in it move "
+                     "~0.02 px), \"png\" (lossless, for vision work: ~0.8 GB) or \"none\" (the "
+                     "lights found and every other event are kept, the images not: ~17 MB; "
+                     "report, evaluate and resume still work, replay shows no frames)",
+                     choices=FRAME_MODES)
 
     # Older spellings, still read in configs, sweep specs and the recorded configs of
     # older recordings: old key -> (new key, {old value: new value}).
