@@ -53,6 +53,10 @@ def to_json_value(value):
     if isinstance(value, float):
         return _float_out(float(value))
     if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iub" or (value.dtype.kind == "f" and np.isfinite(value).all()):
+            # already JSON-ready as Python numbers: the neural map's ~1600 values a step
+            # would otherwise go through here one by one on the session's thread
+            return value.tolist()
         return to_json_value(value.tolist())
     if isinstance(value, np.generic):
         return to_json_value(value.item())

@@ -9,12 +9,12 @@ information as metadata records; network snapshots as npz attachments. Chunked a
 zstd-compressed; every message's log_time and publish_time are the arm's clock
 (``int(t_s * 1e9)`` ns).
 
-Writer thread: ``emit`` checks an event and encodes its JSON at once (so an event that
-cannot be recorded is refused on the caller's thread, and the recorder stays usable),
-then hands it to the recorder's own thread, which encodes the frames (H.264 through PyAV,
-or PNG through OpenCV), adds the messages and compresses and writes the chunks (libx264,
-OpenCV, zstd and the file write release the GIL, so this runs beside the session's
-physics on the second core). One FIFO queue in emit order, and the sequence numbers
+Writer thread: ``emit`` checks an event and turns it into JSON-ready values at once (so
+an event that cannot be recorded is refused on the caller's thread, and the recorder
+stays usable), then hands it to the recorder's own thread, which serialises the JSON,
+encodes the frames (H.264 through PyAV, or PNG through OpenCV), adds the messages and
+compresses and writes the chunks (libx264, OpenCV, zstd and the file write release the
+GIL, so this runs beside the session's physics on the second core). One FIFO queue in emit order, and the sequence numbers
 are given at emit: the file is the same as if it had been written on the caller's
 thread. The queue holds at most
 ``queue_events`` events; ``emit`` blocks while it is full, so a writer slower than
@@ -397,14 +397,20 @@ class McapRecorder:
         self._sequence += 1
         return seq
 
-    def _message(self, channel: int, log_time: int, data: bytes):
-        return functools.partial(self._writer.add_message, channel, log_time=log_time,
-                                 data=data, publish_time=log_time,
-                                 sequence=self._next_sequence())
+    def _message(self, channel: int, log_time: int, obj: dict):
+        """The job that writes the JSON message ``obj``: checked and made JSON-ready here
+        (``codec.event_json``), serialised on the writer thread (``json.dumps`` of a
+        JSON-ready dict cannot fail; the neural map's ~1600 numbers take milliseconds)."""
+        return functools.partial(self._write_json, channel, log_time, obj,
+                                 self._next_sequence())
+
+    def _write_json(self, channel: int, log_time: int, obj: dict, sequence: int) -> None:
+        self._writer.add_message(channel, log_time=log_time, data=codec.dumps(obj),
+                                 publish_time=log_time, sequence=sequence)
 
     def _json(self, event, **extra):
-        payload = codec.dumps(codec.event_json(event, **extra))
-        return self._message(self._json_channels[type(event)], _log_time(event.t_s), payload)
+        return self._message(self._json_channels[type(event)], _log_time(event.t_s),
+                             codec.event_json(event, **extra))
 
     def _observation(self, obs: ev.Observation):
         if len(obs.frames) > len(topics.CAMERA_TOPICS):
@@ -435,9 +441,8 @@ class McapRecorder:
         self._video_step = obs.step
         seqs = [self._sequence + i for i in range(len(frames))]
         lights["frame_sequence"] = seqs
-        lights_data = codec.dumps(lights)
         self._sequence += len(frames)
-        write_lights = self._message(self._json_channels[ev.Observation], log_time, lights_data)
+        write_lights = self._message(self._json_channels[ev.Observation], log_time, lights)
         stamp = (log_time // 1_000_000_000, log_time % 1_000_000_000)
         return functools.partial(self._write_observation, frames, seqs, log_time, stamp,
                                  write_lights, keyframe)
