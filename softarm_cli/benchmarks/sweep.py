@@ -25,7 +25,7 @@ from softarm_cli.sweep.spec import load_spec
 def _spec_text(trials: int, steps: int) -> str:
     seeds = ", ".join(str(s) for s in range(1, trials + 1))
     return (f'base = "base.toml"\nseeds = [{seeds}]\n[session]\nsteps = {steps}\n'
-            '[overrides]\n"record.camera_frames" = false\n[variants.bench]\n')
+            '[overrides]\n"record.frames" = "none"\n[variants.bench]\n')
 
 
 def bench_sweep(cfg: Config, trials: int = 4, steps: int = 200,

@@ -9,7 +9,7 @@ variants, each a set of ``section.key = value`` overrides of the config (docs/sw
     steps = 1500
     evaluate_targets = 200           # 0: no evaluation
     [overrides]                      # every variant
-    "record.camera_frames" = false
+    "record.frames" = "none"
     [variants.paper]                 # no overrides: the base config
     [variants.babbling]
     "network.init_targets" = 30

@@ -46,7 +46,7 @@ def test_trials_are_variants_times_seeds_with_their_configs(tmp_path):
                                         "small-seed4", "wide+-seed3", "wide+-seed4"]
     cfgs = [config_from_toml(t.config_toml) for t in trials]
     assert [c.run.seed for c in cfgs] == [3, 4] * 3
-    assert all(c.run.steps == 12 and not c.record.camera_frames for c in cfgs)
+    assert all(c.run.steps == 12 and c.record.frames == "none" for c in cfgs)
     assert [c.network.neurons for c in cfgs] == [200, 200, 20, 20, 200, 200]
     assert cfgs[4].network.sigma == 8.0
     assert trials[0].stages() == ("train", "evaluate")
@@ -61,7 +61,7 @@ def test_shipped_smoke_spec_loads():
     assert spec.session.steps == 120 and spec.session.evaluate_targets > 0
     for t in trials:
         cfg = config_from_toml(t.config_toml)
-        assert not cfg.record.camera_frames
+        assert cfg.record.frames == "none"
         # it shows learning: the tolerance is at its floor well before the last 50 steps
         # (with the paper's schedule it is still ~100 px there and no fine move is made)
         from softarm_cli.control.schedules import tolerance_px
