@@ -86,7 +86,7 @@ def friendly(fn):
 
 
 def _cfg(config: Optional[Path], sets: Optional[List[str]], extra: list[str] = ()) -> Config:
-    return load_config(config, list(sets or []) + list(extra))
+    return load_config(config, list(sets or []) + list(extra), warn=_warn)
 
 
 def _existing(path: Path, what: str = "recording") -> Path:
@@ -221,7 +221,7 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
                                    warn=_warn, force=force, overrides=list(set_ or []),
                                    on_trial=said)
     done = result.outcome.results
-    k, n = result.outcome.successes, len(done)
+    k, n = sum(r.success for r in done), len(done)
     ui.console.print(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}",
                      highlight=False)
 

@@ -26,12 +26,14 @@ from softarm_cli.errors import ConfigError
 
 def _f(default: Any, help: str, lo: float | None = None, hi: float | None = None,
        choices: tuple[str, ...] | None = None, length: int | None = None,
-       ports: int | None = None) -> Any:
+       ports: int | None = None, settings_of: str | None = None) -> Any:
     """A config field with its help text, its allowed range and (for lists) its length.
 
-    ``ports=N``: a string, or a list of N strings (one serial line per unit)."""
+    ``ports=N``: a string, or a list of N strings (one serial line per unit).
+    ``settings_of="kind"``: a table whose dataclass is the one the part named by the
+    section's ``kind`` declares (``[controller.settings]``)."""
     meta = {"help": help, "min": lo, "max": hi, "choices": choices, "length": length,
-            "ports": ports}
+            "ports": ports, "settings_of": settings_of}
     if isinstance(default, list):
         return field(default_factory=lambda d=tuple(default): tuple(d), metadata=meta)
     return field(default=default, metadata=meta)
@@ -305,64 +307,21 @@ class NetworkConfig:
                                "targets", 0.0, 1000.0)
 
 
-CONTROLLER_KINDS = ("neural-map", "neural-map+", "broyden", "table")
-
-
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Which controller position control learns with (control/controller.py), and the
-    settings of the kinds other than the paper's neural map ([network] holds those).
+    """Which controller position control learns with, found by name among the installed
+    kinds (softarm_cli/controllers.py: the built-ins and the ``softarm.controllers``
+    entry points), and that kind's own settings: the table ``[controller.settings]``,
+    a frozen dataclass the kind declares beside its code (``Settings``), checked on
+    load like every other key. The paper's map keeps its settings in [network]."""
 
-    neural-map+ is the paper's map with four components, each switched off by its
-    key's off value: a babbling start, an annealed neighbourhood, a learning-rate
-    floor and secant fine moves."""
-
-    kind: str = _f("neural-map", "position controller: the paper's neural map, neural-map+ "
-                   "(the map with the plus_* components), broyden (one global Jacobian, "
-                   "Broyden's rule) or table (locally weighted regression over a memory)",
-                   choices=CONTROLLER_KINDS)
-    plus_init_targets: int = _f(0, "neural-map+: w starts at this many observed target "
-                                "positions (babbling; 0: the paper's random start)", 0, 100_000)
-    plus_rate_floor: float = _f(0.05, "neural-map+: the time factor of eq. (4) never falls "
-                                "below this, so the map keeps tracking the plant (0: the "
-                                "paper's, which decays towards 0)", 0.0, 1.0)
-    plus_anneal_steps: int = _f(500, "neural-map+: over this many steps the rank scales of "
-                                "learning (network.sigma) and averaging (network.alpha_scale) "
-                                "shrink geometrically to plus_sigma_end (0: the paper's fixed "
-                                "scales)", 0, 10_000_000)
-    plus_anneal_from: int = _f(300, "neural-map+: the step the annealing starts at (the "
-                               "paper's scales until then, while the map unfolds)", 0,
-                               10_000_000)
-    plus_sigma_end: float = _f(2.0, "neural-map+: the learning neighbourhood's rank scale "
-                               "after the annealing (the averaging's shrinks by the same "
-                               "factor)", 0.01, 1000.0)
-    plus_secant: bool = _f(False, "neural-map+: within a reach, Broyden's rule corrects the "
-                           "reach's Jacobian after every fine move (false: eq. 8 alone)")
-    plus_jacobian_rate: float = _f(0.3, "neural-map+: the Jacobians' learning rate epsilon "
-                                   "of eq. (11) (0: network.epsilon, the paper's)", 0.0, 1.0)
-    plus_approach_psi: float = _f(16.0, "neural-map+: every move reaches its pressures from "
-                                  "below: on the coarse move every joint, on a fine move every "
-                                  "joint whose pressure falls, first goes this far below its "
-                                  "new pressure and back up, so the tubes' hysteresis is on its "
-                                  "rising branch whatever came before (0: the paper's direct "
-                                  "moves)", 0.0, 100.0)
-    plus_approach_s: float = _f(0.25, "neural-map+: how long (s) the pressures below are held "
-                                "before the move goes up to its own (long enough for the "
-                                "valves to get there, not for the arm to settle)", 0.0, 10.0)
-    max_step_psi: float = _f(5.0, "broyden (coarse and fine moves) and table (fine moves): "
-                             "a move changes no pressure by more than this (a trust region: "
-                             "a poor early Jacobian would otherwise throw the lights out of "
-                             "view)", 0.1, 100.0)
-    broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "
-                             "update", 0.0, 1.0)
-    table_memory: int = _f(4000, "table: (u, P) pairs kept; the oldest is overwritten "
-                           "beyond this (brute-force search: cost O(memory) a fit)", 10,
-                           1_000_000)
-    table_neighbours: int = _f(64, "table: nearest pairs in each locally weighted fit",
-                               6, 10_000)
-    table_ridge: float = _f(1.0, "table: weight (in pairs) of the prior Jacobian in each "
-                            "fit, so that a fit over few or collinear pairs stays defined",
-                            0.0, 1e6)
+    kind: str = _f("neural-map", "position controller, an installed kind: neural-map (the "
+                   "paper's map), neural-map+ (the map with the components of "
+                   "[controller.settings]), broyden (one global Jacobian, Broyden's rule), "
+                   "table (locally weighted regression over a memory), or a plug-in's; "
+                   "`softarm check controller NAME` checks one")
+    settings: Any = _f(None, "the kind's own settings (its Settings dataclass)",
+                       settings_of="kind")
 
 
 @dataclass(frozen=True)
@@ -402,8 +361,9 @@ class GraspConfig:
 
     steps: int = _f(800, "learning steps of `softarm grasp train` (paper IV-C: 800)", 1,
                     10_000_000)
-    gamma: float = _f(100.0, "time scale of the orientation learning rate e^{-t/gamma} (IV-C)",
-                      0.01, 1e6)
+    rate_time_scale: float = _f(100.0, "time scale T of the orientation learning rate "
+                                "e^{-t/T} (IV-C's gamma; not [network]'s gamma, whose rate "
+                                "is e^{-sqrt(t)/gamma})", 0.01, 1e6)
     sigma: float = _f(5.0, "rank scale of the orientation neighbourhood e^{-r/sigma}", 0.01,
                       1000.0)
     epsilon: float = _f(0.1, "orientation Jacobian learning rate of eq. (11)", 0.0, 1.0)
@@ -620,10 +580,13 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
     kwargs = {}
     for name, f in names.items():
         where = f"{source}: {prefix}{name}"
-        if name not in data:
+        if f.metadata.get("settings_of"):
+            kwargs[name] = _build_settings(cls, data, f, prefix, source)
             continue
-        value = data[name]
         sub = getattr(defaults, name)
+        if name not in data and not _has_settings(sub):
+            continue
+        value = data.get(name, {})
         if dataclasses.is_dataclass(sub):
             if not isinstance(value, dict):
                 raise ConfigError(f"{where}: expected a table [{prefix}{name}]")
@@ -633,6 +596,35 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
         else:
             kwargs[name] = _coerce(value, f, where)
     return cls(**kwargs)
+
+
+def _has_settings(obj: Any) -> bool:
+    """A section with a table of its named part's own dataclass (always built)."""
+    return dataclasses.is_dataclass(obj) and any(f.metadata.get("settings_of")
+                                                 for f in dataclasses.fields(obj))
+
+
+def _build_settings(cls: type, data: dict, f: dataclasses.Field, prefix: str,
+                    source: str) -> Any:
+    """The table ``f`` of a section whose dataclass the section's named part declares
+    (``[controller.settings]`` of ``controller.kind``); an unknown name is refused with
+    the installed ones."""
+    from softarm_cli.controllers import settings_class  # the registry reads entry points
+
+    of = f.metadata["settings_of"]
+    kind = data.get(of, getattr(cls(), of))
+    if not isinstance(kind, str):
+        raise ConfigError(f"{source}: {prefix}{of}: expected a name, got {kind!r}")
+    try:
+        settings = settings_class(kind, key=f"{prefix}{of}")
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    value = data.get(f.name)
+    if value is None:
+        value = {}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{source}: {prefix}{f.name}: expected a table [{prefix}{f.name}]")
+    return _build(settings, value, f"{prefix}{f.name}.", source)
 
 
 def build_table(cls: type, data: dict, prefix: str, source: str) -> Any:
@@ -735,22 +727,104 @@ def _validate_whole(cfg: Config, source: str) -> None:
         raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
 
 
-def config_from_dict(data: dict, source: str = "<config>") -> Config:
-    """Build and validate a Config from TOML-shaped data; raises ConfigError."""
+# Keys of configs written before the controller kinds had their own settings (and
+# grasp.gamma its own name): old key -> {the kind it served: where it lives now}
+# ("" kind: whatever the kind). A key of another kind than the config's had no effect
+# and is dropped.
+_SETTINGS = "controller.settings."
+_MOVED_CONTROLLER_KEYS: dict[str, dict[str, str]] = {
+    "plus_init_targets": {"neural-map+": "network.init_targets"},
+    "plus_jacobian_rate": {"neural-map+": "network.epsilon"},  # 0 meant network.epsilon
+    "plus_rate_floor": {"neural-map+": _SETTINGS + "rate_floor"},
+    "plus_anneal_steps": {"neural-map+": _SETTINGS + "anneal_steps"},
+    "plus_anneal_from": {"neural-map+": _SETTINGS + "anneal_from"},
+    "plus_sigma_end": {"neural-map+": _SETTINGS + "sigma_end"},
+    "plus_secant": {"neural-map+": _SETTINGS + "secant"},
+    "plus_approach_psi": {"neural-map+": _SETTINGS + "approach_psi"},
+    "plus_approach_s": {"neural-map+": _SETTINGS + "approach_s"},
+    "max_step_psi": {"broyden": _SETTINGS + "max_step_psi", "table": _SETTINGS + "max_step_psi"},
+    "broyden_rate": {"broyden": _SETTINGS + "rate"},
+    "table_memory": {"table": _SETTINGS + "memory"},
+    "table_neighbours": {"table": _SETTINGS + "neighbours"},
+    "table_ridge": {"table": _SETTINGS + "ridge"},
+}
+_RENAMED_KEYS = {"grasp.gamma": "grasp.rate_time_scale"}
+
+
+def migrate(data: dict) -> list[str]:
+    """Read the keys of an older config (a recording's, a user's file, a sweep spec's
+    overrides) into today's form, in place: neural-map+'s, broyden's and table's
+    ``controller.*`` keys into ``[controller.settings]`` (babbling into
+    ``network.init_targets``, eq. 11's epsilon into ``network.epsilon``), those of a
+    kind the config does not use dropped, ``grasp.gamma`` to ``grasp.rate_time_scale``.
+    Returns one line per old key (what it became), for a deprecation note. Pure."""
+    notes: list[str] = []
+    for old, new in _RENAMED_KEYS.items():
+        sec, key = old.split(".")
+        table = data.get(sec)
+        if isinstance(table, dict) and key in table:
+            value = table.pop(key)
+            if new.split(".")[1] not in table:
+                table[new.split(".")[1]] = value
+            notes.append(f"{old} is now {new}")
+    c = data.get("controller")
+    if not isinstance(c, dict):
+        return notes
+    kind = c.get("kind", "neural-map")
+    for old in [k for k in c if k in _MOVED_CONTROLLER_KEYS]:
+        value = c.pop(old)
+        new = _MOVED_CONTROLLER_KEYS[old].get(kind)
+        if new is None:
+            notes.append(f"controller.{old} is dropped (it was "
+                         f"{'/'.join(_MOVED_CONTROLLER_KEYS[old])}'s; controller.kind is "
+                         f"{kind!r})")
+            continue
+        if old == "plus_jacobian_rate" and value == 0:
+            notes.append(f"controller.{old} = 0 is dropped (network.epsilon applies)")
+            continue
+        # a setting given in the new form wins; [network]'s keys do not: a config of
+        # before always has them, and neural-map+ read its own key instead
+        if new.startswith(_SETTINGS) and _get_key(data, new.split(".")) is not None:
+            notes.append(f"controller.{old} is dropped ({new} is given)")
+            continue
+        set_key(data, new.split("."), value, f"controller.{old}")
+        notes.append(f"controller.{old} is now {new}")
+    return notes
+
+
+def _get_key(data: dict, keys: typing.Sequence[str]) -> Any:
+    node: Any = data
+    for k in keys:
+        if not isinstance(node, dict) or k not in node:
+            return None
+        node = node[k]
+    return node
+
+
+def config_from_dict(data: dict, source: str = "<config>", warn=None) -> Config:
+    """Build and validate a Config from TOML-shaped data (older keys read by
+    :func:`migrate`; ``warn`` gets a one-line deprecation note for each); raises
+    ConfigError."""
+    notes = migrate(data)
+    if warn is not None:
+        for note in notes:
+            warn(f"{source}: {note} (the old name is read, but will go)")
     cfg = _build(Config, data, "", source)
     _validate_whole(cfg, source)
     return cfg
 
 
-def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = ()) -> Config:
-    """Load ``path`` (or the defaults when None), apply ``--set`` overrides, validate.
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
+                warn=None) -> Config:
+    """Load ``path`` (or the defaults when None), apply ``--set`` overrides, validate;
+    ``warn`` gets the deprecation notes of older keys.
 
     Raises ConfigError with one line naming the file and key.
     """
     source = str(path) if path is not None else "<defaults>"
     data = read_toml(path, "config file") if path is not None else {}
     _apply_overrides(data, overrides)
-    return config_from_dict(data, source + (" with --set" if overrides else ""))
+    return config_from_dict(data, source + (" with --set" if overrides else ""), warn)
 
 
 def read_toml(path: str | Path, what: str) -> dict:
@@ -817,15 +891,26 @@ def _toml_value(v: Any) -> str:
 
 
 def dump_toml(cfg: Config) -> str:
-    """The complete configuration as TOML, with each key's help as a comment."""
+    """The complete configuration as TOML, with each key's help as a comment (a table
+    inside a section, ``[controller.settings]``, after the section's own keys)."""
     lines = ["# softarm configuration (complete; `softarm config show` prints it)"]
-    for sec in dataclasses.fields(cfg):
-        obj = getattr(cfg, sec.name)
+
+    def table(name: str, obj: Any) -> None:
         lines.append("")
-        lines.append(f"[{sec.name}]")
+        lines.append(f"[{name}]")
+        inner = []
         for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                inner.append((f"{name}.{f.name}", v))
+                continue
             help_ = f.metadata.get("help", "")
-            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {help_}")
+            lines.append(f"{f.name} = {_toml_value(v)}" + (f"  # {help_}" if help_ else ""))
+        for sub, v in inner:
+            table(sub, v)
+
+    for sec in dataclasses.fields(cfg):
+        table(sec.name, getattr(cfg, sec.name))
     return "\n".join(lines) + "\n"
 
 

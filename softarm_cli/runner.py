@@ -1,6 +1,12 @@
-"""The thin shell between the CLI and the sessions: builds arm, network, sinks; runs; cleans up.
+"""The thin shell between the CLI and the sessions: builds arm, view, recorder and the
+experiment, runs it through the one run loop, cleans up.
 
-Everything here is assembly: which file to write, which snapshot to resume from,
+Every command that runs an experiment (train, grasp train, evaluate, grasp demo, a sweep
+trial, `softarm bench train`, `softarm run NAME`) goes through one assembly,
+:func:`run_experiment`: config -> arm -> view -> recorder -> experiment (found by name
+in softarm_cli/experiments.py) -> loop (sessions/loop.py) -> :class:`Run`. The command
+functions below only prepare what differs (which snapshot to restore, the run
+information, the options). Everything here is assembly: which file to write, which snapshot to resume from,
 signal handling so that Ctrl-C or SIGTERM stops after the current move with the
 recording closed and the arm in its safe state, and the files a command leaves
 (recording, frames, JSON). The experiment itself lives in ``sessions/``.
@@ -27,21 +33,19 @@ from typing import Callable, Iterator
 import numpy as np
 
 from softarm_cli import output
-from softarm_cli.arm.factory import make_arm
+from softarm_cli.arm.factory import make_arm, make_workcell
 from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config, config_from_toml, dump_toml
-from softarm_cli.control.controller import (Controller, babble_targets, controller_from_arrays,
-                                            initial_controller)
+from softarm_cli.control.controller import Controller
+from softarm_cli.controllers import controller_from_arrays, grasp_refusal
 from softarm_cli.errors import OutputError, RecordingError, UsageError
+from softarm_cli.experiments import EXPERIMENTS
 from softarm_cli.record.events import EventSink, FanOut
-from softarm_cli.sessions.position import (
-    PositionSession,
-    TrainOutcome,
-    evaluate,
-    rng_from_snapshot,
-    train,
-)
-from softarm_cli.sessions.resume import Command, Rest, resume_at
+from softarm_cli.sessions.experiment import Outcome, Setup
+from softarm_cli.sessions.loop import run_experiment as loop_run
+from softarm_cli.sessions.position import rng_from_snapshot
+from softarm_cli.sessions.resume import Command, Rest
+from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 
 Say = Callable[[str], None]
 
@@ -243,48 +247,141 @@ def _check_out(out: Path | None, cfg: Config) -> None:
 
 
 @dataclass
-class _Recorded:
-    """A run being recorded: where, on which rig, into which sink (recording + live
-    view); ``removed`` is set on leaving when it held no learning step."""
+class Run:
+    """What a run left: its recording (None: not recorded), its outcome, and whether the
+    recording was removed because it held no step (stopped before the first)."""
 
-    out: Path
-    rig: Rig
-    sink: EventSink
+    out: Path | None
+    outcome: Outcome
     removed: bool = False
 
 
-@contextmanager
-def _recorded(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
-              prefix: str = "train", say: Say = print, force: bool = False,
-              workcell: bool = False) -> Iterator[_Recorded]:
-    """Create the recording, then the live view and the arm; the body runs the session
-    into ``sink``. On a normal exit the recording is closed before a served viewer is
-    held; after a failure it keeps what reached the disk. Either way a recording
-    without a learning step is removed with its .rrd (``removed``). Blocks."""
-    recorder = _create_recording(cfg, out, info, prefix)
-    out = recorder.path
-    rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
-    try:
-        with arm_and_view(cfg, view, out.stem, out.with_suffix(".rrd"), seed=cfg.run.seed,
-                          say=say, force=force, workcell=workcell) as rig:
-            if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
-                rrd.append(rig.live.mode.path)
-            run = _Recorded(out, rig, FanOut(recorder, rig.live))
-            yield run
-            recorder.close()  # the recording is complete before anyone waits on the viewer
-            if recorder.steps_written:
-                _hold(rig.live, stop, say)
-    except BaseException:
-        _abandon(recorder, rrd)
-        raise
-    run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
+class Hooks:
+    """Points of a run a benchmark times (all no-ops here): ``ready`` just before the
+    first step (the arm, view and recorder built), ``done`` after the last, ``closed``
+    once the recording is closed."""
+
+    def ready(self, rig: Rig, recorder) -> None:
+        pass
+
+    def done(self) -> None:
+        pass
+
+    def closed(self) -> None:
+        pass
+
+
+def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None = None,
+                   record: bool = True, view: str | None = None, info: dict | None = None,
+                   seed: int | None = None, first_step: int = 0, rng=None,
+                   restore: dict | None = None, history=(), first_move: int = 0,
+                   options: dict | None = None, view_name: str | None = None,
+                   fallback: Path | None = None, say: Say = print, force: bool = False,
+                   progress_factory=None, on_step=None, timer: StageTimer = NO_TIMING,
+                   hooks: Hooks | None = None, arm_seed: int | None = None) -> Run:
+    """Run the experiment ``name`` (softarm_cli/experiments.py) up to step ``last_step``
+    - 1 from ``first_step``: the one assembly of every command. Checks what can fail
+    without touching anything (the recording's name, the view), then creates the
+    recording (``record``: ``out`` or a dated name in run.out_dir, prefixed as the
+    experiment says; its run information ``info``), builds the live view and the arm
+    (seeded ``arm_seed``, default ``seed``, default run.seed; with the scene when the experiment asks for
+    it), the experiment (handed a :class:`Setup`: ``rng`` (default: from the seed),
+    ``restore`` arrays, the arm's ``history``, ``options``) and runs it through the
+    loop, snapshotting every run.snapshot_every steps when it snapshots.
+    ``progress_factory(total, first)``: a progress bar whose ``update`` sees every step.
+    Blocks until done or stopped (SIGINT/SIGTERM)."""
+    kind = EXPERIMENTS.get(name)
+    seed = cfg.run.seed if seed is None else seed
+    hooks = hooks or Hooks()
+    with stop_on_signals() as stop:
+        if record:
+            _check_out(out, cfg)
+        if fallback is None and out is not None:
+            fallback = out.with_suffix(".rrd")
+        check_view(view, cfg, fallback, force)
+        if kind.workcell and cfg.arm.backend != "sim":
+            make_workcell(cfg, None)  # refuses with the reason, before anything is built
+        with _recording(cfg, out if record else None, info or {}, view, stop, record=record,
+                        prefix=kind.prefix, say=say, force=force, workcell=kind.workcell,
+                        seed=seed if arm_seed is None else arm_seed, view_name=view_name,
+                        fallback=fallback) as run:
+            cell = None
+            if kind.workcell:
+                place = getattr(kind, "place")
+                cell = make_workcell(cfg, run.rig.arm, lambda r: place(cfg, r))
+            try:
+                setup = Setup(cfg, run.rig.arm, run.sink,
+                              np.random.default_rng(seed) if rng is None else rng, seed, stop,
+                              dict(options or {}), restore, list(history), first_step,
+                              first_move, cell, timer)
+                experiment = kind(setup)
+                hooks.ready(run.rig, run.recorder)
+                if progress_factory is not None:
+                    with progress_factory(last_step, first_step) as bar:
+                        outcome = loop_run(experiment, first_step, last_step,
+                                           snapshot_every=cfg.run.snapshot_every, stop=stop,
+                                           on_step=bar.update)
+                else:
+                    outcome = loop_run(experiment, first_step, last_step,
+                                       snapshot_every=cfg.run.snapshot_every, stop=stop,
+                                       on_step=on_step)
+                hooks.done()
+            finally:
+                if cell is not None:
+                    cell.close()
+            run.closed = hooks.closed
+        return Run(run.out, outcome, run.removed)
 
 
 @dataclass
-class TrainRun:
-    out: Path
-    outcome: TrainOutcome
-    removed: bool = False  # stopped before the first step: the empty recording was removed
+class _Recording:
+    """A run being recorded: where (None: not recorded), on which rig, into which sink
+    (recording + live view); ``removed`` is set on leaving when it held no step."""
+
+    out: Path | None
+    rig: Rig
+    sink: EventSink
+    recorder: object | None
+    removed: bool = False
+    closed: Callable[[], None] = lambda: None  # called once the recording is closed
+
+
+@contextmanager
+def _recording(cfg: Config, out: Path | None, info: dict, view: str | None, stop: StopFlag, *,
+               record: bool = True, prefix: str = "train", say: Say = print,
+               force: bool = False, workcell: bool = False, seed: int, view_name: str | None,
+               fallback: Path | None) -> Iterator[_Recording]:
+    """Create the recording (when ``record``), then the live view and the arm; the body
+    runs the experiment into ``sink``. On a normal exit the recording is closed before a
+    served viewer is held; after a failure it keeps what reached the disk. Either way a
+    recording without a step is removed with its .rrd (``removed``). Blocks."""
+    recorder = _create_recording(cfg, out, info, prefix) if record else None
+    out = recorder.path if recorder is not None else None
+    if out is not None:
+        view_name = view_name or out.stem
+        fallback = fallback or out.with_suffix(".rrd")
+    rrd: list[Path] = []  # the .rrd this run writes, if any: it goes with an empty recording
+    try:
+        with arm_and_view(cfg, view, view_name or prefix, fallback, seed=seed, say=say,
+                          force=force, workcell=workcell) as rig:
+            if getattr(getattr(rig.live, "mode", None), "kind", None) == "save":
+                rrd.append(rig.live.mode.path)
+            run = _Recording(out, rig, FanOut(recorder, rig.live), recorder)
+            yield run
+            if recorder is None:
+                run.closed()
+                _hold(rig.live, stop, say)
+                return
+            recorder.close()  # the recording is complete before anyone waits on the viewer
+            run.closed()
+            if recorder.steps_written:
+                _hold(rig.live, stop, say)
+    except BaseException:
+        if recorder is not None:
+            _abandon(recorder, rrd)
+        raise
+    if recorder is not None:
+        run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
 
 
 @dataclass
@@ -294,6 +391,7 @@ class ResumePoint:
 
     cfg: Config
     net: Controller
+    arrays: dict  # the snapshot's arrays (the experiment restores from them)
     rng: np.random.Generator
     step: int  # the first step the resumed run makes
     move: int
@@ -319,7 +417,7 @@ def resume_point(resume: Path, at_step: int | None = None,
     cfg, net, snap, _ = load_trained(resume, which, warn=warn)
     if "session_rng_state" not in snap.arrays:
         raise RecordingError(f"{resume}: its network snapshot has no session state to resume")
-    return ResumePoint(cfg, net, rng_from_snapshot(snap.arrays),
+    return ResumePoint(cfg, net, snap.arrays, rng_from_snapshot(snap.arrays),
                        int(snap.arrays["session_next_step"]), snap.move,
                        arm_history(resume, snap.move))
 
@@ -354,125 +452,104 @@ def run_train(cfg: Config, out: Path | None, resume: Path | None, steps: int | N
               view: str | None, argv: list[str], on_step=None, progress_factory=None,
               say: Say = print, warn: Say = print, force: bool = False,
               at_step: int | None = None, rest_s: float = 0.0,
-              info: dict | None = None) -> TrainRun:
-    """Train (or resume) and record to ``out``. Blocks until done or stopped.
-    ``force`` lets ``--view save:`` overwrite an existing .rrd (never a recording). A
-    resumed run starts from the last snapshot of ``resume`` (or the one before step
-    ``at_step``) on an arm brought to the state it had there, after ``rest_s`` s of rest.
-    ``info`` is added to the recording's run information (e.g. a sweep's trial)."""
+              info: dict | None = None, timer: StageTimer = NO_TIMING,
+              hooks: Hooks | None = None) -> Run:
+    """`softarm train`: the ``train`` experiment, recorded to ``out``. Blocks until done
+    or stopped. ``force`` lets ``--view save:`` overwrite an existing .rrd (never a
+    recording). A resumed run starts from the last snapshot of ``resume`` (or the one
+    before step ``at_step``) on an arm brought to the state it had there, after
+    ``rest_s`` s of rest. ``info`` is added to the recording's run information (e.g. a
+    sweep's trial)."""
     _check_rest(rest_s)
-    with stop_on_signals() as stop:
-        first_step = 0
-        net: Controller | None = None
-        rng = np.random.default_rng(cfg.run.seed)
-        if resume is not None:
-            point = resume_point(resume, at_step, warn=warn)
-            cfg, net, rng, first_step = point.cfg, point.net, point.rng, point.step
-        last_step = steps if steps is not None else cfg.run.steps
-        if resume is not None and steps is None and last_step <= first_step:
-            last_step = first_step + cfg.run.steps
-        if last_step <= first_step:
-            raise UsageError(f"--steps {last_step}: the run is already at step {first_step}; "
-                             f"give a larger total")
-        _check_out(out, cfg)
-        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
-        info = {**run_info("train", argv, cfg.run.seed), **(info or {})}
-        if resume is not None:
-            info["resumed_from"] = str(resume.resolve())
-            info["resumed_at_step"] = str(first_step)
-            info["resumed_at_move"] = str(point.move)
-            info["rest_s"] = str(float(rest_s))
-        fresh = net is None
-        if fresh:
-            net = initial_controller(cfg, rng)
-        with _recorded(cfg, out, info, view, stop, say=say, force=force) as run:
-            session = PositionSession(run.rig.arm, net, cfg, run.sink, rng, learn=True,
-                                      start=cfg.targets.start, stop=stop)
-            if fresh and babble_targets(cfg) > 0:
-                session.use(initial_controller(
-                    cfg, rng, session.observe_targets(babble_targets(cfg))))
-            if resume is not None and not resume_at(session.observer, point.history,
-                                                    first_step, point.move, rest_s,
-                                                    str(resume), stop):
-                outcome = TrainOutcome(first_step, first_step, [], True, 0)
-            elif progress_factory is not None:
-                with progress_factory(last_step, first_step) as bar:
-                    outcome = train(session, first_step, last_step, on_step=bar.update)
-            else:
-                outcome = train(session, first_step, last_step, on_step=on_step)
-        return TrainRun(run.out, outcome, run.removed)
-
-
-@dataclass
-class GraspTrainRun:
-    out: Path
-    outcome: object  # sessions.grasp.GraspOutcome
-    removed: bool = False  # stopped before the first step: the empty recording was removed
+    first_step, restore, rng, history, move = 0, None, None, (), 0
+    if resume is not None:
+        point = resume_point(resume, at_step, warn=warn)
+        cfg, rng, first_step = point.cfg, point.rng, point.step
+        restore, history, move = point.arrays, point.history, point.move
+    last_step = steps if steps is not None else cfg.run.steps
+    if resume is not None and steps is None and last_step <= first_step:
+        last_step = first_step + cfg.run.steps
+    if last_step <= first_step:
+        raise UsageError(f"--steps {last_step}: the run is already at step {first_step}; "
+                         f"give a larger total")
+    info = {**run_info("train", argv, cfg.run.seed), **(info or {})}
+    options = {}
+    if resume is not None:
+        info["resumed_from"] = str(resume.resolve())
+        info["resumed_at_step"] = str(first_step)
+        info["resumed_at_move"] = str(move)
+        info["rest_s"] = str(float(rest_s))
+        options = {"rest_s": float(rest_s), "resumed_from": str(resume)}
+    return run_experiment(cfg, "train", last_step, out=out, view=view, info=info,
+                          first_step=first_step, rng=rng, restore=restore, history=history,
+                          first_move=move, options=options, say=say, force=force,
+                          progress_factory=progress_factory, on_step=on_step, timer=timer,
+                          hooks=hooks)
 
 
 def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str | None,
                     argv: list[str], progress_factory=None, say: Say = print,
-                    force: bool = False) -> GraspTrainRun:
-    """`softarm grasp train`: learn position and orientation together (section IV) and
-    record to ``out`` like `softarm train`. Blocks until done or stopped."""
-    from softarm_cli.sessions import grasp
-
-    if cfg.controller.kind != "neural-map":
-        raise UsageError(f"controller.kind = {cfg.controller.kind!r}: `softarm grasp train` learns "
-                         "with the paper's neural maps only (controller.kind = \"neural-map\")")
-    with stop_on_signals() as stop:
-        last_step = steps if steps is not None else cfg.grasp.steps
-        _check_out(out, cfg)
-        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
-        info = run_info("grasp-train", argv, cfg.run.seed)
-        rng = np.random.default_rng(cfg.run.seed)
-        with _recorded(cfg, out, info, view, stop, prefix="grasp", say=say, force=force) as run:
-            session = grasp.GraspSession(run.rig.arm, None, cfg, run.sink, rng, learn=True,
-                                         stop=stop)
-            if progress_factory is not None:
-                with progress_factory(last_step, 0) as bar:
-                    outcome = grasp.train(session, 0, last_step, on_step=bar.update)
-            else:
-                outcome = grasp.train(session, 0, last_step)
-        return GraspTrainRun(run.out, outcome, run.removed)
-
-
-@dataclass
-class GraspDemoRun:
-    out: Path
-    outcome: object  # sessions.demo.DemoOutcome
-    net: Path
+                    force: bool = False) -> Run:
+    """`softarm grasp train`: the ``grasp-train`` experiment (section IV: position and
+    orientation together), recorded to ``out`` like `softarm train`. A controller kind
+    that cannot learn the grasp task is refused with the reason it declares. Blocks
+    until done or stopped."""
+    why = grasp_refusal(cfg)
+    if why:
+        raise UsageError(f"controller.kind = {cfg.controller.kind!r}: `softarm grasp train` "
+                         f"cannot learn with it: {why}")
+    last_step = steps if steps is not None else cfg.grasp.steps
+    return run_experiment(cfg, "grasp-train", last_step, out=out, view=view,
+                          info=run_info("grasp-train", argv, cfg.run.seed), say=say,
+                          force=force, progress_factory=progress_factory)
 
 
 def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: str | None,
                    argv: list[str], say: Say = print, warn: Say = print, force: bool = False,
-                   overrides=(), on_trial=None, reachable: bool = True) -> GraspDemoRun:
-    """`softarm grasp demo`: ``trials`` grasps of a cylinder the cameras find, with the
-    final networks of the `softarm grasp train` recording ``net``, all recorded into
-    ``out``. ``reachable=False`` places every cylinder out of the arm's reach (the
-    failure path). Blocks until done or stopped."""
-    from softarm_cli.arm.factory import make_workcell
-    from softarm_cli.sessions import demo
+                   overrides=(), on_trial=None, reachable: bool = True) -> Run:
+    """`softarm grasp demo`: the ``grasp-demo`` experiment, ``trials`` grasps of a
+    cylinder the cameras find, with the final networks of the `softarm grasp train`
+    recording ``net``, all recorded into ``out``. ``reachable=False`` places every
+    cylinder out of the arm's reach (the failure path). Blocks until done or stopped."""
+    # the arm, cameras and networks as trained; the workcell is the demo's own
+    cfg, snap, _ = _recorded_snapshot(net, "final", warn, overrides, ("workcell",))
+    from softarm_cli.sessions.grasp import GraspNetworks
 
-    with stop_on_signals() as stop:
-        # the arm, cameras and networks as trained; the workcell is the demo's own
-        cfg, nets, _, _ = load_grasp_trained(net, warn=warn, overrides=overrides,
-                                             fresh_sections=("workcell",))
-        if cfg.arm.backend != "sim":
-            make_workcell(cfg, None)  # refuses with the reason, before anything is built
-        _check_out(out, cfg)
-        check_view(view, cfg, out.with_suffix(".rrd") if out is not None else None, force)
-        info = run_info("grasp-demo", argv, seed)
-        info["network"] = str(net)
-        with _recorded(cfg, out, info, view, stop, prefix="demo", say=say, force=force,
-                       workcell=True) as run:
-            cell = make_workcell(cfg, run.rig.arm, lambda rng: demo.placement_pressures(cfg, rng))
-            try:
-                session = demo.DemoSession(run.rig.arm, cell, nets, cfg, run.sink, stop=stop)
-                outcome = demo.run_demo(session, trials, seed, reachable, on_trial)
-            finally:
-                cell.close()
-        return GraspDemoRun(run.out, outcome, net)
+    GraspNetworks.from_arrays(cfg, snap.arrays)  # refuses a position run before anything
+    info = run_info("grasp-demo", argv, seed)
+    info["network"] = str(net)
+    return run_experiment(cfg, "grasp-demo", trials, out=out, view=view, info=info,
+                          seed=seed, restore=snap.arrays, options={"reachable": reachable},
+                          say=say, force=force, on_step=on_trial, arm_seed=cfg.run.seed)
+
+
+def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
+                 progress_factory=None, say: Say = print, warm_up: int = 0,
+                 rest_s: float = 0.0, warn: Say = print, force: bool = False,
+                 overrides=(), out: Path | None = None, info: dict | None = None) -> list:
+    """`softarm evaluate`: the ``evaluate`` experiment (a grasp run's: ``grasp-evaluate``,
+    both networks, position and orientation targets): ``targets`` fresh targets with
+    the recording's final network, learning frozen; returns their summaries (not the
+    warm-up's). ``overrides`` (``--set`` items) change the recorded config, e.g. which
+    arm. ``out``: also record the evaluation there (.mcap, created exclusively; its run
+    information says which run was evaluated, how, plus ``info``). Blocks."""
+    _check_rest(rest_s)
+    cfg, snap, rec = _recorded_snapshot(run, "final", warn, overrides)
+    grasp_run = rec.run_info.get("kind") == "grasp-train"
+    if grasp_run and (warm_up or rest_s or start != "target"):
+        raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
+                         f"{run} is a `softarm grasp train` run")
+    name = f"{run.stem}-evaluate"
+    info = {**run_info("evaluate", sys.argv, seed), "evaluated": str(run.resolve()),
+            "targets": str(targets), "start": start, "warm_up": str(warm_up),
+            "rest_s": str(float(rest_s)), **(info or {})}
+    result = run_experiment(cfg, "grasp-evaluate" if grasp_run else "evaluate",
+                            warm_up + targets, out=out, record=out is not None, view=view,
+                            info=info, seed=seed, restore=snap.arrays,
+                            options={"start": start, "warm_up": warm_up, "rest_s": rest_s},
+                            view_name=name, fallback=run.with_name(name + ".rrd"), say=say,
+                            force=force, progress_factory=progress_factory)
+    return result.outcome.results[warm_up:]
 
 
 def _abandon(recorder, rrd: list[Path]) -> None:
@@ -492,76 +569,6 @@ def _remove_empty(recorder, rrd: list[Path]) -> bool:
     for p in rrd:
         output.remove_quietly(p)
     return output.remove_quietly(recorder.path)
-
-
-def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,
-                 progress_factory=None, say: Say = print, warm_up: int = 0,
-                 rest_s: float = 0.0, warn: Say = print, force: bool = False,
-                 overrides=(), out: Path | None = None, info: dict | None = None) -> list:
-    """Reach ``targets`` fresh targets with the recording's final network, learning frozen
-    (a grasp run's: both networks, position and orientation targets). ``overrides``
-    (``--set`` items) change the recorded config, e.g. which arm. ``out``: also record
-    the evaluation there (.mcap, created exclusively; its run information says which run
-    was evaluated, how, plus ``info``)."""
-    from softarm_cli.record.events import ListSink
-
-    _check_rest(rest_s)
-    cfg, snap, rec = _recorded_snapshot(run, "final", warn, overrides)
-    grasp_run = rec.run_info.get("kind") == "grasp-train"
-    if grasp_run and (warm_up or rest_s or start != "target"):
-        raise UsageError("--warm-up, --rest-s and --start random evaluate position runs; "
-                         f"{run} is a `softarm grasp train` run")
-    with stop_on_signals() as stop:
-        rng = np.random.default_rng(seed)
-        if grasp_run:  # both networks, fresh grasp targets, the mature tolerances
-            from softarm_cli.sessions import grasp
-
-            nets = grasp.GraspNetworks.from_arrays(cfg, snap.arrays)
-
-            def make(arm, sink):
-                return grasp.GraspSession(arm, nets, cfg, sink, rng, learn=False, stop=stop,
-                                          targets_seed=seed, mature=True)
-
-            def go(session, on_step):
-                return grasp.evaluate(session, targets, on_step=on_step)
-        else:
-            net = controller_from_arrays(cfg, snap.arrays)
-
-            def make(arm, sink):
-                return PositionSession(arm, net, cfg, sink, rng, learn=False, start=start,
-                                       stop=stop, targets_seed=seed)
-
-            def go(session, on_step):
-                return evaluate(session, targets, on_step=on_step, warm_up=warm_up,
-                                rest_s=rest_s)
-        name = f"{run.stem}-evaluate"
-        fallback = run.with_name(name + ".rrd")
-        check_view(view, cfg, fallback, force)
-        if out is not None:
-            _check_out(out, cfg)
-            recorder = _create_recording(cfg, out, {
-                **run_info("evaluate", sys.argv, seed), "evaluated": str(run.resolve()),
-                "targets": str(targets), "start": start, "warm_up": str(warm_up),
-                "rest_s": str(float(rest_s)), **(info or {})})
-        else:
-            recorder = None
-        try:
-            with arm_and_view(cfg, view, name, fallback, seed=seed, say=say,
-                              force=force) as rig:
-                session = make(rig.arm, FanOut(ListSink(), recorder, rig.live))
-                if progress_factory is None:
-                    result = go(session, None)
-                else:
-                    with progress_factory(warm_up + targets, 0) as bar:
-                        result = go(session, bar.update)
-                if recorder is not None:
-                    recorder.close()  # complete before anyone waits on the viewer
-                _hold(rig.live, stop, say)
-                return result
-        except BaseException:
-            if recorder is not None:
-                _abandon(recorder, [])
-            raise
 
 
 # ----------------------------------------------------------------------------- arm pose

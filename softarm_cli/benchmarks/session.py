@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from softarm_cli.arm.factory import make_arm
-from softarm_cli.config import Config, dump_toml
+from softarm_cli.config import Config
 from softarm_cli.sessions.timing import StageTimes
 from softarm_cli.vision.lights import locate
 
@@ -77,60 +77,71 @@ def bench_observe(cfg: Config, n: int = 200) -> dict:
     return out
 
 
+class _Times:
+    """The runner's hooks (runner.Hooks) the benchmark times: wall and CPU from the
+    first step to the closed recording, the simulator's own split over the run."""
+
+    def ready(self, rig, recorder) -> None:
+        self.arm, self.recorder = rig.arm, recorder
+        # outside the Arm protocol: the simulator's own split of its time, if it has one
+        self.sim_before = dict(getattr(rig.arm, "timings", {}))
+        self.t0 = time.perf_counter()
+        self.cpu0, self.thread0 = time.process_time(), time.thread_time()
+
+    def done(self) -> None:
+        self.sim = {k: v - self.sim_before.get(k, 0.0)
+                    for k, v in getattr(self.arm, "timings", {}).items()
+                    if k in ("physics", "render")}
+        self.t_done = time.perf_counter()
+
+    def closed(self) -> None:
+        now = time.perf_counter()
+        self.t_close = now - self.t_done
+        self.wall = now - self.t0
+        self.cpu = time.process_time() - self.cpu0
+        self.thread = time.thread_time() - self.thread0
+
+
 def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict:
     """Learning steps per second of `softarm train` with recording on, and the time split.
 
-    Runs the real training session (``sessions.position.train``) with a real recorder
-    and hands it a :class:`~softarm_cli.sessions.timing.StageTimes`: the session's own
+    Runs exactly what `softarm train` runs (``runner.run_train``: the same experiment,
+    controller of ``controller.kind``, loop and recorder) and hands it a
+    :class:`~softarm_cli.sessions.timing.StageTimes`: the session's own
     stages (arm, vision, learning, events) are what is reported (``stage_s``, and
     their ``calls``); physics and rendering, the simulator's part of the arm stage,
     come from ``SimArm.timings`` when the arm has them (``share``: physics, render,
     arm_other, detect, learning, recording = events + closing the file, other). Shares
     are of the wall time from the first step to the closed recording (building the
-    arm and the network is not timed); ``other`` is what no stage accounts for.
+    arm and the controller is not timed); ``other`` is what no stage accounts for.
     ``recording`` is what the session's thread spends on recording (checks, JSON, and
     waiting for each step's flush); the recorder's writer thread works beside it, its
     busy wall time is ``writer_thread_s`` (and ``writer_thread_share``, not part of
     the shares that add up to 1). ``process_cpu_s`` is the CPU time of all the
     process's threads (renderers and writer included) and ``control_thread_cpu_s``
     that of the session's own thread over the same span: unlike the wall time they
-    hardly depend on what else the machine runs.
+    hardly depend on what else the machine runs. ``controller`` names the kind timed.
     ``keep``: write the recording there instead of a temporary file. Blocks for the
     run; wall times depend on the machine's load."""
-    from softarm_cli.record.writer import McapRecorder
-    from softarm_cli.sessions.position import PositionSession, initial_network, train
+    from softarm_cli import runner
 
-    timer = StageTimes()
+    timer, times = StageTimes(), _Times()
+    quiet = lambda _line: None  # noqa: E731
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(keep) if keep is not None else Path(tmp) / "bench.mcap"
-        rng = np.random.default_rng(cfg.run.seed)
-        arm = make_arm(cfg, seed=cfg.run.seed)
-        # outside the Arm protocol: the simulator's own split of its time, if it has one
-        sim_before = dict(getattr(arm, "timings", {}))
-        recorder = McapRecorder(path, dump_toml(cfg), {"kind": "bench"},
-                                camera_frames=cfg.record.camera_frames)
-        try:
-            session = PositionSession(arm, initial_network(cfg, rng), cfg, recorder, rng,
-                                      learn=True, start=cfg.targets.start, timer=timer)
-            t0 = time.perf_counter()
-            cpu0, thread0 = time.process_time(), time.thread_time()
-            outcome = train(session, 0, steps)
-            sim = {k: v - sim_before.get(k, 0.0) for k, v in getattr(arm, "timings", {}).items()
-                   if k in ("physics", "render")}
-        finally:
-            t_close = time.perf_counter()
-            recorder.close()
-            t_close = time.perf_counter() - t_close
-            arm.close()
-        wall = time.perf_counter() - t0
-        cpu, thread = time.process_time() - cpu0, time.thread_time() - thread0
+        run = runner.run_train(cfg, path, None, steps, None, ["softarm", "bench", "train"],
+                               say=quiet, warn=quiet, info={"bench": "train"}, timer=timer,
+                               hooks=times)
         size = path.stat().st_size
+    outcome, recorder, wall = run.outcome, times.recorder, times.wall
     stage = timer.seconds
+    sim = times.sim
     parts = {**sim, "arm_other": stage["arm"] - sum(sim.values()), "detect": stage["vision"],
-             "learning": stage["learning"], "recording": stage["events"] + t_close}
+             "learning": stage["learning"], "recording": stage["events"] + times.t_close}
     parts["other"] = wall - sum(parts.values())
     n = len(outcome.summaries)
     return {
+        "controller": cfg.controller.kind,
         "steps": n,
         "steps_per_s": n / wall,
         "observations": timer.calls["vision"],
@@ -143,7 +154,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
         "writer_thread_s": recorder.busy_s,
         "writer_thread_share": recorder.busy_s / wall,
         "ms_per_observation": 1e3 * wall / max(timer.calls["vision"], 1),
-        "process_cpu_s": cpu,
-        "control_thread_cpu_s": thread,
+        "process_cpu_s": times.cpu,
+        "control_thread_cpu_s": times.thread,
         "recording_mb": size / 1e6,
     }

@@ -5,7 +5,7 @@ The controller holds one inverse image Jacobian J (3 x 4, psi/px) for the whole
 workspace and the last posture it commanded: pressures P_last (psi) and where the
 lights were seen there, v_last (px). It has no map, so a target starts from that
 posture: the coarse move is one Jacobian step P_last + J (u - v_last), and the fine
-moves are J (u - v); every step is limited to ``controller.max_step_psi`` per joint
+moves are J (u - v); every step is limited to ``max_step_psi`` per joint (its :class:`BroydenSettings`)
 (a trust region, as such servoing loops use: the early Jacobian is poor) and kept in
 the target pressure range (outside it the lights are often lost). After every fine
 and extra move Broyden's rule J += rate (dP - J dv) dv^T / |dv|^2 makes J map the
@@ -18,14 +18,26 @@ updates. Pure numpy, no I/O, no clock; nothing blocks.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from softarm_cli.config import Config
+from softarm_cli.config import Config, field_spec
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
                                             require_arrays, secant_update, within_box)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("J", "p_last", "v_last", "updates")
+
+
+@dataclass(frozen=True)
+class BroydenSettings:
+    """broyden's settings ([controller.settings])."""
+
+    rate: float = field_spec(1.0, "step of Broyden's rule, 1 = the full secant update", 0.0, 1.0)
+    max_step_psi: float = field_spec(5.0, "a coarse or fine move changes no pressure by more "
+                                     "than this (a trust region: a poor early Jacobian would "
+                                     "otherwise throw the lights out of view)", 0.1, 100.0)
 
 
 class BroydenReach:
@@ -66,6 +78,9 @@ class BroydenController:
     """The :class:`~softarm_cli.control.controller.Controller` of kind "broyden"."""
 
     kind = "broyden"
+    Settings = BroydenSettings
+    grasp_refusal = ("it has no orientation network; `softarm grasp train` learns with the "
+                     "paper's maps (controller.kind = \"neural-map\")")
     approach_psi = 0.0  # direct moves
     approach_s = 0.0
 
@@ -76,12 +91,14 @@ class BroydenController:
         self.p_last = np.array(p_last, dtype=float).reshape(3)
         self.v_last = np.array(v_last, dtype=float).reshape(4)
         self.updates = int(updates)
-        self.rate = cfg.controller.broyden_rate
-        self.max_step = cfg.controller.max_step_psi
+        settings: BroydenSettings = cfg.controller.settings
+        self.rate = settings.rate
+        self.max_step = settings.max_step_psi
         self.min_dv = cfg.network.min_dv_px
 
     @classmethod
-    def initial(cls, cfg: Config, rng: np.random.Generator) -> "BroydenController":
+    def initial(cls, cfg: Config, rng: np.random.Generator,
+                seen_px: np.ndarray | None = None) -> "BroydenController":
         """J random of the neural map's initial magnitude (controller.random_jacobian),
         P_last the middle of the target pressure range, v_last not yet seen."""
         lo, hi = pressure_box(cfg)
@@ -98,7 +115,7 @@ class BroydenController:
                    int(np.asarray(arrays["updates"])))
 
     def coarse_pressures(self, u: np.ndarray) -> np.ndarray:
-        """P_last + J (u - v_last) psi, the step limited to controller.max_step_psi;
+        """P_last + J (u - v_last) psi, the step limited to max_step_psi;
         P_last before any posture was seen."""
         if not np.all(np.isfinite(self.v_last)):
             return self.p_last.copy()

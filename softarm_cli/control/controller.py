@@ -1,5 +1,6 @@
-"""The position controller interface (issue 11): what the position session asks of any
-controller, and the factory that builds one of ``controller.kind``.
+"""The position controller interface: what the position session asks of any controller
+(:class:`Controller`, :class:`Reach`), what a controller kind is (:class:`ControllerKind`:
+the class a name in the registry stands for), and the helpers the built-in kinds share.
 
 A reach for a target u (px) goes through a controller in four calls:
 
@@ -18,13 +19,15 @@ Nothing ever sees the target's own pressures (the paper's rule): the coarse move
 observation is learnt from relative to what the controller itself commanded.
 
 Pure: numpy only, no I/O, no clock; nothing blocks. The state is saved as named
-arrays (:meth:`Controller.to_arrays`) and rebuilt by :func:`controller_from_arrays`
-with the recorded config, which names the kind.
+arrays (:meth:`Controller.to_arrays`) and rebuilt by the kind's ``from_arrays`` with
+the recorded config, which names the kind. The kinds are found by name in
+``softarm_cli/controllers.py`` (outside this pure layer: it reads entry points);
+`softarm check controller NAME` checks this contract on one.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -80,41 +83,31 @@ class Controller(Protocol):
         """The complete state as named arrays (copies), for a snapshot."""
 
 
-def initial_controller(cfg: Config, rng: np.random.Generator,
-                       seen_px: np.ndarray | None = None) -> Controller:
-    """A fresh controller of ``cfg.controller.kind``; ``seen_px`` ((K, 4) px): target
-    positions observed by babbling, for the kinds that start from them (the maps)."""
-    from softarm_cli.control import broyden, neural, table
+class ControllerKind(Protocol):
+    """A controller kind: what a name in the ``softarm.controllers`` registry stands for
+    (usually the controller class itself). Its settings are its own frozen dataclass
+    ``Settings`` (fields made with ``softarm_cli.config.field_spec``), read from the
+    table ``[controller.settings]`` and handed to it as ``cfg.controller.settings``."""
 
-    kind = cfg.controller.kind
-    if kind in ("neural-map", "neural-map+"):
-        return neural.MapController.initial(cfg, rng, seen_px)
-    if kind == "broyden":
-        return broyden.BroydenController.initial(cfg, rng)
-    return table.TableController.initial(cfg, rng)
+    Settings: ClassVar[type]
+    # "" when `softarm grasp train` can learn with this kind; else the one-line reason
+    grasp_refusal: ClassVar[str]
 
+    @classmethod
+    def initial(cls, cfg: Config, rng: np.random.Generator,
+                seen_px: np.ndarray | None = None) -> Controller:
+        """A fresh controller drawn from ``rng`` (the session's: the same seed must give
+        the same controller); ``seen_px`` ((K, 4) px): target positions observed by
+        babbling when :meth:`babble_targets` asked for K > 0."""
 
-def controller_from_arrays(cfg: Config, arrays: dict[str, np.ndarray]) -> Controller:
-    """The controller saved by ``to_arrays`` under the config it ran with; raises
-    ControllerError when the arrays do not fit (missing, malformed, another size)."""
-    from softarm_cli.control import broyden, neural, table
+    @classmethod
+    def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> Controller:
+        """The controller saved by ``to_arrays``; ControllerError when the arrays do not
+        fit (missing, malformed, another size, another kind's)."""
 
-    kind = cfg.controller.kind
-    if kind in ("neural-map", "neural-map+"):
-        return neural.MapController.from_arrays(cfg, arrays)
-    if kind == "broyden":
-        return broyden.BroydenController.from_arrays(cfg, arrays)
-    return table.TableController.from_arrays(cfg, arrays)
-
-
-def babble_targets(cfg: Config) -> int:
-    """How many target positions to observe before learning starts (0: none): the
-    neural map's ``network.init_targets``, neural-map+'s ``controller.plus_init_targets``."""
-    if cfg.controller.kind == "neural-map":
-        return cfg.network.init_targets
-    if cfg.controller.kind == "neural-map+":
-        return cfg.controller.plus_init_targets
-    return 0
+    @classmethod
+    def babble_targets(cls, cfg: Config) -> int:
+        """How many target positions to observe before learning starts (0: none)."""
 
 
 def pressure_box(cfg: Config) -> tuple[np.ndarray, np.ndarray]:

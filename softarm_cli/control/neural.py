@@ -6,43 +6,43 @@ says: coarse move eq. (6), fine moves eq. (8), eq. (11) after every fine move, e
 
 "neural-map+" aims at the two shortfalls the paper reports (about 2 fine moves with
 "rather widely spaced" neurons; fine moves up from 2 to 10 after an hour's pause,
-when learning had stopped). Four components, each a [controller] key:
+when learning had stopped). Its components are the keys of its own settings
+(:class:`PlusSettings`, the table ``[controller.settings]``), each switched off by its
+off value; the babbling start (``network.init_targets``) and eq. (11)'s epsilon
+(``network.epsilon``) are the map's own keys, which both kinds read:
 
-- ``plus_init_targets``: a babbling start, w at that many observed target positions,
-  so that all neurons sit on the workspace and take part (the paper's random start
-  leaves about half of them off it);
-- ``plus_anneal_steps``, ``plus_sigma_end``: an annealed neighbourhood (the neural
-  gas's own schedule, Martinetz and Schulten): the rank scales of learning and of
-  averaging shrink from the paper's 5 to ``plus_sigma_end``, so that each neuron ends
+- ``anneal_steps``, ``anneal_from``, ``sigma_end``: an annealed neighbourhood (the
+  neural gas's own schedule, Martinetz and Schulten): the rank scales of learning and
+  of averaging shrink from the paper's 5 to ``sigma_end``, so that each neuron ends
   up with a local model of its own part of the workspace rather than a blend;
-- ``plus_rate_floor``: the time factor of eq. (4) never falls below the floor, so
-  the map keeps learning, and tracks a plant that drifts, after the schedule ends;
-- ``plus_secant``: second-order fine moves: within a reach the averaged Jacobian of
-  eq. (8) is corrected by Broyden's rule after every move (the secant through what
-  the move did), so a second fine move uses what the first one showed;
-- ``plus_jacobian_rate``: eq. (11)'s epsilon for the Jacobians (the paper's 0.1 is
-  slow: about 20 fine moves near a neuron before its Jacobian has taken in most of
-  what they showed; 0.3, in 600-step pilots, cut the first fine move's residual
-  from about 22 % of the coarse error to 16 %);
-- ``plus_approach_psi``, ``plus_approach_s``: every move reaches its pressures from
-  below (the unidirectional approach of machine tools with backlash). The tubes'
-  hysteresis makes the posture at a pressure depend on the way there: over the
-  paper-scale target range the same pressures, reached from 5 random postures,
-  put the lights 8.2 px (max-norm, mean over 12 targets) from where they arrive on
-  average, against 0.4 px when each joint comes up from 16 psi below
-  (``measure/approach_repeatability.py``): the play elements of the
-  Prandtl-Ishlinskii operator, 2 x 8 psi wide at most, then all sit on their rising
-  edge. So the map learns one branch of the hysteresis instead of a blur of both,
-  and a fine move changes the posture by what its Jacobian learnt.
+- ``rate_floor``: the time factor of eq. (4) never falls below the floor, so the map
+  keeps learning, and tracks a plant that drifts, after the schedule ends;
+- ``secant``: second-order fine moves: within a reach the averaged Jacobian of eq. (8)
+  is corrected by Broyden's rule after every move (the secant through what the move
+  did), so a second fine move uses what the first one showed;
+- ``approach_psi``, ``approach_s``: every move reaches its pressures from below (the
+  unidirectional approach of machine tools with backlash). The tubes' hysteresis
+  makes the posture at a pressure depend on the way there: over the paper-scale
+  target range the same pressures, reached from 5 random postures, put the lights
+  8.2 px (max-norm, mean over 12 targets) from where they arrive on average, against
+  0.4 px when each joint comes up from 16 psi below (`softarm characterize
+  repeatability`): the play elements of the Prandtl-Ishlinskii operator, 2 x 8 psi
+  wide at most, then all sit on their rising edge. So the map learns one branch of
+  the hysteresis instead of a blur of both, and a fine move changes the posture by
+  what its Jacobian learnt. (With eq. 11's epsilon at 0.3 instead of the paper's
+  0.1, in 600-step pilots, the first fine move's residual fell from about 22 % of
+  the coarse error to 16 %: ``network.epsilon = 0.3``.)
 
 Pure numpy, no I/O, no clock; nothing blocks.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from softarm_cli.config import Config
+from softarm_cli.config import Config, field_spec
 from softarm_cli.control.controller import pressure_box, secant_update, visual_box
 from softarm_cli.control.network import NeuralMap, Ranking, learning_rate
 
@@ -50,6 +50,40 @@ from softarm_cli.control.network import NeuralMap, Ranking, learning_rate
 PLUS_STEP_KEY = "plus_annealed_to"
 #: the secant of a fine move shorter than this (px) is mostly camera noise: not used
 SECANT_MIN_DV_PX = 1.0
+
+
+@dataclass(frozen=True)
+class MapSettings:
+    """The paper's map has no settings of its own: they are [network]'s."""
+
+
+@dataclass(frozen=True)
+class PlusSettings:
+    """neural-map+'s components ([controller.settings]); each off at its off value."""
+
+    rate_floor: float = field_spec(0.05, "the time factor of eq. (4) never falls below this, so "
+                                   "the map keeps tracking the plant (0: the paper's, which "
+                                   "decays towards 0)", 0.0, 1.0)
+    anneal_steps: int = field_spec(500, "over this many steps the rank scales of learning "
+                                   "(network.sigma) and averaging (network.alpha_scale) shrink "
+                                   "geometrically to sigma_end (0: the paper's fixed scales)",
+                                   0, 10_000_000)
+    anneal_from: int = field_spec(300, "the step the annealing starts at (the paper's scales "
+                                  "until then, while the map unfolds)", 0, 10_000_000)
+    sigma_end: float = field_spec(2.0, "the learning neighbourhood's rank scale after the "
+                                  "annealing (the averaging's shrinks by the same factor)",
+                                  0.01, 1000.0)
+    secant: bool = field_spec(False, "within a reach, Broyden's rule corrects the reach's "
+                              "Jacobian after every fine move (false: eq. 8 alone)")
+    approach_psi: float = field_spec(16.0, "every move reaches its pressures from below: on the "
+                                     "coarse move every joint, on a fine move every joint whose "
+                                     "pressure falls, first goes this far below its new pressure "
+                                     "and back up, so the tubes' hysteresis is on its rising "
+                                     "branch whatever came before (0: the paper's direct moves)",
+                                     0.0, 100.0)
+    approach_s: float = field_spec(0.25, "how long (s) the pressures below are held before the "
+                                   "move goes up to its own (long enough for the valves to get "
+                                   "there, not for the arm to settle)", 0.0, 10.0)
 
 
 class PlusMap(NeuralMap):
@@ -133,34 +167,34 @@ class MapReach:
 
 
 class MapController:
-    """The :class:`~softarm_cli.control.controller.Controller` of the two map kinds."""
+    """The :class:`~softarm_cli.control.controller.Controller` of the paper's map, kind
+    "neural-map" (and, as :class:`PlusMapController`, of neural-map+)."""
+
+    kind = "neural-map"
+    Settings = MapSettings
+    map_class: type[NeuralMap] = NeuralMap
+    grasp_refusal = ""  # `softarm grasp train` learns with the paper's maps
 
     def __init__(self, cfg: Config, net: NeuralMap) -> None:
-        self.kind = cfg.controller.kind
         self.net = net
-        plus = self.kind == "neural-map+"
-        self.secant = plus and cfg.controller.plus_secant
-        self.approach_psi = cfg.controller.plus_approach_psi if plus else 0.0
-        self.approach_s = cfg.controller.plus_approach_s if plus else 0.0
-        if isinstance(net, PlusMap):
-            c = cfg.controller
-            net.rate_floor = c.plus_rate_floor
-            net.anneal_steps, net.sigma_end = c.plus_anneal_steps, c.plus_sigma_end
-            net.anneal_from = c.plus_anneal_from
-            if c.plus_jacobian_rate > 0.0:
-                net.jacobian_rate = c.plus_jacobian_rate
+        self.secant = False
+        self.approach_psi = 0.0
+        self.approach_s = 0.0
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
                 seen_px: np.ndarray | None = None) -> "MapController":
-        return cls(cfg, build_map(cfg, rng, seen_px, _map_class(cfg)))
+        return cls(cfg, build_map(cfg, rng, seen_px, cls.map_class))
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "MapController":
-        ctrl = cls(cfg, _map_class(cfg).from_arrays(cfg.network, arrays))
-        if isinstance(ctrl.net, PlusMap):
-            ctrl.net.anneal(int(np.asarray(arrays.get(PLUS_STEP_KEY, 0))))
-        return ctrl
+        return cls(cfg, cls.map_class.from_arrays(cfg.network, arrays))
+
+    @classmethod
+    def babble_targets(cls, cfg: Config) -> int:
+        """Target positions observed before learning for w to start at
+        (``network.init_targets``; 0: the paper's random start)."""
+        return cfg.network.init_targets
 
     def coarse(self, u: np.ndarray) -> MapReach:
         return MapReach(self, u, self.net.ranking(u))
@@ -172,9 +206,11 @@ class MapController:
         stats = self.net.learn_position(reach.u, reach.v_coarse, reach.sent_coarse,
                                         reach.ranking, t)
         self.net.update_topology(reach.ranking)
-        if isinstance(self.net, PlusMap):
-            self.net.anneal(t + 1)
+        self.learnt(t)
         return stats.mean_dw_px
+
+    def learnt(self, t: int) -> None:
+        """After the position learning of step ``t`` (neural-map+ anneals here)."""
 
     def learning_rate(self, t: int) -> float:
         return self.net.time_factor(t)
@@ -183,11 +219,39 @@ class MapController:
         return self.net.w.astype(np.float32).copy(), self.net.edges()
 
     def to_arrays(self) -> dict[str, np.ndarray]:
+        return self.net.to_arrays()
+
+
+class PlusMapController(MapController):
+    """neural-map+: the paper's map with :class:`PlusSettings`' components."""
+
+    kind = "neural-map+"
+    Settings = PlusSettings
+    map_class = PlusMap
+    grasp_refusal = ("its approach from below, secant moves and annealing are written for "
+                     "position control; `softarm grasp train` learns with the paper's maps "
+                     "(controller.kind = \"neural-map\")")
+
+    def __init__(self, cfg: Config, net: NeuralMap) -> None:
+        super().__init__(cfg, net)
+        c: PlusSettings = cfg.controller.settings
+        self.secant = c.secant
+        self.approach_psi = c.approach_psi
+        self.approach_s = c.approach_s
+        net.rate_floor = c.rate_floor
+        net.anneal_steps, net.sigma_end = c.anneal_steps, c.sigma_end
+        net.anneal_from = c.anneal_from
+
+    @classmethod
+    def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "PlusMapController":
+        ctrl = super().from_arrays(cfg, arrays)
+        ctrl.net.anneal(int(np.asarray(arrays.get(PLUS_STEP_KEY, 0))))
+        return ctrl
+
+    def learnt(self, t: int) -> None:
+        self.net.anneal(t + 1)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
         arrays = self.net.to_arrays()
-        if isinstance(self.net, PlusMap):
-            arrays[PLUS_STEP_KEY] = np.array(self.net.annealed_to, dtype=np.int64)
+        arrays[PLUS_STEP_KEY] = np.array(self.net.annealed_to, dtype=np.int64)
         return arrays
-
-
-def _map_class(cfg: Config) -> type[NeuralMap]:
-    return PlusMap if cfg.controller.kind == "neural-map+" else NeuralMap

@@ -4,18 +4,18 @@
 Every observed pair (u, P) is stored: the lights' position u (px) after a move and
 the pressures P (psi) the controller sent for it (the coarse move's and every fine
 and extra move's; never a target's, which the controller did not command). For a
-target u* the ``table_neighbours`` nearest stored u are fitted with a weighted
+target u* the ``neighbours`` nearest stored u are fitted with a weighted
 linear model P(u) = a + B (u - u*), Gaussian weights e^{-d^2 / 2h^2} with h the
-distance of the farthest of them, and a ridge of ``table_ridge`` pairs' weight that
+distance of the farthest of them, and a ridge of ``ridge`` pairs' weight that
 pulls B towards a prior Jacobian (a random one of the map's initial magnitude) so a
 fit over few or collinear pairs stays defined. The coarse move is a, the fine-move
 Jacobian is B (psi/px) of the fit made once the coarse move's pair is stored (refits
 after every fine move were tried: the reach's own pairs lie along one line and made
-B worse); a fine move changes no pressure by more than ``controller.max_step_psi``
+B worse); a fine move changes no pressure by more than ``max_step_psi``
 (the trust region broyden uses too) and none leaves the target pressure range.
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
-``table_memory`` pairs (the oldest overwritten first), O(memory) per fit; a k-d tree
+``memory`` pairs (the keys of :class:`TableSettings`) (the oldest overwritten first), O(memory) per fit; a k-d tree
 would pay off only for memories far beyond the ~4000 pairs of a 1500-step run.
 Before 6 pairs are stored the coarse move is the middle of the target pressure range.
 Pure numpy, no I/O, no clock; nothing blocks.
@@ -23,15 +23,30 @@ Pure numpy, no I/O, no clock; nothing blocks.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from softarm_cli.config import Config
+from softarm_cli.config import Config, field_spec
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
                                             require_arrays, within_box)
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
 _KEYS = ("mem_u", "mem_P", "next_slot", "prior_jacobian")
+
+
+@dataclass(frozen=True)
+class TableSettings:
+    """table's settings ([controller.settings])."""
+
+    memory: int = field_spec(4000, "(u, P) pairs kept; the oldest is overwritten beyond this "
+                             "(brute-force search: cost O(memory) a fit)", 10, 1_000_000)
+    neighbours: int = field_spec(64, "nearest pairs in each locally weighted fit", 6, 10_000)
+    ridge: float = field_spec(1.0, "weight (in pairs) of the prior Jacobian in each fit, so "
+                              "that a fit over few or collinear pairs stays defined", 0.0, 1e6)
+    max_step_psi: float = field_spec(5.0, "a fine move changes no pressure by more than this "
+                                     "(the trust region broyden uses too)", 0.1, 100.0)
 
 
 class TableReach:
@@ -64,22 +79,25 @@ class TableController:
     """The :class:`~softarm_cli.control.controller.Controller` of kind "table"."""
 
     kind = "table"
+    Settings = TableSettings
+    grasp_refusal = ("it has no orientation network; `softarm grasp train` learns with the "
+                     "paper's maps (controller.kind = \"neural-map\")")
     approach_psi = 0.0  # direct moves
     approach_s = 0.0
 
     def __init__(self, cfg: Config, mem_u: np.ndarray, mem_P: np.ndarray, next_slot: int,
                  prior_jacobian: np.ndarray) -> None:
-        c = cfg.controller
+        c: TableSettings = cfg.controller.settings
         self.cfg = cfg
-        self.capacity = c.table_memory
-        self.k = c.table_neighbours
-        self.ridge = c.table_ridge
+        self.capacity = c.memory
+        self.k = c.neighbours
+        self.ridge = c.ridge
         self.max_step = c.max_step_psi
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
         if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
             raise ValueError(f"memory of {len(mem_u)} positions and {len(mem_P)} pressures "
-                             f"for controller.table_memory = {self.capacity}")
+                             f"for controller.settings.memory = {self.capacity}")
         self.mem_u = np.zeros((self.capacity, 4))
         self.mem_P = np.zeros((self.capacity, 3))
         self.size = len(mem_u)
@@ -91,7 +109,8 @@ class TableController:
         self._middle = 0.5 * (lo + hi)
 
     @classmethod
-    def initial(cls, cfg: Config, rng: np.random.Generator) -> "TableController":
+    def initial(cls, cfg: Config, rng: np.random.Generator,
+                seen_px: np.ndarray | None = None) -> "TableController":
         """An empty memory and a random prior Jacobian (controller.random_jacobian)."""
         return cls(cfg, np.zeros((0, 4)), np.zeros((0, 3)), 0, random_jacobian(cfg, rng))
 

@@ -66,7 +66,8 @@ from softarm_cli.sessions.fine import fine_loop
 from softarm_cli.sessions.grasp import (GraspFineTarget, GraspGoal, GraspNetworks, ReachResult,
                                         orientation_error_px, pitch_sum_psi, reach,
                                         roll_pressure_range)
-from softarm_cli.sessions.position import MATURE_STEP
+from softarm_cli.sessions.position import EVALUATION_TOLERANCE_STEP
+from softarm_cli.sessions.experiment import Setup
 from softarm_cli.vision.lights import Sighting
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
@@ -225,8 +226,8 @@ def plan_grasp(centre_mm, axis, cfg: Config) -> GraspPlan | None:
 
 # ----------------------------------------------------------------------------- the session
 @dataclass(frozen=True)
-class TrialResult:
-    """What one trial did (the GraspTrial event holds the same)."""
+class GraspTrialResult:
+    """What one grasp trial did (the GraspTrial event holds the same)."""
 
     trial: int
     success: bool
@@ -313,7 +314,7 @@ class DemoSession:
         self.observer.send(self.cfg.arm.home_pressure_psi)
         self.observer.settle()
 
-    def trial(self, trial: int, seed: int, reachable: bool = True) -> TrialResult:
+    def trial(self, trial: int, seed: int, reachable: bool = True) -> GraspTrialResult:
         """One trial (module docstring); emits its events and a GraspTrial (blocks)."""
         obs, w = self.observer, self.cfg.workcell
         obs.step = trial
@@ -384,7 +385,7 @@ class DemoSession:
                            state["lift"], state["slip"], tuple(state["pads"]), state["pos"],
                            state["ori"], state["moves"], det_err, self.wall() - wall0)
         obs.emit(event)
-        return TrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
+        return GraspTrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
 
     def _reach(self, goal: GraspGoal, state: dict) -> Sighting | None:
         """A reach with a coarse move (``sessions/grasp.reach``); the last sighting, or None
@@ -411,7 +412,7 @@ class DemoSession:
         ``state`` (``judge``: also when the end is not reached within the tolerances)."""
         (p0, l0), (p1, l1) = ((np.asarray(p, float), np.asarray(ln, float)) for p, ln in (start, end))
         n = max(1, math.ceil(np.linalg.norm(p1 - p0) / PATH_STEP_MM))
-        tol_u = tolerance_px(MATURE_STEP, self.cfg.tolerance)
+        tol_u = tolerance_px(EVALUATION_TOLERANCE_STEP, self.cfg.tolerance)
         tol_o = self.cfg.workcell.orientation_tolerance_px
         for k in range(1, n + 1):
             line = l0 + (l1 - l0) * k / n
@@ -436,26 +437,33 @@ class DemoSession:
         return seen
 
 
-@dataclass
-class DemoOutcome:
-    results: list[TrialResult]
-    interrupted: bool
+class DemoExperiment:
+    """`softarm grasp demo` (the ``grasp-demo`` experiment): trial t places the cylinder
+    with seed ``setup.seed * 1000 + t`` (``options["reachable"]`` False: out of the
+    arm's reach, the failure path) and grasps it with the recorded networks
+    (``setup.restore``); a trial is never void. Needs the workcell."""
 
-    @property
-    def successes(self) -> int:
-        return sum(r.success for r in self.results)
+    section = "workcell"
+    prefix = "demo"
+    workcell = True
+    snapshots = False
+    place = staticmethod(placement_pressures)  # where the workcell may put the cylinder
 
+    def __init__(self, setup: Setup) -> None:
+        nets = GraspNetworks.from_arrays(setup.cfg, setup.restore)
+        self.seed = setup.seed
+        self.reachable = bool(setup.options.get("reachable", True))
+        self.session = DemoSession(setup.arm, setup.workcell, nets, setup.cfg, setup.sink,
+                                   stop=setup.stop)
 
-def run_demo(session: DemoSession, trials: int, seed: int, reachable: bool = True,
-             on_trial: Callable[[TrialResult], None] | None = None) -> DemoOutcome:
-    """``trials`` trials, the i-th placing the cylinder with seed ``seed * 1000 + i``
-    (blocks); stops early when ``session.stop()`` says so."""
-    results: list[TrialResult] = []
-    for i in range(trials):
-        if session.stop():
-            return DemoOutcome(results, True)
-        r = session.trial(i, seed * 1000 + i, reachable)
-        results.append(r)
-        if on_trial is not None:
-            on_trial(r)
-    return DemoOutcome(results, False)
+    def start(self) -> bool:
+        return True
+
+    def step(self, t: int) -> GraspTrialResult:
+        return self.session.trial(t, self.seed * 1000 + t, self.reachable)
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        pass
+
+    def note(self, text: str) -> None:
+        self.session.observer.note(text)

@@ -44,15 +44,17 @@ from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config, NetworkConfig, ToleranceConfig
 from softarm_cli.control.network import (NeuralMap, OrientationMap, Ranking, orientation_config,
                                          tolerance_px)
+from softarm_cli.control.neural import build_map
 from softarm_cli.control.schedules import error_euclid_px, error_max_px, learning_rate
 from softarm_cli.errors import ArmError, ControllerError
 from softarm_cli.record.events import EventSink, Move, NetworkSnapshot, NeuralMapEvent
 from softarm_cli.record.events import StepSummary, Target
+from softarm_cli.sessions.experiment import Setup, Stopped
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
 from softarm_cli.sessions.observe import Observer
-from softarm_cli.sessions.position import (MATURE_STEP, MAX_TARGET_ATTEMPTS, Stopped,
-                                           draw_pressures, initial_network, lost_fields,
-                                           rng_state_json, target_generator)
+from softarm_cli.sessions.position import (EVALUATION_TOLERANCE_STEP, MAX_TARGET_ATTEMPTS,
+                                           draw_pressures, lost_fields, rng_state_json,
+                                           target_generator)
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import Sighting
 
@@ -128,9 +130,9 @@ def orientation_tolerance(cfg: Config) -> ToleranceConfig:
 
 def orientation_network_config(cfg: Config) -> NetworkConfig:
     """The orientation network's NetworkConfig: [network]'s neurons and averaging, with
-    [grasp]'s gamma, sigma, epsilon, min_dv and initial Jacobian scale."""
+    [grasp]'s rate_time_scale, sigma, epsilon, min_dv and initial Jacobian scale."""
     g = cfg.grasp
-    base = orientation_config(cfg.network, gamma=g.gamma, min_dv=g.min_dv)
+    base = orientation_config(cfg.network, gamma=g.rate_time_scale, min_dv=g.min_dv)
     return dataclasses.replace(base, sigma=g.sigma, epsilon=g.epsilon,
                                jacobian_init_scale=g.jacobian_init_scale)
 
@@ -290,7 +292,7 @@ def reach(observer: Observer, nets: GraspNetworks, cfg: Config, goal: GraspGoal,
     observer's current step. Blocks on the arm; ``check_stop`` is called after every
     move and may raise to abandon the reach. Never raises for lost lights: the result
     says ``lost``."""
-    t = MATURE_STEP if step is None else step
+    t = EVALUATION_TOLERANCE_STEP if step is None else step
     tol_u = tolerance_px(t, cfg.tolerance)
     tol_o = tolerance_px(t, orientation_tolerance(cfg))
     u = np.asarray(goal.u, dtype=float)
@@ -385,13 +387,23 @@ class GraspSession:
         if self.stop():
             raise Stopped()
 
-    def start(self) -> GraspNetworks:
+    snapshots = True  # the loop snapshots it (when it is given a cadence)
+
+    def start(self) -> bool:
+        """Before the first step: the networks (:meth:`networks`). Blocks."""
+        self.networks()
+        return True
+
+    def note(self, text: str) -> None:
+        self.observer.note(text)
+
+    def networks(self) -> GraspNetworks:
         """Fresh networks when there are none: the position one as `softarm train`'s,
         the orientation one around the home posture's orientation (one observation,
         purpose "babble", of step 0). Blocks."""
         if self.nets is not None:
             return self.nets
-        pos = initial_network(self.cfg, self.rng)
+        pos = build_map(self.cfg, self.rng)
         for _ in range(MAX_TARGET_ATTEMPTS):
             self.observer.send(self.cfg.arm.home_pressure_psi)
             seen = self.observer.look("babble")
@@ -428,7 +440,7 @@ class GraspSession:
 
     def step(self, t: int) -> StepSummary | None:
         """One learning step at time t; None when the lights were lost (blocks)."""
-        obs, cfg, nets = self.observer, self.cfg, self.start()
+        obs, cfg, nets = self.observer, self.cfg, self.networks()
         obs.step = t
         wall0 = self.wall()
         drawn = self.draw_target(t)
@@ -489,81 +501,52 @@ class GraspSession:
 
     def snapshot(self, t_next: int, final: bool) -> None:
         """Emit both networks and the session's random state (resumable at t_next)."""
-        arrays = self.start().to_arrays()
+        arrays = self.networks().to_arrays()
         arrays["session_next_step"] = np.array(t_next)
         arrays["session_rng_state"] = np.array(rng_state_json(self.rng))
         self.observer.emit(NetworkSnapshot(t_next - 1, self.observer.move, self.arm.now(),
                                            arrays, final))
 
 
-@dataclass
-class GraspOutcome:
-    first_step: int
-    next_step: int
-    summaries: list[StepSummary]
-    interrupted: bool
-    lost: int  # reaches given up because the lights were lost
+class GraspTrainExperiment:
+    """`softarm grasp train` (the ``grasp-train`` experiment): section IV's learning steps
+    on fresh position and orientation networks, for ``grasp.steps`` steps."""
+
+    section = "grasp"
+    prefix = "grasp"
+    workcell = False
+    snapshots = True
+
+    def __init__(self, setup: Setup) -> None:
+        self.session = GraspSession(setup.arm, None, setup.cfg, setup.sink, setup.rng,
+                                    learn=True, stop=setup.stop, timer=setup.timer)
+
+    def start(self) -> bool:
+        return self.session.start()
+
+    def step(self, t: int) -> StepSummary | None:
+        return self.session.step(t)
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        self.session.snapshot(t_next, final)
+
+    def note(self, text: str) -> None:
+        self.session.note(text)
 
 
-def _run_steps(session: GraspSession, first_step: int, last_step: int,
-               on_step: Callable[[StepSummary], None] | None,
-               after_step: Callable[[int], None] | None = None
-               ) -> tuple[int, list[StepSummary], int, bool]:
-    """Steps first_step .. last_step - 1 in order (blocks); a step whose lights were lost is
-    drawn again with a note. Returns (next step, summaries, lost reaches, interrupted)."""
-    summaries: list[StepSummary] = []
-    t, lost = first_step, 0
-    while t < last_step:
-        try:
-            s = session.step(t)
-        except Stopped:
-            return t, summaries, lost, True
-        if s is None:
-            lost += 1
-            session.observer.note(f"step {t}: the lights were lost during the reach; "
-                                  "drawing a new target for the same step")
-            if lost > 10 * (t - first_step + 1) + 50:
-                raise ArmError("the lights are lost on most reaches; check the cameras "
-                               "and the target ranges")
-            continue
-        summaries.append(s)
-        if on_step is not None:
-            on_step(s)
-        t += 1
-        if after_step is not None:
-            after_step(t)
-        if session.stop():
-            return t, summaries, lost, True
-    return t, summaries, lost, False
+class GraspEvaluateExperiment(GraspTrainExperiment):
+    """`softarm evaluate` of a grasp run (the ``grasp-evaluate`` experiment): fresh grasp
+    targets (seeded by ``setup.seed``) with the recorded networks, learning frozen, the
+    mature tolerances."""
 
+    prefix = "evaluate"
+    snapshots = False
 
-def evaluate(session: GraspSession, targets: int,
-             on_step: Callable[[StepSummary], None] | None = None) -> list[StepSummary]:
-    """Reach ``targets`` fresh grasp targets with learning frozen and the mature
-    tolerances (blocks); returns their summaries."""
-    assert not session.learn and session.mature
-    return _run_steps(session, 0, targets, on_step)[1]
+    def __init__(self, setup: Setup) -> None:
+        nets = GraspNetworks.from_arrays(setup.cfg, setup.restore)
+        self.session = GraspSession(setup.arm, nets, setup.cfg, setup.sink, setup.rng,
+                                    learn=False, stop=setup.stop, targets_seed=setup.seed,
+                                    mature=True, timer=setup.timer)
 
-
-def train(session: GraspSession, first_step: int, last_step: int,
-          on_step: Callable[[StepSummary], None] | None = None) -> GraspOutcome:
-    """Run grasp learning steps first_step .. last_step - 1 (blocks); a step whose lights
-    were lost is drawn again. Snapshots every run.snapshot_every steps and a final one,
-    also when stopped."""
-    every = session.cfg.run.snapshot_every
-
-    done = [first_step]  # the next step, also when a step fails
-
-    def snapshot(t_next: int) -> None:
-        done[0] = t_next
-        if (t_next - first_step) % every == 0 and t_next < last_step:
-            session.snapshot(t_next, final=False)
-
-    try:
-        session.start()
-        t, summaries, lost, interrupted = _run_steps(session, first_step, last_step, on_step,
-                                                     snapshot)
-    finally:
-        if session.nets is not None:
-            session.snapshot(done[0], final=True)
-    return GraspOutcome(first_step, t, summaries, interrupted, lost)
+    def snapshot(self, t_next: int, final: bool) -> None:
+        pass

@@ -47,25 +47,27 @@ import numpy as np
 
 from softarm_cli.arm.protocol import Arm, GroundTruth
 from softarm_cli.config import Config
+from softarm_cli import controllers
 from softarm_cli.control.controller import Controller, Reach
 from softarm_cli.control.network import NeuralMap, tolerance_px
-from softarm_cli.control.neural import MapController, build_map
+from softarm_cli.control.neural import MapController
 from softarm_cli.control.schedules import error_euclid_px, error_max_px
 from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
+from softarm_cli.sessions.experiment import Outcome, Setup, Stopped
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
+from softarm_cli.sessions.loop import Loop, run_experiment
 from softarm_cli.sessions.observe import LOSS_CAUSES, Observer
+from softarm_cli.sessions.resume import resume_at
 from softarm_cli.sessions.timing import NO_TIMING, StageTimer
 from softarm_cli.vision.lights import Sighting
 
 MAX_TARGET_ATTEMPTS = 20  # targets whose lights cannot be seen are drawn again
 POSITION_JOINTS = (0, 1, 2)  # position control moves joints 1-3 (paper III)
-MATURE_STEP = 10_000  # evaluation's tolerance: tol(t) this far beyond the schedule
-
-
-class Stopped(Exception):
-    """Raised inside a step when the stop flag was set; the step in progress is dropped."""
+# evaluation's tolerance: tol(t) at this step, far beyond the schedule (not report.py's
+# "mature" window of a run's steps, which is what a report averages over)
+EVALUATION_TOLERANCE_STEP = 10_000
 
 
 def _errors(u: np.ndarray, seen: Sighting) -> tuple[float, float]:
@@ -83,13 +85,6 @@ def target_generator(seed: int, step: int) -> np.random.Generator:
     """The generator that draws step ``step``'s targets (and random start postures) in a
     run whose targets seed is ``seed``."""
     return np.random.default_rng([int(seed), int(step)])
-
-
-def initial_network(cfg: Config, rng: np.random.Generator,
-                    seen_px: np.ndarray | None = None) -> NeuralMap:
-    """A fresh paper's map (control.neural.build_map); ``seen_px`` (K, 4) px: babbled
-    target positions for w to start at."""
-    return build_map(cfg, rng, seen_px)
 
 
 @dataclass(frozen=True)
@@ -144,7 +139,9 @@ class PositionSession:
 
     One step has the phases of the paper: :meth:`draw_target`, :meth:`coarse_move`,
     the fine loop (:func:`~softarm_cli.sessions.fine.fine_loop`) and
-    :meth:`learn_position`. ``timer`` is told the stage of everything it does."""
+    :meth:`learn_position`. ``timer`` is told the stage of everything it does.
+    :class:`TrainExperiment` and :class:`EvaluateExperiment` are the commands'
+    experiments around it (sessions/experiment.py)."""
 
     arm: Arm
     net: Controller | NeuralMap
@@ -157,6 +154,7 @@ class PositionSession:
     wall: Callable[[], float] = time.perf_counter
     timer: StageTimer = NO_TIMING
     targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
+    tolerance_step: int | None = None  # tol() of this step for every step (evaluation)
     observer: Observer = field(init=False)
     controller: Controller = field(init=False)
     _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
@@ -253,13 +251,19 @@ class PositionSession:
         with self.timer("learning"):
             return self.controller.finish(coarse.reach, t, self.learn)
 
+    def note(self, text: str) -> None:
+        self.observer.note(text)
+
     def step(self, t: int, tolerance_step: int | None = None) -> StepSummary | None:
         """One learning (or evaluation) step at time t; None when the lights were lost.
 
-        ``tolerance_step`` picks tol() at another step (evaluation uses a mature one)."""
+        ``tolerance_step`` (or the session's) picks tol() at another step (evaluation
+        uses EVALUATION_TOLERANCE_STEP)."""
         obs, cfg = self.observer, self.cfg
         obs.step = t
         wall0 = self.wall()
+        if tolerance_step is None:
+            tolerance_step = self.tolerance_step
         tol = tolerance_px(t if tolerance_step is None else tolerance_step, cfg.tolerance)
         target = self.draw_target()
         coarse = self.coarse_move(target.u, tol)
@@ -328,94 +332,132 @@ def rng_from_snapshot(arrays: dict) -> np.random.Generator:
     return np.random.Generator(bitgen)
 
 
-class _Steps:
-    """The step bookkeeping train and evaluate share: steps run in order, a step whose
-    lights were lost is drawn again with a note (and the run fails when that happens
-    on most reaches), ``on_step`` sees every summary, and the stop flag ends the run
-    after the current move."""
-
-    def __init__(self, session: PositionSession, first_step: int,
-                 tolerance_step: int | None = None) -> None:
-        self.session = session
-        self.first_step = first_step
-        self.tolerance_step = tolerance_step
-        self.t = first_step  # the next step to run
-        self.summaries: list[StepSummary] = []
-        self.lost = 0
-        self.interrupted = False
-
-    def run(self, last_step: int, on_step: Callable[[StepSummary], None] | None = None,
-            after_step: Callable[[int], None] | None = None) -> None:
-        """Run steps up to ``last_step`` - 1 (blocks); ``after_step(t_next)`` after each."""
-        session = self.session
-        while self.t < last_step and not self.interrupted:
-            t = self.t
-            try:
-                s = session.step(t, self.tolerance_step)
-            except Stopped:
-                self.interrupted = True
-                break
-            if s is None:
-                self.lost += 1
-                session.observer.note(f"step {t}: the lights were lost during the reach; "
-                                      "drawing a new target for the same step")
-                if self.lost > 10 * (t - self.first_step + 1) + 50:
-                    raise ArmError("the lights are lost on most reaches; check the cameras "
-                                   "and the target range")
-                continue
-            self.summaries.append(s)
-            if on_step is not None:
-                on_step(s)
-            self.t = t + 1
-            if after_step is not None:
-                after_step(self.t)
-            if session.stop():
-                self.interrupted = True
-
-
-@dataclass
-class TrainOutcome:
-    first_step: int
-    next_step: int  # the step a resume would start at
-    summaries: list[StepSummary]
-    interrupted: bool
-    lost: int  # steps abandoned because the lights were lost
-
-
 def train(session: PositionSession, first_step: int, last_step: int,
-          on_step: Callable[[StepSummary], None] | None = None) -> TrainOutcome:
-    """Run learning steps first_step .. last_step - 1 (blocks). Snapshots every
-    run.snapshot_every steps and a final one, also when stopped."""
-    every = session.cfg.run.snapshot_every
+          on_step: Callable[[StepSummary], None] | None = None) -> Outcome:
+    """Run learning steps first_step .. last_step - 1 of ``session`` (already built, no
+    babbling) through the run loop (blocks). Snapshots every run.snapshot_every steps
+    and a final one, also when stopped."""
+    return run_experiment(TrainExperiment.around(session), first_step, last_step,
+                          snapshot_every=session.cfg.run.snapshot_every, stop=session.stop,
+                          on_step=on_step)
 
-    def snapshot(t_next: int) -> None:
-        if (t_next - first_step) % every == 0 and t_next < last_step:
-            session.snapshot(t_next, final=False)
 
-    steps = _Steps(session, first_step)
-    try:
-        steps.run(last_step, on_step, snapshot)
-    finally:
-        session.snapshot(steps.t, final=True)
-    return TrainOutcome(first_step, steps.t, steps.summaries, steps.interrupted, steps.lost)
+class TrainExperiment:
+    """`softarm train` (the ``train`` experiment): position learning from a fresh
+    controller of ``controller.kind`` (after babbling, when the kind asks for it), or
+    from a snapshot (``setup.restore``: a resumed run, on an arm first brought to the
+    state it had there, ``setup.options["rest_s"]`` of rest after)."""
+
+    section = "run"
+    prefix = "train"
+    workcell = False
+    snapshots = True
+
+    def __init__(self, setup: Setup) -> None:
+        cfg = self.cfg = setup.cfg
+        self.setup = setup
+        self.fresh = setup.restore is None
+        if self.fresh:
+            net = controllers.new_controller(cfg, setup.rng)
+        else:
+            net = controllers.controller_from_arrays(cfg, setup.restore)
+        self.session = PositionSession(setup.arm, net, cfg, setup.sink, setup.rng, learn=True,
+                                       start=cfg.targets.start, stop=setup.stop,
+                                       timer=setup.timer)
+
+    @classmethod
+    def around(cls, session: PositionSession) -> "TrainExperiment":
+        """Training of a ``session`` already built (its controller as it is: no
+        babbling, no resume)."""
+        exp = cls.__new__(cls)
+        exp.cfg, exp.session, exp.setup, exp.fresh = session.cfg, session, None, False
+        return exp
+
+    def start(self) -> bool:
+        s, setup = self.session, self.setup
+        if setup is None:
+            return True
+        if self.fresh:
+            k = controllers.babble_targets(self.cfg)
+            if k > 0:
+                s.use(controllers.new_controller(self.cfg, setup.rng, s.observe_targets(k)))
+            return True
+        return resume_at(s.observer, setup.history, setup.first_step, setup.first_move,
+                         float(setup.options.get("rest_s", 0.0)),
+                         str(setup.options.get("resumed_from", "the run")), setup.stop)
+
+    def step(self, t: int) -> StepSummary | None:
+        return self.session.step(t)
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        self.session.snapshot(t_next, final)
+
+    def note(self, text: str) -> None:
+        self.session.note(text)
+
+
+class EvaluateExperiment:
+    """`softarm evaluate` of a position run (the ``evaluate`` experiment): fresh targets
+    (seeded by ``setup.seed``) reached with the recorded controller, learning frozen,
+    at the tolerance of a mature network. ``options``: ``start`` ("target" or
+    "random"), ``warm_up`` targets reached first and not counted (the tubes warm with
+    use, as they did during training), then ``rest_s`` s of rest (the paper's one-hour
+    pause: the tubes cool and creep) before step ``warm_up``. Steps are numbered on
+    from the warm-up, so the recorded events stay in order."""
+
+    section = "run"
+    prefix = "evaluate"
+    workcell = False
+    snapshots = False
+
+    def __init__(self, setup: Setup) -> None:
+        o = setup.options
+        net = controllers.controller_from_arrays(setup.cfg, setup.restore)
+        self._around(PositionSession(setup.arm, net, setup.cfg, setup.sink, setup.rng,
+                                     learn=False, start=o.get("start", "target"),
+                                     stop=setup.stop, targets_seed=setup.seed,
+                                     timer=setup.timer),
+                     int(o.get("warm_up", 0)), float(o.get("rest_s", 0.0)))
+
+    def _around(self, session: PositionSession, warm_up: int, rest_s: float) -> None:
+        session.tolerance_step = EVALUATION_TOLERANCE_STEP
+        self.session, self.warm_up, self.rest_s = session, warm_up, rest_s
+        self._rested = False
+
+    @classmethod
+    def around(cls, session: PositionSession, warm_up: int = 0,
+               rest_s: float = 0.0) -> "EvaluateExperiment":
+        """The evaluation of a frozen ``session`` already built."""
+        exp = cls.__new__(cls)
+        exp._around(session, warm_up, rest_s)
+        return exp
+
+    def start(self) -> bool:
+        return True
+
+    def step(self, t: int) -> StepSummary | None:
+        obs = self.session.observer
+        if t == self.warm_up and self.rest_s > 0 and not self._rested:
+            self._rested = True
+            obs.step = t  # the pause belongs to the first measured step
+            obs.note(f"resting {self.rest_s:g} s before the measured targets", "info")
+            obs.rest(self.rest_s)
+        return self.session.step(t)
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        pass
+
+    def note(self, text: str) -> None:
+        self.session.note(text)
 
 
 def evaluate(session: PositionSession, targets: int,
              on_step: Callable[[StepSummary], None] | None = None,
              warm_up: int = 0, rest_s: float = 0.0) -> list[StepSummary]:
-    """Reach ``targets`` fresh targets with learning frozen (blocks); returns their summaries.
-
-    The tolerance is that of a mature network (tol at a step far beyond the schedule).
-    ``warm_up`` targets are reached first and not counted (the tubes warm with use, as
-    they did during training); then the arm holds its pressures for ``rest_s`` seconds
-    (the paper's one-hour pause: the tubes cool and creep). Steps are numbered on from
-    the warm-up, so the recorded events stay in order."""
+    """Reach ``targets`` fresh targets with learning frozen through the run loop
+    (blocks); returns their summaries (:class:`EvaluateExperiment` around ``session``,
+    whose tolerance step is set to a mature one)."""
     assert not session.learn
-    steps = _Steps(session, 0, tolerance_step=MATURE_STEP)
-    steps.run(warm_up, on_step)
-    if rest_s > 0 and not steps.interrupted:
-        session.observer.step = steps.t  # the pause belongs to the first measured step
-        session.observer.note(f"resting {rest_s:g} s before the measured targets", "info")
-        session.observer.rest(rest_s)
-    steps.run(warm_up + targets, on_step)
-    return steps.summaries[warm_up:]
+    loop = Loop(EvaluateExperiment.around(session, warm_up, rest_s), 0, session.stop, on_step)
+    loop.run(warm_up + targets)
+    return loop.results[warm_up:]

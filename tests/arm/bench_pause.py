@@ -29,7 +29,8 @@ import numpy as np
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
 from softarm_cli.record.events import ListSink
-from softarm_cli.sessions.position import PositionSession, initial_network, train
+from softarm_cli.control.neural import build_map
+from softarm_cli.sessions.position import PositionSession, train
 
 
 class _Counting(ListSink):
@@ -43,7 +44,7 @@ class _Counting(ListSink):
 def _trained(cfg, steps: int):
     rng = np.random.default_rng(cfg.run.seed)
     arm = SimArm(cfg, seed=cfg.run.seed)
-    net = initial_network(cfg, rng)
+    net = build_map(cfg, rng)
     session = PositionSession(arm, net, cfg, _Counting(), rng, learn=True,
                               start=cfg.targets.start)
     train(session, 0, steps)

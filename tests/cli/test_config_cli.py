@@ -46,7 +46,7 @@ def test_shipped_grasp_config_is_the_papers_section_iv():
     cfg = load_config(REPO / "configs" / "paper-grasp.toml")
     assert cfg == load_config(None)
     g = cfg.grasp
-    assert (g.gamma, g.sigma, g.epsilon, g.steps) == (100.0, 5.0, 0.1, 800)
+    assert (g.rate_time_scale, g.sigma, g.epsilon, g.steps) == (100.0, 5.0, 0.1, 800)
     net = orientation_network_config(cfg)
     assert net.neurons == 200 and (net.gamma, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
     m = OrientationMap.initial(net, np.random.default_rng(0),

@@ -12,7 +12,8 @@ import pytest
 
 from softarm_cli.config import load_config
 from softarm_cli.control.broyden import BroydenController
-from softarm_cli.control.controller import initial_controller, secant_update
+from softarm_cli.control.controller import secant_update
+from softarm_cli.controllers import new_controller
 from softarm_cli.control.neural import MapController, PlusMap
 from softarm_cli.control.table import MIN_PAIRS, TableController
 
@@ -57,7 +58,7 @@ def test_broyden_controller_starts_from_its_last_posture_and_learns_every_fine_m
     reach = ctrl.coarse(u)
     # one Jacobian step from the last posture: 30 + 0.1 * 10
     np.testing.assert_allclose(reach.pressures_psi, [31.0, 40.0, 50.0])
-    # a step beyond controller.max_step_psi (5) is shortened, its direction kept
+    # a step beyond controller.settings.max_step_psi (5) is shortened, its direction kept
     far = ctrl.coarse(np.array([200.0, 100, 200, 200]))  # 0.1 * 100 = 10 psi asked
     np.testing.assert_allclose(far.pressures_psi, [35.0, 40.0, 50.0])
     # the coarse move (from the target's posture) is not learnt from; it is the new start
@@ -87,7 +88,7 @@ def test_broyden_controller_starts_from_its_last_posture_and_learns_every_fine_m
 
 def test_a_fresh_broyden_controller_first_sends_the_middle_of_the_target_range():
     cfg = _cfg("controller.kind=broyden")
-    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    ctrl = new_controller(cfg, np.random.default_rng(0))
     mid = 0.5 * (np.array(cfg.targets.pressure_min_psi) + np.array(cfg.targets.pressure_max_psi))
     np.testing.assert_allclose(ctrl.coarse(np.array([300.0, 200, 300, 200])).pressures_psi, mid)
 
@@ -101,8 +102,8 @@ def _linear(u: np.ndarray) -> np.ndarray:
 
 
 def test_table_fit_recovers_a_linear_plant_exactly():
-    cfg = _cfg("controller.kind=table", "controller.table_ridge=0",
-               "controller.table_neighbours=12")
+    cfg = _cfg("controller.kind=table", "controller.settings.ridge=0",
+               "controller.settings.neighbours=12")
     ctrl = TableController.initial(cfg, np.random.default_rng(1))
     rng = np.random.default_rng(2)
     for u in rng.uniform(100, 140, size=(30, 4)):
@@ -114,7 +115,7 @@ def test_table_fit_recovers_a_linear_plant_exactly():
 
 
 def test_table_ridge_pulls_a_thin_fit_towards_the_prior_jacobian():
-    cfg = _cfg("controller.kind=table", "controller.table_ridge=1e6")
+    cfg = _cfg("controller.kind=table", "controller.settings.ridge=1e6")
     ctrl = TableController.initial(cfg, np.random.default_rng(1))
     # too few pairs: the middle of the target range and the prior
     a, B = ctrl.fit(np.zeros(4))
@@ -130,7 +131,7 @@ def test_table_ridge_pulls_a_thin_fit_towards_the_prior_jacobian():
 
 
 def test_table_memory_is_capped_and_overwrites_the_oldest():
-    cfg = _cfg("controller.kind=table", "controller.table_memory=10")
+    cfg = _cfg("controller.kind=table", "controller.settings.memory=10")
     ctrl = TableController.initial(cfg, np.random.default_rng(1))
     for i in range(12):
         ctrl.store(np.full(4, float(i)), np.full(3, float(i)))
@@ -159,10 +160,10 @@ def test_table_stores_the_pressures_the_reach_sent():
 
 # ------------------------------------------------------------------ neural-map+
 def test_plus_rate_floor_and_annealed_scales():
-    cfg = _cfg("controller.kind=neural-map+", "controller.plus_rate_floor=0.05",
-               "controller.plus_anneal_from=0", "controller.plus_anneal_steps=400",
-               "controller.plus_sigma_end=1.25")
-    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    cfg = _cfg("controller.kind=neural-map+", "controller.settings.rate_floor=0.05",
+               "controller.settings.anneal_from=0", "controller.settings.anneal_steps=400",
+               "controller.settings.sigma_end=1.25")
+    ctrl = new_controller(cfg, np.random.default_rng(0))
     net = ctrl.net
     assert isinstance(net, PlusMap)
     assert net.time_factor(0) == 1.0
@@ -175,21 +176,21 @@ def test_plus_rate_floor_and_annealed_scales():
         # the averaging scale (alpha_scale = 5 = sigma) shrinks by the same factor
         assert net._alpha[1] / net._alpha[0] == pytest.approx(math.exp(-1 / sigma))
     # a late start: the paper's scale until plus_anneal_from, then the same schedule
-    late = initial_controller(_cfg("controller.kind=neural-map+",
-                                   "controller.plus_anneal_from=300",
-                                   "controller.plus_anneal_steps=400",
-                                   "controller.plus_sigma_end=1.25"), np.random.default_rng(0))
+    late = new_controller(_cfg("controller.kind=neural-map+",
+                                   "controller.settings.anneal_from=300",
+                                   "controller.settings.anneal_steps=400",
+                                   "controller.settings.sigma_end=1.25"), np.random.default_rng(0))
     for t, sigma in ((300, 5.0), (500, 2.5), (700, 1.25)):
         late.net.anneal(t)
         assert late.net._neigh[1] / late.net._neigh[0] == pytest.approx(math.exp(-1 / sigma))
     # the annealed step survives a snapshot
-    again = MapController.from_arrays(cfg, ctrl.to_arrays())
+    again = type(ctrl).from_arrays(cfg, ctrl.to_arrays())
     assert again.net.annealed_to == 900 and again.net.n_update == net.n_update
 
 
 def test_plus_secant_fine_moves_follow_what_the_last_move_did():
-    cfg = _cfg("controller.kind=neural-map+", "controller.plus_secant=true")
-    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    cfg = _cfg("controller.kind=neural-map+", "controller.settings.secant=true")
+    ctrl = new_controller(cfg, np.random.default_rng(0))
     u = ctrl.net.w[0].copy()
     reach = ctrl.coarse(u)
     np.testing.assert_allclose(reach.jacobian, ctrl.net.mean_jacobian(reach.ranking))
@@ -199,8 +200,8 @@ def test_plus_secant_fine_moves_follow_what_the_last_move_did():
     v = u + np.array([1.0, 2.0, -1.0, 0.0])
     np.testing.assert_allclose(reach.correction(v), reach.jacobian @ (u - v))
     # off: eq. (8) over the map
-    off = _cfg("controller.kind=neural-map+", "controller.plus_secant=false")
-    ctrl2 = initial_controller(off, np.random.default_rng(0))
+    off = _cfg("controller.kind=neural-map+", "controller.settings.secant=false")
+    ctrl2 = new_controller(off, np.random.default_rng(0))
     reach2 = ctrl2.coarse(u)
     assert reach2.jacobian is None
     np.testing.assert_allclose(reach2.correction(v), ctrl2.net.fine(u, v, reach2.ranking))
@@ -208,7 +209,7 @@ def test_plus_secant_fine_moves_follow_what_the_last_move_did():
 
 def test_neural_map_kind_is_the_papers_map_unchanged():
     cfg = _cfg()
-    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    ctrl = new_controller(cfg, np.random.default_rng(0))
     assert type(ctrl.net).__name__ == "NeuralMap" and not ctrl.secant
     assert ctrl.learning_rate(1500) == pytest.approx(math.exp(-math.sqrt(1500) / 9))
     u = ctrl.net.w[3] + 2.0
@@ -217,12 +218,18 @@ def test_neural_map_kind_is_the_papers_map_unchanged():
     assert "plus_annealed_to" not in ctrl.to_arrays()
 
 
-def test_plus_jacobian_rate_is_eq_11s_epsilon_for_neural_map_plus_only():
+def test_eq_11s_epsilon_is_one_key_for_both_maps_and_the_old_one_is_migrated():
     dP, dv = np.array([1.0, -0.5, 0.25]), np.array([3.0, -1.0, 2.0, 0.5])
     changes = {}
-    for kind, rate in (("neural-map", "0.3"), ("neural-map+", "0.3"), ("neural-map+", "0")):
-        cfg = _cfg(f"controller.kind={kind}", f"controller.plus_jacobian_rate={rate}")
-        ctrl = initial_controller(cfg, np.random.default_rng(0))
+    cases = {("neural-map", "new 0.3"): ["network.epsilon=0.3"],
+             ("neural-map+", "new 0.3"): ["network.epsilon=0.3"],
+             # a config of before: neural-map+ had its own key, 0 meaning network.epsilon
+             ("neural-map+", "old 0.3"): ["controller.plus_jacobian_rate=0.3"],
+             ("neural-map+", "old 0"): ["controller.plus_jacobian_rate=0"],
+             ("neural-map", "old 0.3"): ["controller.plus_jacobian_rate=0.3"]}
+    for (kind, case), sets in cases.items():
+        cfg = _cfg(f"controller.kind={kind}", *sets)
+        ctrl = new_controller(cfg, np.random.default_rng(0))
         u = ctrl.net.w[0].copy()
         reach = ctrl.coarse(u)
         A0 = ctrl.net.A[reach.ranking.indices[0]].copy()
@@ -231,17 +238,19 @@ def test_plus_jacobian_rate_is_eq_11s_epsilon_for_neural_map_plus_only():
         # the winner (neighbourhood weight 1): A += eps (dP - A dv) dv^T / |dv|^2, by hand
         for eps in (0.1, 0.3):
             if np.allclose(A1, A0 + eps * np.outer(dP - A0 @ dv, dv) / (dv @ dv)):
-                changes[kind, rate] = eps
-    # the paper's map keeps network.epsilon = 0.1 whatever plus_jacobian_rate says;
-    # neural-map+ takes its own, and 0 means network.epsilon
-    assert changes == {("neural-map", "0.3"): 0.1, ("neural-map+", "0.3"): 0.3,
-                       ("neural-map+", "0"): 0.1}
+                changes[kind, case] = eps
+    # the old key served neural-map+ only: the paper's map ignored it (it is dropped)
+    assert changes == {("neural-map", "new 0.3"): 0.3, ("neural-map+", "new 0.3"): 0.3,
+                       ("neural-map+", "old 0.3"): 0.3, ("neural-map+", "old 0"): 0.1,
+                       ("neural-map", "old 0.3"): 0.1}
 
 
 @pytest.mark.parametrize("kind", ["neural-map", "neural-map+", "broyden", "table"])
 def test_only_neural_map_plus_approaches_from_below(kind):
-    cfg = _cfg(f"controller.kind={kind}", "controller.plus_approach_psi=12",
-               "controller.plus_approach_s=0.3")
-    ctrl = initial_controller(cfg, np.random.default_rng(0))
+    # the approach is neural-map+'s own setting: another kind has no such key
+    sets = (["controller.settings.approach_psi=12", "controller.settings.approach_s=0.3"]
+            if kind == "neural-map+" else [])
+    cfg = _cfg(f"controller.kind={kind}", *sets)
+    ctrl = new_controller(cfg, np.random.default_rng(0))
     want = (12.0, 0.3) if kind == "neural-map+" else (0.0, 0.0)
     assert (ctrl.approach_psi, ctrl.approach_s) == want

@@ -134,9 +134,9 @@ def test_orientation_error_in_degrees_from_the_lights_line():
 
 
 def test_grasp_fine_move_gives_joint_5_the_opposite_change_of_joint_4():
-    from softarm_cli.sessions.position import initial_network
+    from softarm_cli.control.neural import build_map
 
-    pos = initial_network(CFG, np.random.default_rng(0))
+    pos = build_map(CFG, np.random.default_rng(0))
     ori = two_neurons()
     nets = GraspNetworks(pos, ori)
     u = np.array([300.0, 170.0, 280.0, 170.0])

@@ -15,7 +15,8 @@ from softarm_cli.record.events import FanOut, NeuralMapEvent, StepSummary, Targe
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
 from softarm_cli.report import MapUse, build_report
-from softarm_cli.sessions.position import PositionSession, initial_network, train
+from softarm_cli.control.neural import build_map
+from softarm_cli.sessions.position import PositionSession, train
 
 STEPS = 14
 
@@ -38,7 +39,7 @@ class WinnerTap:
 def test_active_neurons_are_the_winners_the_session_ranked(tmp_path):
     cfg = load_config(None, ["tolerance.amplitude_px=0", "fine.max_moves=3"])
     rng = np.random.default_rng(cfg.run.seed)
-    net = initial_network(cfg, rng)
+    net = build_map(cfg, rng)
     tap = WinnerTap(net)
     path = tmp_path / "map.mcap"
     recorder = McapRecorder(path, dump_toml(cfg), {"kind": "test"})

@@ -1,4 +1,4 @@
-"""neural-map+'s approach from below (Observer.approach, controller.plus_approach_*) on
+"""neural-map+'s approach from below (Observer.approach, controller.settings.approach_*) on
 the real simulated arm: what it commands, and what it is for: the tubes' hysteresis
 makes the posture at given pressures depend on the way there, and coming up from
 below every time takes most of that away."""
@@ -10,7 +10,7 @@ import numpy as np
 from softarm_cli.arm.limits import clamp_pressures
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config, pressure_step_psi
-from softarm_cli.control.controller import initial_controller
+from softarm_cli.controllers import new_controller
 from softarm_cli.record.events import ListSink, Move, PressureCommandEvent
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.sessions.position import POSITION_JOINTS, PositionSession, train
@@ -31,7 +31,7 @@ def _train(kind: str, steps: int = 4):
     sink = ListSink()
     arm = SimArm(cfg, seed=3)
     try:
-        train(PositionSession(arm, initial_controller(cfg, rng), cfg, sink, rng), 0, steps)
+        train(PositionSession(arm, new_controller(cfg, rng), cfg, sink, rng), 0, steps)
     finally:
         arm.close()
     return cfg, sink.events
@@ -39,7 +39,7 @@ def _train(kind: str, steps: int = 4):
 
 def test_neural_map_plus_comes_up_from_below_on_every_move():
     cfg, events = _train("neural-map+")
-    below, hold = cfg.controller.plus_approach_psi, cfg.controller.plus_approach_s
+    below, hold = cfg.controller.settings.approach_psi, cfg.controller.settings.approach_s
     lsb = pressure_step_psi(cfg)
     commands = _commands_by_move(events)
     moves = [e for e in events if isinstance(e, Move)]

@@ -18,8 +18,9 @@ from typer.testing import CliRunner
 
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.cli import app
-from softarm_cli.config import CONTROLLER_KINDS, load_config
-from softarm_cli.control.controller import controller_from_arrays, initial_controller
+from softarm_cli.config import load_config
+from softarm_cli.controllers import BUILTIN as CONTROLLER_KINDS
+from softarm_cli.controllers import controller_from_arrays, new_controller
 from softarm_cli.errors import ControllerError
 from softarm_cli.record.events import ListSink, NeuralMapEvent, StepSummary
 from softarm_cli.record.reader import open_recording
@@ -29,7 +30,7 @@ from softarm_cli.sessions.position import PositionSession, train
 LEARNT = {"neural-map": ("w", "P", "A"), "neural-map+": ("w", "P", "A"),
           "broyden": ("J",), "table": ("mem_u", "mem_P")}
 # short runs: fine moves from the first step, a small babble for neural-map+
-SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "controller.plus_init_targets=20",
+SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "network.init_targets=20",
          "fine.max_moves=10"]
 
 
@@ -38,7 +39,7 @@ def _session(kind: str, seed: int, learn: bool = True, ctrl=None):
     rng = np.random.default_rng(seed)
     arm = SimArm(cfg, seed=seed)
     sink = ListSink()
-    ctrl = initial_controller(cfg, rng) if ctrl is None else ctrl
+    ctrl = new_controller(cfg, rng) if ctrl is None else ctrl
     return cfg, arm, sink, PositionSession(arm, ctrl, cfg, sink, rng, learn=learn)
 
 

@@ -12,7 +12,8 @@ from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config, pressure_step_psi
 from softarm_cli.record.events import ListSink, Move
-from softarm_cli.sessions.position import PositionSession, initial_network, train
+from softarm_cli.control.neural import build_map
+from softarm_cli.sessions.position import PositionSession, train
 
 MAX_MOVES = 13  # fine 1-5, extra 6, fine 7-11, extra 12, fine 13, then the cap
 
@@ -24,7 +25,7 @@ def test_extra_moves_come_after_five_missed_fine_moves_along_the_last_move():
     arm = SimArm(cfg, seed=4)
     sink = ListSink()
     try:
-        outcome = train(PositionSession(arm, initial_network(cfg, rng), cfg, sink, rng), 0, 2)
+        outcome = train(PositionSession(arm, build_map(cfg, rng), cfg, sink, rng), 0, 2)
     finally:
         arm.close()
     assert len(outcome.summaries) == 2

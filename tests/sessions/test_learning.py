@@ -8,7 +8,8 @@ import pytest
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
 from softarm_cli.record.events import ListSink, Move, NeuralMapEvent, StepSummary, Target
-from softarm_cli.sessions.position import PositionSession, initial_network, train
+from softarm_cli.control.neural import build_map
+from softarm_cli.sessions.position import PositionSession, train
 
 
 @pytest.mark.slow
@@ -18,7 +19,7 @@ def test_fine_moves_fall_at_fixed_tolerance():
     rng = np.random.default_rng(3)
     arm = SimArm(cfg, seed=3)
     sink = ListSink()
-    session = PositionSession(arm, initial_network(cfg, rng), cfg, sink, rng)
+    session = PositionSession(arm, build_map(cfg, rng), cfg, sink, rng)
     # 280 steps: the paper-scale workspace (~750 mm, issue 8) takes longer to learn
     # than the old 250 mm one did in 120, and the paper's "about 2 fine moves" is for
     # t > 250; over steps 170-199 a single slow target decides the mean (main's code
@@ -57,7 +58,7 @@ def _trained(seed: int, steps: int):
     cfg = load_config(None)
     rng = np.random.default_rng(seed)
     arm = SimArm(cfg, seed=seed)
-    net = initial_network(cfg, rng)
+    net = build_map(cfg, rng)
     train(PositionSession(arm, net, cfg, ListSink(), rng), 0, steps)
     return cfg, rng, arm, net
 

@@ -96,25 +96,30 @@ def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
         assert dataclasses.replace(c.drift, softening_per_c=default.drift.softening_per_c,
                                    max_rise_c=default.drift.max_rise_c) == default.drift
         assert c.plant == default.plant and c.arm == default.arm
-    assert cfgs["neural-map+-no-rate-floor"].controller.plus_rate_floor == 0
+    assert cfgs["neural-map+-no-rate-floor"].controller.settings.rate_floor == 0
 
 
 @pytest.mark.parametrize("name", ["sweep-controllers.toml", "sweep-maps.toml",
                                   "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
     spec = load_spec(REPO / "configs" / name)
-    configs = {t.variant: config_from_toml(t.config_toml).controller
+    def components(cfg):  # neural-map+'s settings and eq. (11)'s epsilon (0.1: the paper's)
+        return {**dataclasses.asdict(cfg.controller.settings),
+                "jacobian_rate": cfg.network.epsilon - 0.1}
+
+    configs = {t.variant: components(config_from_toml(t.config_toml))
                for t in spec.trials() if t.seed == spec.seeds[0]}
-    # the spec's own neural-map+ row, or (sweep-ablations) the defaults' neural-map+
-    plus = configs.get("neural-map+", load_config(None, ["controller.kind=neural-map+"]).controller)
+    # the spec's own neural-map+ row, or (sweep-ablations) the defaults' neural-map+ at
+    # the specs' epsilon
+    plus = configs.get("neural-map+", components(load_config(
+        None, ["controller.kind=neural-map+", "network.epsilon=0.3"])))
     ablations = {v: c for v, c in configs.items() if v.startswith("neural-map+-no-")}
     assert ablations and (name == "sweep-ablations.toml" or {
         "neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations))
     for variant, c in ablations.items():
-        changed = {f.name for f in dataclasses.fields(c)
-                   if getattr(c, f.name) != getattr(plus, f.name)}
+        changed = {k for k in c if c[k] != plus[k]}
         assert len(changed) == 1, (variant, changed)
-        assert getattr(c, changed.pop()) == 0  # every component's off value is 0
+        assert c[changed.pop()] == 0  # every component's off value is 0
 
 
 @pytest.mark.parametrize("text, needles", [
