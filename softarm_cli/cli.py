@@ -31,6 +31,8 @@ app.add_typer(bench_app, name="bench")
 grasp_app = typer.Typer(help="The grasping task of section IV: position and orientation.",
                         **_PLAIN)
 app.add_typer(grasp_app, name="grasp")
+check_app = typer.Typer(help="Check an installed part against its contract.", **_PLAIN)
+app.add_typer(check_app, name="check")
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the paper's "
                          "position experiment, configs/paper-position.toml)")
@@ -529,6 +531,71 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path]) -> None:
         ui.console.print(ui.sweep_table(result))
         if plot is not None:
             ui.console.print(f"wrote {plot}")
+
+
+# ----------------------------------------------------------------------------- check, run
+@check_app.command("controller")
+@friendly
+def check_controller(name: str = typer.Argument(..., help="an installed controller kind"),
+                     steps: int = typer.Option(40, "--steps", min=4, help="learning steps of "
+                                               "the short real run"),
+                     config: Optional[Path] = ConfigOpt,
+                     set_: Optional[List[str]] = SetOpt) -> None:
+    """The controller contract, one line per check: same seed same moves, exact snapshots,
+    no I/O, never a target's pressures, and a short real run on the simulated arm learns.
+    Exit code 0 only when every check holds."""
+    from softarm_cli import check
+
+    # the short run: fine moves from the first step at a fixed tolerance, no frames
+    sets = [f"controller.kind={json.dumps(name)}", "tolerance.amplitude_px=0",
+            "tolerance.floor_px=3.0", "fine.max_moves=10", "record.camera_frames=false"]
+    cfg = _cfg(config, sets + list(set_ or []))
+
+    def say(line) -> None:
+        typer.echo(f"{'ok  ' if line.ok else 'FAIL'}  {line.name}: {line.detail}")
+
+    lines = check.check_controller(name, cfg, steps, say=say)
+    failed = [line for line in lines if not line.ok]
+    typer.echo(f"controller {name}: " + ("every check holds" if not failed else
+                                         f"{len(failed)} of {len(lines)} checks fail"))
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command("run")
+@friendly
+def run_cmd(name: str = typer.Argument(..., help="an installed experiment (train, grasp-train "
+                                       "or a plug-in's)"),
+            steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                                                help="steps (default run.steps)"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
+            config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+            view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+    """Run any installed experiment from a fresh start through the one run loop, recording
+    to one MCAP file (`softarm train` is `softarm run train`)."""
+    from softarm_cli import runner, ui
+    from softarm_cli.experiments import EXPERIMENTS
+
+    from softarm_cli.record.events import StepSummary
+
+    EXPERIMENTS.get(name)  # an unknown name: one line with the installed ones
+    cfg = _cfg(config, set_, [f"run.seed={seed}"] if seed is not None else [])
+    total = steps if steps is not None else cfg.run.steps
+    with ui.StepProgress(total, 0, name) as bar:
+        # the bar draws a step's summary; an experiment's other results do not show
+        result = runner.run_experiment(
+            cfg, name, total, out=out, view=view,
+            info=runner.run_info(name, sys.argv, cfg.run.seed), say=ui.console.print,
+            force=force, on_step=lambda r: bar.update(r) if isinstance(r, StepSummary) else None)
+    if result.removed:
+        typer.echo(f"stopped before the first step: nothing recorded ({result.out} removed)",
+                   err=True)
+        raise typer.Exit(1)
+    o = result.outcome
+    state = "stopped early" if o.interrupted else "done"
+    ui.console.print(f"{state}: {name} steps {o.first_step}..{o.next_step - 1} recorded to "
+                     f"{result.out}", highlight=False)
 
 
 # ----------------------------------------------------------------------------- bench

@@ -283,7 +283,8 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
     - 1 from ``first_step``: the one assembly of every command. Checks what can fail
     without touching anything (the recording's name, the view), then creates the
     recording (``record``: ``out`` or a dated name in run.out_dir, prefixed as the
-    experiment says; its run information ``info``), builds the live view and the arm
+    experiment says; its run information ``info``; removed again when the experiment
+    made no step), builds the live view and the arm
     (seeded ``arm_seed``, default ``seed``, default run.seed; with the scene when the experiment asks for
     it), the experiment (handed a :class:`Setup`: ``rng`` (default: from the seed),
     ``restore`` arrays, the arm's ``history``, ``options``) and runs it through the
@@ -325,6 +326,7 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
                     outcome = loop_run(experiment, first_step, last_step,
                                        snapshot_every=cfg.run.snapshot_every, stop=stop,
                                        on_step=on_step)
+                run.stepped = bool(outcome.results)
                 hooks.done()
             finally:
                 if cell is not None:
@@ -343,6 +345,7 @@ class _Recording:
     sink: EventSink
     recorder: object | None
     removed: bool = False
+    stepped: bool = False  # the experiment made a step (set by the body)
     closed: Callable[[], None] = lambda: None  # called once the recording is closed
 
 
@@ -374,14 +377,14 @@ def _recording(cfg: Config, out: Path | None, info: dict, view: str | None, stop
                 return
             recorder.close()  # the recording is complete before anyone waits on the viewer
             run.closed()
-            if recorder.steps_written:
+            if run.stepped:
                 _hold(rig.live, stop, say)
     except BaseException:
         if recorder is not None:
             _abandon(recorder, rrd)
         raise
     if recorder is not None:
-        run.removed = recorder.steps_written == 0 and _remove_empty(recorder, rrd)
+        run.removed = not run.stepped and _remove_empty(recorder, rrd)
 
 
 @dataclass

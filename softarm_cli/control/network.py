@@ -135,7 +135,7 @@ class NeuralMap:
         """The rank scales of the learning neighbourhood e^{-r/sigma} (eq. 4) and of the
         averaging alpha(r) = e^{-r/alpha_scale} (eq. 6, 8); the config's at start."""
         n, cfg = self.n_neurons, self.cfg
-        weights = np.exp(-np.arange(n) / sigma)
+        weights = np.asarray(self.neighbourhood(np.arange(n), sigma), dtype=float)
         n_weight = int(np.count_nonzero(weights >= cfg.weight_cutoff))
         #: ranks whose neighbourhood weight e^{-r/sigma} counts (learning updates them)
         self.n_update = max(n_weight, 1)
@@ -146,6 +146,12 @@ class NeuralMap:
         self._neigh = weights[: self.n_update].copy()
         alpha = np.exp(-np.arange(self.n_average) / alpha_scale)
         self._alpha = alpha / alpha.sum()
+
+    def neighbourhood(self, ranks: np.ndarray, sigma: float) -> np.ndarray:
+        """The learning neighbourhood's weight of each rank (eq. 4): e^{-r/sigma}, 1 at
+        rank 0 and falling; a map with another neighbourhood function overrides this
+        (ranks whose weight is under ``weight_cutoff`` are not updated). Pure."""
+        return np.exp(-np.asarray(ranks, dtype=float) / sigma)
 
     # ---------------------------------------------------------------- construction
 
