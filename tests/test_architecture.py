@@ -101,6 +101,21 @@ def test_the_controller_is_pure():
     assert not _broken(pure, allowed=_pure)
 
 
+def test_the_registries_of_named_parts_live_above_the_pure_layers():
+    """Finding a kind by name reads entry points (importlib.metadata: files), so the
+    registry instances live in small modules of their own (softarm_cli/controllers.py,
+    softarm_cli/experiments.py), which the pure layers never import: the built-in
+    kinds are registered there, not by their modules."""
+    pure = ("softarm_cli.control", "softarm_cli.arm.limits", "softarm_cli.geometry")
+    assert not _broken(pure, forbidden=("softarm_cli.registry", "softarm_cli.controllers",
+                                        "softarm_cli.experiments", "importlib"))
+    assert not _broken("softarm_cli.sessions", forbidden=("softarm_cli.experiments",
+                                                          "softarm_cli.registry"))
+    seen = {(i.source, i.module) for i in ALL}
+    assert ("softarm_cli.controllers", "softarm_cli.registry") in seen
+    assert ("softarm_cli.experiments", "softarm_cli.registry") in seen
+
+
 def test_the_controller_raises_its_own_errors_not_the_recorders():
     assert not [i for i in ALL if _under(i.source, "softarm_cli.control")
                 and i.name == "RecordingError"]
