@@ -29,7 +29,7 @@ def bench_network(n_steps: int = 2000, seed: int = 0) -> dict:
     cfg = load_config(None)
     rng = np.random.default_rng(seed)
     lo, hi = np.zeros(4), np.array([565.0, 350.0, 565.0, 350.0])
-    net = NeuralMap.initial(cfg.network, rng, lo, hi, cfg.targets.pressure_min_psi,
+    net = NeuralMap.uniform(cfg.network, rng, lo, hi, cfg.targets.pressure_min_psi,
                             cfg.targets.pressure_max_psi)
     targets = rng.uniform(lo + 100, hi - 100, size=(n_steps, 4))
     offsets = rng.normal(0.0, 5.0, size=(n_steps, 2, 4))

@@ -86,7 +86,8 @@ class NeuralMap:
     """N neurons with positions ``w`` (N, D) px, pressures ``P`` (N, M) psi and Jacobians
     ``A`` (N, M, D) psi/px; D = 4 image coordinates, M = 3 joints for position control.
 
-    Build one with :meth:`initial` (random, from a seed) or :meth:`from_arrays` (a
+    Build one with :meth:`uniform` (random in boxes, from a seed; the position map's
+    factory is control.neural.build_map) or :meth:`from_arrays` (a
     snapshot). The arrays are public for views; change them only through the
     learning calls.
     """
@@ -156,7 +157,7 @@ class NeuralMap:
     # ---------------------------------------------------------------- construction
 
     @classmethod
-    def initial(cls, cfg: NetworkConfig, rng: np.random.Generator,
+    def uniform(cls, cfg: NetworkConfig, rng: np.random.Generator,
                 visual_low: np.ndarray, visual_high: np.ndarray,
                 pressure_low: np.ndarray, pressure_high: np.ndarray) -> "NeuralMap":
         """A fresh network: w uniform in the visual box (px), P uniform in the pressure

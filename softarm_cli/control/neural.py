@@ -124,11 +124,11 @@ def build_map(cfg: Config, rng: np.random.Generator, seen_px: np.ndarray | None 
     p_lo, p_hi = pressure_box(cfg)
     if seen_px is None:
         vis_lo, vis_hi = visual_box(cfg)
-        return cls.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
+        return cls.uniform(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
     seen = np.asarray(seen_px, dtype=float).reshape(-1, 4)
     vis_lo, vis_hi = seen.min(axis=0), seen.max(axis=0)
     vis_hi = np.maximum(vis_hi, vis_lo + 1.0)  # a degenerate sample still gives a box
-    net = cls.initial(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
+    net = cls.uniform(cfg.network, rng, vis_lo, vis_hi, p_lo, p_hi)
     pick = rng.integers(len(seen), size=len(net.w))
     net.w[:] = seen[pick] + rng.normal(0.0, cfg.network.init_spread_px, size=net.w.shape)
     return net

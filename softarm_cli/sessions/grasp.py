@@ -175,7 +175,7 @@ def initial_orientation_network(cfg: Config, rng: np.random.Generator,
     (psi), A random of the order of that pressure range over the orientation range."""
     g = cfg.grasp
     o = np.asarray(home_orientation, dtype=float)
-    return OrientationMap.initial(orientation_network_config(cfg), rng,
+    return OrientationMap.uniform(orientation_network_config(cfg), rng,
                                   o - g.init_spread, o + g.init_spread,
                                   *roll_pressure_range(cfg))
 

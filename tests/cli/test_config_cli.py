@@ -49,7 +49,7 @@ def test_shipped_grasp_config_is_the_papers_section_iv():
     assert (g.rate_time_scale, g.sigma, g.epsilon, g.steps) == (100.0, 5.0, 0.1, 800)
     net = orientation_network_config(cfg)
     assert net.neurons == 200 and (net.gamma, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
-    m = OrientationMap.initial(net, np.random.default_rng(0),
+    m = OrientationMap.uniform(net, np.random.default_rng(0),
                                [0.0] * 4, [1.0] * 4, [30.0], [40.0])
     assert m.time_factor(100) == math.exp(-1.0)
 

@@ -24,7 +24,7 @@ def test_jacobian_rule_converges_to_a_linear_plant():
     plant = lambda p: c + j @ p  # noqa: E731
     cfg = dataclasses.replace(CFG.network, neurons=10)
     box = np.array([plant(rng.uniform(P_LO, P_HI)) for _ in range(50)])
-    m = NeuralMap.initial(cfg, rng, box.min(0), box.max(0), P_LO, P_HI)
+    m = NeuralMap.uniform(cfg, rng, box.min(0), box.max(0), P_LO, P_HI)
     eye = np.eye(3)
 
     def errors():
@@ -72,7 +72,7 @@ def _closed_loop(seed: int, steps: int = 300, tolerance=CFG.tolerance):
     f = _plant(seed)
     rng = np.random.default_rng(100 + seed)
     observe = lambda p: f(p) + rng.normal(0.0, 0.1, 4)  # noqa: E731  (camera noise, px)
-    net = NeuralMap.initial(CFG.network, rng, IMAGE_LO, IMAGE_HI, P_LO, P_HI)
+    net = NeuralMap.uniform(CFG.network, rng, IMAGE_LO, IMAGE_HI, P_LO, P_HI)
     fine_moves, coarse_err, final_err, tols = [], [], [], []
     for t in range(steps):
         u = observe(rng.uniform(P_LO, P_HI))
@@ -165,7 +165,7 @@ def test_snapshot_round_trip_is_exact_and_resumes_identically():
 def test_snapshot_that_does_not_fit_is_refused():
     from softarm_cli.errors import ControllerError
 
-    net = NeuralMap.initial(CFG.network, np.random.default_rng(0), IMAGE_LO, IMAGE_HI, P_LO, P_HI)
+    net = NeuralMap.uniform(CFG.network, np.random.default_rng(0), IMAGE_LO, IMAGE_HI, P_LO, P_HI)
     arrays = net.to_arrays()
     with pytest.raises(ControllerError, match="neurons"):
         NeuralMap.from_arrays(dataclasses.replace(CFG.network, neurons=100), arrays)
@@ -183,7 +183,7 @@ def test_orientation_map_learns_a_joint4_jacobian_with_its_own_rate():
     j = rng.normal(0.0, 0.02, (4, 1))  # orientation change per psi of joint 4
     o0 = np.array([0.6, 0.8, -0.8, 0.6])
     plant = lambda p4: o0 + (j @ np.atleast_1d(p4)) - j[:, 0] * 30.0  # noqa: E731
-    m = OrientationMap.initial(cfg, rng, o0 - 0.5, o0 + 0.5, [20.0], [40.0])
+    m = OrientationMap.uniform(cfg, rng, o0 - 0.5, o0 + 0.5, [20.0], [40.0])
     assert m.A.shape == (8, 1, 4) and m.P.shape == (8, 1)
     assert m.time_factor(100) == pytest.approx(np.exp(-1.0))
     a_true = np.linalg.pinv(j)

@@ -118,7 +118,7 @@ def test_jacobian_learning_eq11_two_neurons():
 
 def test_full_rate_jacobian_update_satisfies_eq12():
     cfg = dataclasses.replace(NET, neurons=5, epsilon=1.0)
-    m = NeuralMap.initial(cfg, np.random.default_rng(3), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
+    m = NeuralMap.uniform(cfg, np.random.default_rng(3), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
     r = m.ranking([50.0, 50, 50, 50])
     dP, dv = np.array([0.3, -0.7, 0.2]), np.array([4.0, -1.0, 2.5, 0.5])
     assert m.learn_jacobian(r, dP, dv)
@@ -130,7 +130,7 @@ def test_ranking_equals_full_argsort():
     rng = np.random.default_rng(7)
     for n, s, expect_k in ((200, 50, 70), (200, 100, 101), (30, 50, 30), (500, 10, 70)):
         cfg = dataclasses.replace(NET, neurons=n, average_ranks=s)
-        m = NeuralMap.initial(cfg, rng, [0, 0, 0, 0], [565, 350, 565, 350], [0] * 3, [60] * 3)
+        m = NeuralMap.uniform(cfg, rng, [0, 0, 0, 0], [565, 350, 565, 350], [0] * 3, [60] * 3)
         assert m.n_ranks == expect_k
         for _ in range(40):
             u = rng.uniform([0, 0, 0, 0], [565, 350, 565, 350])
@@ -142,16 +142,16 @@ def test_ranking_equals_full_argsort():
 
 
 def test_weight_cutoff_sets_the_updated_ranks():
-    m = NeuralMap.initial(NET, np.random.default_rng(0), [0] * 4, [1] * 4, [0] * 3, [1] * 3)
+    m = NeuralMap.uniform(NET, np.random.default_rng(0), [0] * 4, [1] * 4, [0] * 3, [1] * 3)
     # e^{-r/5} >= 1e-6  <=>  r <= 5 ln 1e6 = 69.08
     assert m.n_update == 70 and m.n_average == 51
-    m0 = NeuralMap.initial(dataclasses.replace(NET, weight_cutoff=0.0), np.random.default_rng(0),
+    m0 = NeuralMap.uniform(dataclasses.replace(NET, weight_cutoff=0.0), np.random.default_rng(0),
                            [0] * 4, [1] * 4, [0] * 3, [1] * 3)
     assert m0.n_update == 200 and m0.n_ranks == 200
 
 
 def test_tiny_dv_is_skipped_and_changes_nothing():
-    m = NeuralMap.initial(NET, np.random.default_rng(1), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
+    m = NeuralMap.uniform(NET, np.random.default_rng(1), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
     r = m.ranking([50.0, 50, 50, 50])
     before = m.A.copy()
     assert m.learn_jacobian(r, np.array([1.0, 0, 0]), np.array([0.2, 0.2, 0.0, 0.0])) is False
@@ -164,7 +164,7 @@ def test_tiny_dv_is_skipped_and_changes_nothing():
 
 def test_no_nan_or_inf_from_degenerate_or_huge_inputs():
     cfg = dataclasses.replace(NET, min_dv_px=0.0)
-    m = NeuralMap.initial(cfg, np.random.default_rng(2), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
+    m = NeuralMap.uniform(cfg, np.random.default_rng(2), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
     u = np.array([50.0, 50, 50, 50])
     r = m.ranking(u)
     bad = [
@@ -197,7 +197,7 @@ def test_no_nan_or_inf_from_degenerate_or_huge_inputs():
 
 
 def test_a_ranking_for_another_input_is_refused():
-    m = NeuralMap.initial(NET, np.random.default_rng(2), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
+    m = NeuralMap.uniform(NET, np.random.default_rng(2), [0] * 4, [100] * 4, [0] * 3, [10] * 3)
     r = m.ranking([50.0, 50, 50, 50])
     with pytest.raises(ValueError, match="another input"):
         m.coarse([51.0, 50, 50, 50], r)
@@ -206,9 +206,9 @@ def test_a_ranking_for_another_input_is_refused():
 def test_initial_network_is_deterministic_and_of_the_right_magnitude():
     lo, hi = np.array([0, 0, 0, 0.0]), np.array([565, 350, 565, 350.0])
     plo, phi = np.array([18, 34, 36.0]), np.array([42, 50, 52.0])
-    a = NeuralMap.initial(NET, np.random.default_rng(11), lo, hi, plo, phi)
-    b = NeuralMap.initial(NET, np.random.default_rng(11), lo, hi, plo, phi)
-    c = NeuralMap.initial(NET, np.random.default_rng(12), lo, hi, plo, phi)
+    a = NeuralMap.uniform(NET, np.random.default_rng(11), lo, hi, plo, phi)
+    b = NeuralMap.uniform(NET, np.random.default_rng(11), lo, hi, plo, phi)
+    c = NeuralMap.uniform(NET, np.random.default_rng(12), lo, hi, plo, phi)
     for k in ("w", "P", "A"):
         np.testing.assert_array_equal(a.to_arrays()[k], b.to_arrays()[k])
         assert not np.array_equal(a.to_arrays()[k], c.to_arrays()[k])
