@@ -300,6 +300,9 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     if compare is None and report.is_demo(rec):
         _demo_report(rec, as_json)
         return
+    if compare is None and rec.run_info.get("kind") == "characterize":
+        _characterize_report(rec, run, out, as_json)
+        return
     base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
     # the comparison first: it refuses two runs without shared steps before any figure
@@ -329,6 +332,34 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
             ui.console.print(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
             ui.console.print(f"wrote {p}")
+
+
+def _characterize_report(rec, run: Path, out: Optional[Path], as_json: bool) -> None:
+    """`softarm report CHARACTERIZE.mcap`: the measurement's figure (Figs. 4-6, the
+    workspace, the repeatability) drawn from its Measurement events, and its summary."""
+    from softarm_cli import output
+    from softarm_cli.characterize_figures import plot_characterization
+    from softarm_cli.config import config_from_toml
+    from softarm_cli.record.events import Measurement
+    from softarm_cli.sessions.characterize import result_from_measurements
+
+    result = result_from_measurements(list(rec.events(kinds=(Measurement,))))
+    out_dir = out if out is not None else run.with_name(run.stem + "-report")
+    png = out_dir / f"{result['kind']}.png"
+    output.prepare_folder(png, "the report's figures")
+    cfg = config_from_toml(rec.config_toml, f"{run} (recorded config)")
+    try:
+        plot_characterization(result["kind"], result, png, cfg)
+    except OSError as exc:
+        raise UsageError(output.os_error_line(exc, png, "the figure")) from None
+    for w in rec.warnings:
+        _warn(w)
+    summary = {k: v for k, v in result.items() if not isinstance(v, list)}
+    summary["figures"] = [str(png)]
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(json.dumps(summary, indent=1))
 
 
 def _demo_report(rec, as_json: bool) -> None:
@@ -395,22 +426,28 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 # ----------------------------------------------------------------------------- characterize
 @app.command()
 @friendly
-def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
+def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift, workspace "
+                                            "or repeatability"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
-                 targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
-                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result"),
-                 plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
+                 targets: Optional[int] = typer.Option(None, "--targets", help="workspace: "
+                                                       "targets drawn (300); repeatability: "
+                                                       "target postures (12)"),
+                 out: Optional[Path] = typer.Option(None, "--out", help="recording to write "
+                                                    "(.mcap)"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
                  arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
                  camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
-    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
-    measure the target workspace (section III-C) in mm and px."""
+    """Measure the plant: the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift),
+    the target workspace (section III-C) in mm and px, or how repeatable a posture is
+    reached directly or from below (repeatability); recorded to one MCAP file, whose
+    figure `softarm report` draws. Prints the result's summary as JSON."""
     from softarm_cli import runner
 
     cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
-    summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
+    summary, rec = runner.run_characterize(cfg, kind, joint, out, targets=targets,
+                                           argv=sys.argv, say=lambda line: typer.echo(line, err=True))
     typer.echo(json.dumps(summary))
-    typer.echo(f"wrote {out} and {plot}", err=True)
+    typer.echo(f"recorded to {rec}; `softarm report {rec}` draws its figure", err=True)
 
 
 # ----------------------------------------------------------------------------- arm pose

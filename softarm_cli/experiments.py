@@ -12,6 +12,7 @@ here blocks, but the first lookup imports the plug-ins' modules.
 from __future__ import annotations
 
 from softarm_cli.registry import Registry
+from softarm_cli.sessions.characterize import CharacterizeExperiment
 from softarm_cli.sessions.demo import DemoExperiment
 from softarm_cli.sessions.grasp import GraspEvaluateExperiment, GraspTrainExperiment
 from softarm_cli.sessions.position import EvaluateExperiment, TrainExperiment
@@ -20,5 +21,5 @@ EXPERIMENTS: Registry = Registry("experiment", "softarm.experiments")
 for _name, _cls in (("train", TrainExperiment), ("evaluate", EvaluateExperiment),
                     ("grasp-train", GraspTrainExperiment),
                     ("grasp-evaluate", GraspEvaluateExperiment),
-                    ("grasp-demo", DemoExperiment)):
+                    ("grasp-demo", DemoExperiment), ("characterize", CharacterizeExperiment)):
     EXPERIMENTS.register(_name)(_cls)

@@ -21,7 +21,6 @@ blocked by a file without a step. Every call blocks until the run is over.
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
 import threading
@@ -614,34 +613,34 @@ def _write_bytes(path: Path, data: bytes, what: str) -> None:
 
 # ----------------------------------------------------------------------------- characterize
 def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
-                     plot: Path | None, targets: int = 300) -> tuple[dict, Path, Path]:
-    """Measure hysteresis, relaxation or drift of one joint (Figs. 4-6), or the target
-    workspace over ``targets`` targets (section III-C); blocks on the arm's clock. Writes
-    the JSON result and the PNG. Returns (summary without the lists, JSON path, PNG path)."""
-    from softarm_cli.sessions import characterize as ch
+                     targets: int | None = None, argv: list[str] = (),
+                     say: Say = print) -> tuple[dict, Path]:
+    """`softarm characterize KIND`: the ``characterize`` experiment, one measurement of
+    the plant: hysteresis, relaxation or drift of one joint (Figs. 4-6), the target
+    workspace over ``targets`` targets (section III-C, default 300) or the approach's
+    repeatability over ``targets`` targets (default 12), recorded to ``out`` (default
+    run.out_dir/characterize-NAME-DATE.mcap) as Measurement events; `softarm report`
+    draws its figure. Blocks on the arm's clock. Returns (the result without its lists,
+    the recording)."""
+    from softarm_cli.sessions.characterize import KINDS
 
-    kinds = {"hysteresis": ch.characterize_hysteresis, "relaxation": ch.characterize_relaxation,
-             "drift": ch.characterize_drift,
-             "workspace": lambda arm, cfg, _joint: ch.characterize_workspace(arm, cfg, targets)}
-    if kind not in kinds:
-        raise UsageError(f"{kind!r}: allowed hysteresis, relaxation, drift or workspace")
+    if kind not in KINDS:
+        raise UsageError(f"{kind!r}: allowed {', '.join(KINDS[:-1])} or {KINDS[-1]}")
     if not 1 <= joint <= 5:
         raise UsageError(f"--joint {joint}: allowed 1..5")
-    if kind == "workspace" and targets < 10:
+    if kind == "workspace" and targets is not None and targets < 10:
         raise UsageError(f"--targets {targets}: allowed 10 or more")
-    name = "workspace" if kind == "workspace" else f"{kind}-joint{joint}"
-    out = out or Path(cfg.run.out_dir) / f"characterize-{name}.json"
-    plot = plot or out.with_suffix(".png")
-    output.prepare_folder(out, "the characterisation result")
-    output.prepare_folder(plot, "the characterisation plot")
-    arm = make_arm(cfg, seed=cfg.run.seed)
-    try:
-        result = kinds[kind](arm, cfg, joint)
-    finally:
-        arm.close()
-    _write_bytes(out, json.dumps(result, indent=1).encode(), "the characterisation result")
-    try:
-        ch.plot_characterization(kind, result, plot, cfg)
-    except OSError as exc:
-        raise OutputError(output.os_error_line(exc, plot, "the characterisation plot")) from None
-    return {k: v for k, v in result.items() if not isinstance(v, list)}, out, plot
+    if kind == "repeatability" and targets is not None and targets < 1:
+        raise UsageError(f"--targets {targets}: allowed 1 or more")
+    options = {"kind": kind, "joint": joint}
+    if targets is not None:
+        options["targets"] = targets
+    info = {**run_info("characterize", list(argv), cfg.run.seed), "measurement": kind}
+    if kind not in ("workspace", "repeatability"):
+        info["joint"] = str(joint)
+    run = run_experiment(cfg, "characterize", 1, out=out, info=info, options=options, say=say)
+    if not run.outcome.results:
+        raise UsageError("characterize was stopped before its measurement ended; nothing "
+                         "recorded")
+    result = run.outcome.results[0]
+    return {k: v for k, v in result.items() if not isinstance(v, list)}, run.out

@@ -348,6 +348,13 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "detection_error_mm": "distance of the triangulated centre from the ground truth, mm",
         "wall_s": "wall-clock time the trial took, s",
     },
+    "Measurement": {
+        "kind": '"hysteresis", "relaxation", "drift", "workspace" or "repeatability"',
+        "label": "the result's key (units in its name), e.g. angle_up_deg, extent_mm.x",
+        "index": "the entry of a list (0 for a scalar)",
+        "form": '"scalar", "list" (one number an entry) or "rows" (a row an entry)',
+        "values": "the number, or the row of numbers",
+    },
 }
 
 LIGHTS_EXTRA_DOC = {
@@ -383,6 +390,8 @@ SCHEMA_INFO: dict[type, tuple[str, str]] = {
     ev.GripperCommand: ("softarm.GripperCommand", "The gripper's valves switched (closed or "
                         "open)."),
     ev.GraspTrial: ("softarm.GraspTrial", "The outcome of one trial of the grasp demo."),
+    ev.Measurement: ("softarm.Measurement", "One value of a plant characterisation "
+                     "(`softarm characterize`)."),
 }
 
 _FLOAT_NOTE = " (non-finite values are written as the strings \"NaN\", \"Infinity\", \"-Infinity\")"

@@ -243,9 +243,29 @@ class GraspTrial:
     wall_s: float
 
 
+# ------------------------------------------------------------------ characterisation
+@dataclass(frozen=True)
+class Measurement:
+    """One value of a plant characterisation (`softarm characterize`: Figs. 4-6, the
+    workspace, the approach's repeatability), as the measurement gave it: under
+    ``label`` (a key of its result, e.g. "angle_up_deg", "extent_mm.x") the
+    ``index``-th entry of a list, or the value itself; ``form`` says which ("scalar",
+    "list": one number an entry, "rows": one row of numbers an entry). Units are in the
+    label's name (psi, deg, s, mm, px). ``step`` is the measurement's."""
+
+    step: int
+    move: int
+    t_s: float
+    kind: str  # "hysteresis", "relaxation", "drift", "workspace", "repeatability"
+    label: str
+    index: int
+    form: str
+    values: tuple[float, ...]
+
+
 Event = (Target | Move | PressureCommandEvent | Observation | GroundTruthEvent | StepSummary
          | NeuralMapEvent | NetworkSnapshot | Note | CylinderDetection | CylinderTruth
-         | GripperCommand | GraspTrial)
+         | GripperCommand | GraspTrial | Measurement)
 
 
 class EventSink(Protocol):

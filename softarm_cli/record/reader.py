@@ -99,6 +99,7 @@ EVENT_TOPICS: dict[type, tuple[str, ...]] = {
     ev.CylinderTruth: (topics.CYLINDER_TRUTH,),
     ev.GripperCommand: (topics.GRIPPER,),
     ev.GraspTrial: (topics.GRASP_TRIAL,),
+    ev.Measurement: (topics.MEASUREMENT,),
     ev.NetworkSnapshot: (),
 }
 _TOPIC_EVENT = {t: cls for cls, ts in EVENT_TOPICS.items() for t in ts

@@ -17,6 +17,7 @@ CYLINDER = "/softarm/cylinder"  # the grasp demo's detection of the cylinder
 CYLINDER_TRUTH = "/softarm/cylinder_truth"
 GRIPPER = "/softarm/gripper"
 GRASP_TRIAL = "/softarm/grasp_trial"
+MEASUREMENT = "/softarm/measurement"  # `softarm characterize`
 # only a `softarm grasp demo` recording has messages on these
 DEMO_TOPICS = (CYLINDER, CYLINDER_TRUTH, GRIPPER, GRASP_TRIAL)
 SNAPSHOT_ATTACHMENT_PREFIX = "network/step-"  # attachment name: network/step-000100.npz

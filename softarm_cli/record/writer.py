@@ -79,6 +79,7 @@ JSON_TOPICS: dict[type, str] = {
     ev.CylinderTruth: topics.CYLINDER_TRUTH,
     ev.GripperCommand: topics.GRIPPER,
     ev.GraspTrial: topics.GRASP_TRIAL,
+    ev.Measurement: topics.MEASUREMENT,
 }
 
 SNAPSHOT_MEDIA_TYPE = "application/x-npz"

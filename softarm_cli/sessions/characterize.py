@@ -4,13 +4,20 @@ Each function drives any ``Arm`` (simulated or real, through the protocol only),
 joint angles from ``arm.ground_truth()`` and returns a plain dict of lists (JSON-ready).
 Joints are numbered 1..5 as in the paper (1 = shoulder). Pressures are tube-1
 pressures in psi, angles deg, times s on the arm's clock. The functions block on the
-arm's clock (settle, rest); they do no I/O. ``plot_characterization`` writes a PNG.
+arm's clock (settle, rest); they do no I/O. :class:`CharacterizeExperiment` (the
+``characterize`` experiment) runs one of them as its one step and emits the result as
+Measurement events (:func:`measurement_events`), so `softarm characterize` records an
+MCAP like every other session; `softarm report` rebuilds the result from them
+(:func:`result_from_measurements`) and draws its figure (characterize_figures.py).
 
 - ``characterize_hysteresis``: Fig. 4, one joint's tube-1 pressure swept 0 -> max -> 0
   in constant increments, the other joints at their home pressures.
 - ``characterize_relaxation``: Fig. 5, a pressure step, then the angle over 200 s.
 - ``characterize_drift``: Fig. 6, the joint repeatedly moved away from and back to one
   pressure, the angle reached each time; then the same after a one-hour rest.
+- ``characterize_repeatability``: how repeatable the posture at given pressures is,
+  reached directly or coming up from below (neural-map+'s approach): random target
+  pressures reached from random start postures.
 - ``characterize_workspace``: section III-C's workspace, "approximately a cube of 750
   mm per side" at "about 3 mm" per pixel: random target pressures as a training run
   draws them, the gripper's ground truth (mm) and both cameras' view of it (px), and
@@ -19,9 +26,7 @@ arm's clock (settle, rest); they do no I/O. ``plot_characterization`` writes a P
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -29,11 +34,13 @@ from softarm_cli.arm.limits import pressure_limits
 from softarm_cli.arm.protocol import Arm
 from softarm_cli.config import Config
 from softarm_cli.errors import UsageError
-from softarm_cli.sessions.position import draw_pressures  # the training run's own draw
-from softarm_cli.sessions.observe import LOSS_CAUSES, loss_cause
+from softarm_cli.record.events import ListSink, Measurement
+from softarm_cli.sessions.experiment import Setup
+from softarm_cli.sessions.observe import LOSS_CAUSES, Observer, loss_cause
+from softarm_cli.sessions.position import POSITION_JOINTS, draw_pressures
 from softarm_cli.vision.lights import locate
 
-KINDS = ("hysteresis", "relaxation", "drift", "workspace")
+KINDS = ("hysteresis", "relaxation", "drift", "workspace", "repeatability")
 
 
 def _check_joint(arm: Arm, joint: int) -> int:
@@ -301,106 +308,148 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
     }
 
 
-@contextmanager
-def _figure(**kwargs):
-    """A matplotlib figure (Agg, no display) that is closed however drawing ends."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(**kwargs)
-    try:
-        yield fig
-    finally:
-        plt.close(fig)
 
 
-def _save(fig, path: str | Path) -> Path:
-    fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out)
+def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts: int = 5,
+                               below_psi: Sequence[float] = (0.0, 4.0, 8.0, 16.0),
+                               hold_s: float = 0.25, seed: int = 1) -> dict:
+    """For each of ``targets`` random target pressures (joints 1-3, the targets range) the
+    arm goes there from ``starts`` random postures, directly (0) or with every joint
+    coming up from each of ``below_psi`` under, held ``hold_s`` s there
+    (``Observer.approach``, neural-map+'s approach), and settles. The lights' midpoint
+    in each camera is the simulator's ground truth (px); the scatter of a target is the
+    mean over its arrivals of their largest deviation (max-norm over the 4 coordinates)
+    from the mean arrival. Returns ``below_psi``, ``mean_px`` and ``median_px`` (over
+    targets, one per approach), ``scatter_px`` (targets x approaches), ``targets``,
+    ``starts``. Blocks on the arm's clock; no I/O."""
+    if targets < 1 or starts < 2:
+        raise UsageError(f"repeatability needs a target and two starts, got {targets} and "
+                         f"{starts}")
+    lo, hi = np.asarray(cfg.targets.pressure_min_psi), np.asarray(cfg.targets.pressure_max_psi)
+    rng = np.random.default_rng(seed)
+    obs = Observer(arm, cfg, ListSink())  # the commands, not recorded: only the result is
+    scatter: dict[float, list[float]] = {float(b): [] for b in below_psi}
+    for _ in range(targets):
+        goal = rng.uniform(lo, hi)
+        froms = [rng.uniform(lo, hi) for _ in range(starts)]
+        for below in scatter:
+            seen = []
+            for start in froms:
+                obs.send_joints(POSITION_JOINTS, start)
+                obs.settle()
+                obs.approach(POSITION_JOINTS, goal, below, hold_s, every_joint=True)
+                obs.settle()
+                gt = arm.ground_truth()
+                if gt is None:
+                    raise UsageError("characterize repeatability needs the simulator's ground "
+                                     "truth; this arm reports none")
+                px = np.asarray(gt.lights_px).reshape(2, 2, 2)
+                seen.append(px.mean(axis=1).ravel())
+            seen = np.asarray(seen)
+            scatter[below].append(float(np.abs(seen - seen.mean(axis=0)).max(axis=1).mean()))
+    return {
+        "kind": "repeatability",
+        "targets": targets,
+        "starts": starts,
+        "hold_s": hold_s,
+        "below_psi": list(scatter),
+        "mean_px": [float(np.mean(v)) for v in scatter.values()],
+        "median_px": [float(np.median(v)) for v in scatter.values()],
+        "scatter_px": [list(row) for row in zip(*scatter.values())],
+    }
+
+
+# ----------------------------------------------------------------------------- as events
+_COUNT_KEYS = ("joint", "targets", "starts", "seen", "unsettled")
+
+
+def measurement_events(result: dict, step: int, move: int, t_s: float) -> list[Measurement]:
+    """A result dict as Measurement events: a number as one ("scalar"), a list of
+    numbers as one per entry ("list"), a list of rows as one per row ("rows"), a dict
+    by its keys (label "key.sub"); strings are the kind's and not repeated. Pure."""
+    kind = str(result["kind"])
+    out: list[Measurement] = []
+
+    def add(label: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                add(f"{label}.{k}", v)
+        elif isinstance(value, (list, tuple)):
+            rows = any(isinstance(v, (list, tuple)) for v in value)
+            for i, v in enumerate(value):
+                row = tuple(map(float, v)) if rows else (float(v),)
+                out.append(Measurement(step, move, t_s, kind, label, i,
+                                       "rows" if rows else "list", row))
+            if not value:
+                out.append(Measurement(step, move, t_s, kind, label, -1, "list", ()))
+        elif isinstance(value, (bool, int, float, np.floating, np.integer)):
+            out.append(Measurement(step, move, t_s, kind, label, 0, "scalar", (float(value),)))
+
+    for key, value in result.items():
+        if key != "kind":
+            add(key, value)
     return out
 
 
-def plot_workspace(result: dict, cfg: Config, path: str | Path) -> Path:
-    """Targets in both camera images (frames drawn to scale) and in 3D (mm), as a PNG."""
-    from matplotlib.patches import Rectangle
-
-    u = np.asarray(result["u_px"], dtype=float).reshape(-1, 4)
-    lost = np.asarray(result["lost_u_px"], dtype=float).reshape(-1, 4)
-    g = np.asarray(result["gripper_mm"], dtype=float).reshape(-1, 3)
-    with _figure(figsize=(13.0, 4.4), dpi=110) as fig:
-        for c, cam in enumerate((cfg.camera1, cfg.camera2)):
-            ax = fig.add_subplot(1, 3, c + 1)
-            ax.add_patch(Rectangle((0, 0), cam.width_px, cam.height_px, fill=False, lw=1.0))
-            ax.plot(u[:, 2 * c], u[:, 2 * c + 1], ".", ms=3, label="target (seen)")
-            if len(lost):
-                ax.plot(lost[:, 2 * c], lost[:, 2 * c + 1], "x", ms=4, color="C3",
-                        label="lost (ground truth)")
-            ex = result["extent_px"][f"camera{c + 1}"]
-            ax.set_title(f"camera {c + 1}: {ex[0]:.0f} x {ex[1]:.0f} px, "
-                         f"{result['mm_per_px'][f'camera{c + 1}']:.2f} mm/px", fontsize=9)
-            ax.set_xlim(-10, cam.width_px + 10)
-            ax.set_ylim(cam.height_px + 10, -10)  # image rows grow downwards
-            ax.set_aspect("equal")
-            ax.set_xlabel("x (px)")
-            ax.set_ylabel("y (px)")
-            ax.legend(fontsize=7, loc="lower right")
-        ax3 = fig.add_subplot(1, 3, 3, projection="3d")
-        ax3.scatter(g[:, 0], g[:, 1], g[:, 2], s=3)
-        ax3.set_xlabel("x (mm)")
-        ax3.set_ylabel("y (mm)")
-        ax3.set_zlabel("z (mm)")
-        e = result["extent_mm"]
-        ax3.set_title(f"gripper, 2-98 %: {e['x']:.0f} x {e['y']:.0f} x {e['z']:.0f} mm; "
-                      f"lost {100 * result['lost_total_fraction']:.1f} %", fontsize=9)
-        return _save(fig, path)
-
-
-def plot_characterization(kind: str, result: dict, path: str | Path,
-                          cfg: Config | None = None) -> Path:
-    """Draw one characterisation result as a PNG at ``path`` (axes in psi, deg, s; px, mm).
-
-    ``cfg`` (the cameras' image sizes) is needed for ``workspace``."""
-    if kind not in KINDS:
-        raise UsageError(f"unknown characterisation {kind!r}; choose one of {', '.join(KINDS)}")
-    if kind == "workspace":
-        if cfg is None:
-            raise UsageError("plotting the workspace needs the configuration (image sizes)")
-        return plot_workspace(result, cfg, path)
-    joint = result.get("joint", "?")
-    with _figure(figsize=(7.0, 4.6), dpi=110) as fig:
-        ax = fig.add_subplot()
-        if kind == "hysteresis":
-            p = result["pressure_psi"]
-            ax.plot(p, result["angle_up_deg"], "o-", ms=3, label="pressure increasing")
-            ax.plot(p, result["angle_down_deg"], "s-", ms=3, label="pressure decreasing")
-            ax.set_xlabel("tube-1 pressure (psi)")
-            ax.set_ylabel(f"joint {joint} angle (deg)")
-            ax.set_title(f"Hysteresis of joint {joint} (cf. Fig. 4): widest gap "
-                         f"{result['max_gap_deg']:.2f} deg = {result.get('gap_percent', 0):.1f} % "
-                         f"of {result['range_deg']:.1f} deg", fontsize=10)
-            ax.legend()
-        elif kind == "relaxation":
-            ax.plot(result["t_s"], result["angle_deg"], "o-", ms=3)
-            ax.set_xlabel("time since the pressure step (s)")
-            ax.set_ylabel(f"joint {joint} angle (deg)")
-            step = result.get("step_psi", 0.0)
-            ax.set_title(f"Relaxation of joint {joint} after a {step:+.1f} psi step (cf. Fig. 5): "
-                         f"{result['change_10_200_deg']:+.2f} deg from 10 s to 200 s",
-                         fontsize=10)
+def result_from_measurements(events: Sequence[Measurement]) -> dict:
+    """The result dict :func:`measurement_events` was made from (numbers as floats, but
+    the counts and the joint number). Pure."""
+    if not events:
+        raise UsageError("the recording holds no characterisation (no Measurement events)")
+    result: dict = {"kind": events[0].kind}
+    for e in events:
+        *parents, leaf = e.label.split(".")
+        node = result
+        for p in parents:
+            node = node.setdefault(p, {})
+        if e.form == "scalar":
+            v = e.values[0]
+            # counts and joint numbers come back as ints; measured values stay floats
+            node[leaf] = int(v) if leaf in _COUNT_KEYS and float(v).is_integer() else v
         else:
-            ax.plot(result["cycle"], result["angle_deg"], "o-", ms=3,
-                    label=f"back at {result.get('pressure_psi', 0):.1f} psi after each cycle")
-            ax.axhline(result["after_rest_angle_deg"], color="C3", ls="--",
-                       label=f"after a {result.get('rest_s', 3600) / 3600:.3g} h rest")
-            ax.set_xlabel("cycle")
-            ax.set_ylabel(f"joint {joint} angle (deg)")
-            amp = result.get("amplitude_psi", 0.0)
-            ax.set_title(f"Drift of joint {joint} (cf. Fig. 6): {result['shift_deg']:+.2f} deg over "
-                         f"{len(result['cycle'])} cycles to +{amp:.1f} psi and back",
-                         fontsize=10)
-            ax.legend()
-        ax.grid(True, alpha=0.3)
-        return _save(fig, path)
+            entries = node.setdefault(leaf, [])
+            if e.index >= 0:
+                entries.append(list(e.values) if e.form == "rows" else e.values[0])
+    return result
+
+
+class CharacterizeExperiment:
+    """`softarm characterize KIND` (the ``characterize`` experiment): one step, the
+    measurement ``options["kind"]`` (with ``joint``, ``targets``, ...) on the arm; the
+    result is its step's result and, as Measurement events, the recording's."""
+
+    section = "settle"  # the plant measurements read the arm's settling (and [targets])
+    prefix = "characterize"
+    workcell = False
+    snapshots = False
+
+    def __init__(self, setup: Setup) -> None:
+        self.setup = setup
+        self.kind = setup.options.get("kind", "hysteresis")
+        if self.kind not in KINDS:
+            raise UsageError(f"{self.kind!r}: allowed {', '.join(KINDS)}")
+
+    def start(self) -> bool:
+        return True
+
+    def step(self, t: int) -> dict:
+        s, o = self.setup, self.setup.options
+        arm, cfg, joint = s.arm, s.cfg, int(o.get("joint", 2))
+        if self.kind == "workspace":
+            result = characterize_workspace(arm, cfg, int(o.get("targets", 300)))
+        elif self.kind == "repeatability":
+            result = characterize_repeatability(arm, cfg, int(o.get("targets", 12)),
+                                                int(o.get("starts", 5)), seed=s.seed)
+        else:
+            run = {"hysteresis": characterize_hysteresis, "relaxation": characterize_relaxation,
+                   "drift": characterize_drift}[self.kind]
+            result = run(arm, cfg, joint)
+        for e in measurement_events(result, t, 0, arm.now()):
+            s.sink.emit(e)
+        return result
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        pass
+
+    def note(self, text: str) -> None:
+        pass

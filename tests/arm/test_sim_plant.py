@@ -332,7 +332,7 @@ def test_characterize_needs_ground_truth(cfg):
 
 
 def test_plot_characterization_writes_pngs(cfg, tmp_path):
-    from softarm_cli.sessions.characterize import plot_characterization
+    from softarm_cli.characterize_figures import plot_characterization
 
     arm = SimArm(cfg)
     results = {

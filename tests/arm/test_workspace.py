@@ -51,12 +51,18 @@ def test_targets_avoid_singular_postures(workspace):
     assert workspace["at_joint_limit_fraction"] <= 0.05
 
 
-def test_characterize_workspace_cli_writes_its_keys(tmp_path):
-    out, plot = tmp_path / "ws.json", tmp_path / "ws.png"
+def test_characterize_workspace_cli_records_its_keys(tmp_path):
+    from softarm_cli.record.events import Measurement
+    from softarm_cli.record.reader import open_recording
+    from softarm_cli.sessions.characterize import result_from_measurements
+
+    out, plot = tmp_path / "ws.mcap", tmp_path / "rep" / "workspace.png"
     res = CliRunner().invoke(app, ["characterize", "workspace", "--targets", "12",
-                                   "--out", str(out), "--plot", str(plot)])
+                                   "--out", str(out)])
     assert res.exit_code == 0, res.output
-    data = json.loads(out.read_text())
+    data = result_from_measurements(list(open_recording(out).events(kinds=(Measurement,))))
+    rep = CliRunner().invoke(app, ["report", str(out), "--out", str(tmp_path / "rep")])
+    assert rep.exit_code == 0, rep.output
     assert KEYS <= set(data), KEYS - set(data)
     assert set(data["lost"]) == set(LOSS_CAUSES) == set(data["lost_fraction"])
     assert set(data["extent_mm"]) == {"x", "y", "z"}

@@ -39,17 +39,30 @@ def test_arm_pose_bad_pressures():
     ("relaxation", ("t_s", "angle_deg")),
     ("drift", ("cycle", "angle_deg", "after_rest_angle_deg")),
 ])
-def test_characterize_writes_json_and_png(tmp_path, kind, keys):
-    out, plot = tmp_path / f"{kind}.json", tmp_path / f"{kind}.png"
-    res = runner.invoke(app, ["characterize", kind, "--joint", "2", "--out", str(out),
-                              "--plot", str(plot)])
+def test_characterize_records_and_report_draws_its_figure(tmp_path, kind, keys):
+    from softarm_cli.record.events import Measurement
+    from softarm_cli.record.reader import open_recording
+    from softarm_cli.sessions.characterize import result_from_measurements
+
+    out = tmp_path / f"{kind}.mcap"
+    res = runner.invoke(app, ["characterize", kind, "--joint", "2", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    data = json.loads(out.read_text())
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    rec = open_recording(out)
+    assert rec.run_info["kind"] == "characterize" and rec.run_info["measurement"] == kind
+    data = result_from_measurements(list(rec.events(kinds=(Measurement,))))
     for k in keys:
         assert k in data
-    assert plot.read_bytes()[:4] == b"\x89PNG"
+    assert {k: v for k, v in data.items() if not isinstance(v, list)} == summary
     if kind == "hysteresis":
         assert 0.05 <= data["max_gap_deg"] / data["range_deg"] <= 0.20
+        assert len(data["angle_up_deg"]) == len(data["pressure_psi"]) == 41
+    res = runner.invoke(app, ["report", str(out), "--json", "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    reported = json.loads(res.stdout)
+    assert reported.pop("figures") == [str(tmp_path / "rep" / f"{kind}.png")]
+    assert reported == summary
+    assert (tmp_path / "rep" / f"{kind}.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_characterize_bad_input():
