@@ -129,9 +129,9 @@ def test_rerun_mcap_check_passes(run_file, rerun_exe):
     assert out.returncode == 0, out.stdout + out.stderr
     rows = [ln.split() for ln in out.stdout.splitlines()
             if re.match(r"^\S+\s+\d+\s+\d+\s+/", ln)]
-    # a training run: every topic but the grasp demo's has messages
+    # a training run: every topic but the grasp demo's and characterize's has messages
     assert {r[3] for r in rows} == set(topics.CAMERA_TOPICS) | {
-        t for t in JSON_TOPICS.values() if t not in topics.DEMO_TOPICS}
+        t for t in JSON_TOPICS.values() if t not in (*topics.DEMO_TOPICS, topics.MEASUREMENT)}
     assert all(r[0] == "ok" for r in rows), out.stdout
 
 
