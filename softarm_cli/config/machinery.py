@@ -1,0 +1,354 @@
+"""The config machinery: TOML -> the typed, frozen dataclasses of config/schema.py (and
+a named part's own, ``[controller.settings]``), validated on load; ``--set
+section.key=value`` overrides; the migration of older keys; the TOML writer.
+
+``load_config`` reads a file (or the defaults, which are the paper's position
+experiment), applies the overrides and validates every key: unknown keys, wrong types
+and out-of-range values raise :class:`ConfigError` with one line naming the file, the
+key and what is allowed. ``dump_toml`` writes the complete effective configuration
+back out; that text loads to an equal configuration. Blocks only on reading a file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any
+
+from softarm_cli.config.schema import Config, validate_whole
+from softarm_cli.errors import ConfigError
+
+
+
+
+_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "list": list}
+
+
+def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
+    """Check one value against its field's type and range; return it in canonical form."""
+    meta = f.metadata
+    if meta.get("ports"):
+        return _coerce_ports(value, meta["ports"], where)
+    tp = _TYPES[f.type] if isinstance(f.type, str) else f.type
+    lo, hi, choices, length = meta.get("min"), meta.get("max"), meta.get("choices"), meta.get("length")
+
+    def scalar(v: Any, want: type, key: str) -> Any:
+        if want is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(f"{key}: expected true or false, got {v!r}")
+            return v
+        if want is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"{key}: expected an integer, got {v!r}")
+        elif want is float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{key}: expected a number, got {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ConfigError(f"{key}: expected a finite number, got {v!r}")
+        elif want is str:
+            if not isinstance(v, str):
+                raise ConfigError(f"{key}: expected a string, got {v!r}")
+            if choices and v not in choices:
+                raise ConfigError(f"{key}: {v!r} is not allowed; choose one of {', '.join(choices)}")
+            return v
+        if lo is not None and v < lo or hi is not None and v > hi:
+            rng = f"{lo if lo is not None else '-inf'} .. {hi if hi is not None else 'inf'}"
+            raise ConfigError(f"{key}: {v!r} is out of range; allowed {rng}")
+        return v
+
+    if tp is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ConfigError(f"{where}: expected {length} values, got {len(value)}")
+        return tuple(scalar(v, float, where) for v in value)
+    return scalar(value, tp, where)
+
+
+def _coerce_ports(value: Any, n: int, where: str) -> str | tuple[str, ...]:
+    """One port (a non-empty string) or a list of ``n`` of them."""
+    if isinstance(value, str) and value.strip():
+        return value
+    if (isinstance(value, (list, tuple)) and len(value) == n
+            and all(isinstance(v, str) and v.strip() for v in value)):
+        return tuple(value)
+    raise ConfigError(f"{where}: expected a port (\"/dev/ttyUSB0\", \"socket://host:port\") or a "
+                      f"list of {n} ports, one per unit; got {value!r}")
+
+
+def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            allowed = ", ".join(names)
+            raise ConfigError(f"{source}: unknown key '{prefix}{key}'; allowed: {allowed}")
+    defaults = cls()
+    kwargs = {}
+    for name, f in names.items():
+        where = f"{source}: {prefix}{name}"
+        if f.metadata.get("settings_of"):
+            kwargs[name] = _build_settings(cls, data, f, prefix, source)
+            continue
+        sub = getattr(defaults, name)
+        if name not in data and not _has_settings(sub):
+            continue
+        value = data.get(name, {})
+        if dataclasses.is_dataclass(sub):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: expected a table [{prefix}{name}]")
+            # section defaults (e.g. camera positions) stay unless overridden
+            merged = {**_as_dict(sub), **value}
+            kwargs[name] = _build(type(sub), merged, f"{prefix}{name}.", source)
+        else:
+            kwargs[name] = _coerce(value, f, where)
+    return cls(**kwargs)
+
+
+def _has_settings(obj: Any) -> bool:
+    """A section with a table of its named part's own dataclass (always built)."""
+    return dataclasses.is_dataclass(obj) and any(f.metadata.get("settings_of")
+                                                 for f in dataclasses.fields(obj))
+
+
+def _build_settings(cls: type, data: dict, f: dataclasses.Field, prefix: str,
+                    source: str) -> Any:
+    """The table ``f`` of a section whose dataclass the section's named part declares
+    (``[controller.settings]`` of ``controller.kind``); an unknown name is refused with
+    the installed ones."""
+    from softarm_cli.controllers import settings_class  # the registry reads entry points
+
+    of = f.metadata["settings_of"]
+    kind = data.get(of, getattr(cls(), of))
+    if not isinstance(kind, str):
+        raise ConfigError(f"{source}: {prefix}{of}: expected a name, got {kind!r}")
+    try:
+        settings = settings_class(kind, key=f"{prefix}{of}")
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    value = data.get(f.name)
+    if value is None:
+        value = {}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{source}: {prefix}{f.name}: expected a table [{prefix}{f.name}]")
+    return _build(settings, value, f"{prefix}{f.name}.", source)
+
+
+def build_table(cls: type, data: dict, prefix: str, source: str) -> Any:
+    """One frozen dataclass whose fields are made with ``_f`` (e.g. a sweep spec's
+    ``[session]``) from TOML-shaped ``data``, checked as every config key is: unknown
+    keys, types and ranges raise ConfigError with one line naming ``source`` and the key."""
+    return _build(cls, data, prefix, source)
+
+
+def _as_dict(obj: Any) -> dict:
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = _as_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _parse_override(item: str) -> tuple[list[str], Any]:
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
+    key, raw = item.split("=", 1)
+    path = key.strip().split(".")
+    if len(path) < 2 or not all(path):
+        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string: --set targets.start=random
+    return path, value
+
+
+# Keys of configs written before the controller kinds had their own settings (and
+# grasp.gamma its own name): old key -> {the kind it served: where it lives now}
+# ("" kind: whatever the kind). A key of another kind than the config's had no effect
+# and is dropped.
+_SETTINGS = "controller.settings."
+_MOVED_CONTROLLER_KEYS: dict[str, dict[str, str]] = {
+    "plus_init_targets": {"neural-map+": "network.init_targets"},
+    "plus_jacobian_rate": {"neural-map+": "network.epsilon"},  # 0 meant network.epsilon
+    "plus_rate_floor": {"neural-map+": _SETTINGS + "rate_floor"},
+    "plus_anneal_steps": {"neural-map+": _SETTINGS + "anneal_steps"},
+    "plus_anneal_from": {"neural-map+": _SETTINGS + "anneal_from"},
+    "plus_sigma_end": {"neural-map+": _SETTINGS + "sigma_end"},
+    "plus_secant": {"neural-map+": _SETTINGS + "secant"},
+    "plus_approach_psi": {"neural-map+": _SETTINGS + "approach_psi"},
+    "plus_approach_s": {"neural-map+": _SETTINGS + "approach_s"},
+    "max_step_psi": {"broyden": _SETTINGS + "max_step_psi", "table": _SETTINGS + "max_step_psi"},
+    "broyden_rate": {"broyden": _SETTINGS + "rate"},
+    "table_memory": {"table": _SETTINGS + "memory"},
+    "table_neighbours": {"table": _SETTINGS + "neighbours"},
+    "table_ridge": {"table": _SETTINGS + "ridge"},
+}
+_RENAMED_KEYS = {"grasp.gamma": "grasp.rate_time_scale"}
+
+
+def migrate(data: dict) -> list[str]:
+    """Read the keys of an older config (a recording's, a user's file, a sweep spec's
+    overrides) into today's form, in place: neural-map+'s, broyden's and table's
+    ``controller.*`` keys into ``[controller.settings]`` (babbling into
+    ``network.init_targets``, eq. 11's epsilon into ``network.epsilon``), those of a
+    kind the config does not use dropped, ``grasp.gamma`` to ``grasp.rate_time_scale``.
+    Returns one line per old key (what it became), for a deprecation note. Pure."""
+    notes: list[str] = []
+    for old, new in _RENAMED_KEYS.items():
+        sec, key = old.split(".")
+        table = data.get(sec)
+        if isinstance(table, dict) and key in table:
+            value = table.pop(key)
+            if new.split(".")[1] not in table:
+                table[new.split(".")[1]] = value
+            notes.append(f"{old} is now {new}")
+    c = data.get("controller")
+    if not isinstance(c, dict):
+        return notes
+    kind = c.get("kind", "neural-map")
+    for old in [k for k in c if k in _MOVED_CONTROLLER_KEYS]:
+        value = c.pop(old)
+        new = _MOVED_CONTROLLER_KEYS[old].get(kind)
+        if new is None:
+            notes.append(f"controller.{old} is dropped (it was "
+                         f"{'/'.join(_MOVED_CONTROLLER_KEYS[old])}'s; controller.kind is "
+                         f"{kind!r})")
+            continue
+        if old == "plus_jacobian_rate" and value == 0:
+            notes.append(f"controller.{old} = 0 is dropped (network.epsilon applies)")
+            continue
+        # a setting given in the new form wins; [network]'s keys do not: a config of
+        # before always has them, and neural-map+ read its own key instead
+        if new.startswith(_SETTINGS) and _get_key(data, new.split(".")) is not None:
+            notes.append(f"controller.{old} is dropped ({new} is given)")
+            continue
+        set_key(data, new.split("."), value, f"controller.{old}")
+        notes.append(f"controller.{old} is now {new}")
+    return notes
+
+
+def _get_key(data: dict, keys: typing.Sequence[str]) -> Any:
+    node: Any = data
+    for k in keys:
+        if not isinstance(node, dict) or k not in node:
+            return None
+        node = node[k]
+    return node
+
+
+def config_from_dict(data: dict, source: str = "<config>", warn=None) -> Config:
+    """Build and validate a Config from TOML-shaped data (older keys read by
+    :func:`migrate`; ``warn`` gets a one-line deprecation note for each); raises
+    ConfigError."""
+    notes = migrate(data)
+    if warn is not None:
+        for note in notes:
+            warn(f"{source}: {note} (the old name is read, but will go)")
+    cfg = _build(Config, data, "", source)
+    validate_whole(cfg, source)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = (),
+                warn=None) -> Config:
+    """Load ``path`` (or the defaults when None), apply ``--set`` overrides, validate;
+    ``warn`` gets the deprecation notes of older keys.
+
+    Raises ConfigError with one line naming the file and key.
+    """
+    source = str(path) if path is not None else "<defaults>"
+    data = read_toml(path, "config file") if path is not None else {}
+    _apply_overrides(data, overrides)
+    return config_from_dict(data, source + (" with --set" if overrides else ""), warn)
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """The TOML-shaped data of a file (blocks on reading). ConfigError with one line
+    naming the file when it cannot be read or is not TOML."""
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ConfigError(f"{path}: cannot read {what} ({reason})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+def set_key(data: dict, keys: typing.Sequence[str], value: Any, where: str) -> None:
+    """Put one ``section.key`` value into TOML-shaped ``data`` (in place); ``where``
+    names the override in the error when a part of the path is not a section."""
+    node = data
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{where}: '{k}' is not a section")
+    node[keys[-1]] = value
+
+
+def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
+    """Put ``--set section.key=value`` items into TOML-shaped ``data`` (in place)."""
+    for item in overrides:
+        keys, value = _parse_override(item)
+        set_key(data, keys, value, f"--set {item!r}")
+
+
+def config_from_toml(text: str, source: str = "<recorded config>",
+                     overrides: typing.Sequence[str] = (),
+                     fresh_sections: typing.Sequence[str] = ()) -> Config:
+    """Load a configuration from TOML text (as recorded in an MCAP's metadata), with
+    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`).
+    ``fresh_sections``: tables of the text that are ignored and take the defaults (plus
+    overrides) instead: the grasp demo's ``workcell`` is the demo's, not the training's."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    for name in fresh_sections:
+        data.pop(name, None)
+    _apply_overrides(data, overrides)
+    return config_from_dict(data, source + (" with --set" if overrides else ""))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def dump_toml(cfg: Config) -> str:
+    """The complete configuration as TOML, with each key's help as a comment (a table
+    inside a section, ``[controller.settings]``, after the section's own keys)."""
+    lines = ["# softarm configuration (complete; `softarm config show` prints it)"]
+
+    def table(name: str, obj: Any) -> None:
+        lines.append("")
+        lines.append(f"[{name}]")
+        inner = []
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if dataclasses.is_dataclass(v):
+                inner.append((f"{name}.{f.name}", v))
+                continue
+            help_ = f.metadata.get("help", "")
+            lines.append(f"{f.name} = {_toml_value(v)}" + (f"  # {help_}" if help_ else ""))
+        for sub, v in inner:
+            table(sub, v)
+
+    for sec in dataclasses.fields(cfg):
+        table(sec.name, getattr(cfg, sec.name))
+    return "\n".join(lines) + "\n"
+
