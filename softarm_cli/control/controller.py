@@ -59,7 +59,7 @@ class Reach(Protocol):
 class Controller(Protocol):
     """A position controller: target lights u (px) -> pressures of joints 1-3 (psi)."""
 
-    kind: str  # one of config.CONTROLLER_KINDS
+    kind: str  # its name in the registry (softarm_cli/controllers.py)
     # Moves reach their pressures from approach_psi (psi) below, held approach_s (s)
     # there: on the coarse move every joint, on a fine move the joints whose pressure
     # falls (sessions/observe.py, Observer.approach). 0: direct moves, the paper's.

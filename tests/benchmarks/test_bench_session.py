@@ -83,3 +83,33 @@ def test_bench_train_records_as_the_config_says(tmp_path):
     assert len(observations) == res["observations"] > 0
     assert all(len(o.frames) == 0 for o in observations)
     assert res["recording_mb"] < 0.5  # two steps of frames would be ~2 MB
+
+
+@pytest.mark.parametrize("kind, learnt", [("table", "mem_u"), ("broyden", "J")])
+def test_bench_train_times_the_controller_train_builds(tmp_path, kind, learnt):
+    """The benchmark runs what `softarm train` runs (the same assembly): with
+    controller.kind = table it times the table, not the paper's map. Its recording and
+    train's, same config and seed, hold the same steps and the same snapshots."""
+    from dataclasses import replace
+
+    from typer.testing import CliRunner
+
+    from softarm_cli.cli import app
+
+    sets = SHORT + ["record.camera_frames=false", f"controller.kind={kind}"]
+    kept = tmp_path / "bench.mcap"
+    res = bench_train(load_config(None, sets), steps=3, keep=kept)
+    assert res["controller"] == kind
+    args = ["train", "--steps", "3", "--out", str(tmp_path / "train.mcap")]
+    for s in sets:
+        args += ["--set", s]
+    done = CliRunner().invoke(app, args)
+    assert done.exit_code == 0, done.output
+    bench, train = open_recording(kept), open_recording(tmp_path / "train.mcap")
+    assert bench.config_toml == train.config_toml and f'kind = "{kind}"' in bench.config_toml
+    steps = [[replace(s, wall_s=0.0) for s in r.events(kinds=(StepSummary,))]
+             for r in (bench, train)]
+    assert len(steps[0]) == 3 and steps[0] == steps[1]
+    final = bench.load_snapshot("final").arrays
+    assert learnt in final and "w" not in final  # the kind's state, not a map's
+    assert list(bench.events(kinds=(Move,))) == list(train.events(kinds=(Move,)))

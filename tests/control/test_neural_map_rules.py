@@ -203,7 +203,7 @@ def test_a_ranking_for_another_input_is_refused():
         m.coarse([51.0, 50, 50, 50], r)
 
 
-def test_initial_network_is_deterministic_and_of_the_right_magnitude():
+def test_a_uniform_network_is_deterministic_and_of_the_right_magnitude():
     lo, hi = np.array([0, 0, 0, 0.0]), np.array([565, 350, 565, 350.0])
     plo, phi = np.array([18, 34, 36.0]), np.array([42, 50, 52.0])
     a = NeuralMap.uniform(NET, np.random.default_rng(11), lo, hi, plo, phi)
