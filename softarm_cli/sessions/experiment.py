@@ -77,6 +77,25 @@ class Experiment(Protocol):
         """Emit a warning Note at the current step."""
 
 
+class AroundSession:
+    """An experiment around one session object (``self.session``) that makes the steps,
+    the snapshots and the notes itself; a subclass builds it and adds ``start``."""
+
+    session: Any
+
+    def start(self) -> bool:
+        return True
+
+    def step(self, t: int) -> Any | None:
+        return self.session.step(t)
+
+    def snapshot(self, t_next: int, final: bool) -> None:
+        self.session.snapshot(t_next, final)
+
+    def note(self, text: str) -> None:
+        self.session.note(text)
+
+
 class Stopped(Exception):
     """Raised inside a step when the stop flag was set; the step in progress is dropped."""
 

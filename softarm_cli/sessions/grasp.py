@@ -49,7 +49,7 @@ from softarm_cli.control.schedules import error_euclid_px, error_max_px, learnin
 from softarm_cli.errors import ArmError, ControllerError
 from softarm_cli.record.events import EventSink, Move, NetworkSnapshot, NeuralMapEvent
 from softarm_cli.record.events import StepSummary, Target
-from softarm_cli.sessions.experiment import Setup, Stopped
+from softarm_cli.sessions.experiment import AroundSession, Setup, Stopped
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.sessions.position import (EVALUATION_TOLERANCE_STEP, MAX_TARGET_ATTEMPTS,
@@ -508,7 +508,7 @@ class GraspSession:
                                            arrays, final))
 
 
-class GraspTrainExperiment:
+class GraspTrainExperiment(AroundSession):
     """`softarm grasp train` (the ``grasp-train`` experiment): section IV's learning steps
     on fresh position and orientation networks, for ``grasp.steps`` steps."""
 
@@ -523,15 +523,6 @@ class GraspTrainExperiment:
 
     def start(self) -> bool:
         return self.session.start()
-
-    def step(self, t: int) -> StepSummary | None:
-        return self.session.step(t)
-
-    def snapshot(self, t_next: int, final: bool) -> None:
-        self.session.snapshot(t_next, final)
-
-    def note(self, text: str) -> None:
-        self.session.note(text)
 
 
 class GraspEvaluateExperiment(GraspTrainExperiment):

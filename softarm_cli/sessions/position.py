@@ -55,7 +55,7 @@ from softarm_cli.control.schedules import error_euclid_px, error_max_px
 from softarm_cli.errors import ArmError
 from softarm_cli.record.events import EventSink, Move, NeuralMapEvent
 from softarm_cli.record.events import NetworkSnapshot, StepSummary, Target
-from softarm_cli.sessions.experiment import Outcome, Setup, Stopped
+from softarm_cli.sessions.experiment import AroundSession, Outcome, Setup, Stopped
 from softarm_cli.sessions.fine import FineOutcome, fine_loop
 from softarm_cli.sessions.loop import Loop, run_experiment
 from softarm_cli.sessions.observe import LOSS_CAUSES, Observer
@@ -342,7 +342,7 @@ def train(session: PositionSession, first_step: int, last_step: int,
                           on_step=on_step)
 
 
-class TrainExperiment:
+class TrainExperiment(AroundSession):
     """`softarm train` (the ``train`` experiment): position learning from a fresh
     controller of ``controller.kind`` (after babbling, when the kind asks for it), or
     from a snapshot (``setup.restore``: a resumed run, on an arm first brought to the
@@ -385,15 +385,6 @@ class TrainExperiment:
         return resume_at(s.observer, setup.history, setup.first_step, setup.first_move,
                          float(setup.options.get("rest_s", 0.0)),
                          str(setup.options.get("resumed_from", "the run")), setup.stop)
-
-    def step(self, t: int) -> StepSummary | None:
-        return self.session.step(t)
-
-    def snapshot(self, t_next: int, final: bool) -> None:
-        self.session.snapshot(t_next, final)
-
-    def note(self, text: str) -> None:
-        self.session.note(text)
 
 
 class EvaluateExperiment:
