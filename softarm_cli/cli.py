@@ -95,6 +95,8 @@ app.add_typer(bench_app, name="bench")
 grasp_app = typer.Typer(help="The grasping task of section IV: position and orientation.",
                         **_PLAIN)
 app.add_typer(grasp_app, name="grasp")
+check_app = typer.Typer(help="Check an installed part against its contract.", **_PLAIN)
+app.add_typer(check_app, name="check")
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="TOML config (default: the paper's "
                          "position experiment, configs/paper-position.toml)")
@@ -154,7 +156,7 @@ def friendly(fn):
 
 
 def _cfg(config: Optional[Path], sets: Optional[List[str]], extra: list[str] = ()) -> Config:
-    return load_config(config, list(sets or []) + list(extra))
+    return load_config(config, list(sets or []) + list(extra), warn=_warn)
 
 
 def _existing(path: Path, what: str = "recording") -> Path:
@@ -289,7 +291,7 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
                                    warn=_warn, force=force, overrides=list(set_ or []),
                                    on_trial=said)
     done = result.outcome.results
-    k, n = result.outcome.successes, len(done)
+    k, n = sum(r.success for r in done), len(done)
     ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}")
 
 
@@ -366,6 +368,9 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
     if compare is None and report.is_demo(rec):
         _demo_report(rec, as_json)
         return
+    if compare is None and rec.run_info.get("kind") == "characterize":
+        _characterize_report(rec, run, out, as_json)
+        return
     base = open_recording(_existing(compare)) if compare is not None else None
     out_dir = out if out is not None else run.with_name(run.stem + "-report")
     # the comparison first: it refuses two runs without shared steps before any figure
@@ -395,6 +400,34 @@ def report_cmd(run: Path = typer.Argument(..., help="a recording of `softarm tra
             ui.out(ui.dict_table(comp, f"{run} beside {compare}"))
         for p in paths:
             ui.out(f"wrote {p}")
+
+
+def _characterize_report(rec, run: Path, out: Optional[Path], as_json: bool) -> None:
+    """`softarm report CHARACTERIZE.mcap`: the measurement's figure (Figs. 4-6, the
+    workspace, the repeatability) drawn from its Measurement events, and its summary."""
+    from softarm_cli import output
+    from softarm_cli.characterize_figures import plot_characterization
+    from softarm_cli.config import config_from_toml
+    from softarm_cli.record.events import Measurement
+    from softarm_cli.sessions.characterize import result_from_measurements
+
+    result = result_from_measurements(list(rec.events(kinds=(Measurement,))))
+    out_dir = out if out is not None else run.with_name(run.stem + "-report")
+    png = out_dir / f"{result['kind']}.png"
+    output.prepare_folder(png, "the report's figures")
+    cfg = config_from_toml(rec.config_toml, f"{run} (recorded config)")
+    try:
+        plot_characterization(result["kind"], result, png, cfg)
+    except OSError as exc:
+        raise UsageError(output.os_error_line(exc, png, "the figure")) from None
+    for w in rec.warnings:
+        _warn(w)
+    summary = {k: v for k, v in result.items() if not isinstance(v, list)}
+    summary["figures"] = [str(png)]
+    if as_json:
+        typer.echo(json.dumps(summary))
+    else:
+        typer.echo(json.dumps(summary, indent=1))
 
 
 def _demo_report(rec, as_json: bool) -> None:
@@ -464,26 +497,28 @@ def replay(run: Path = typer.Argument(..., help="a recording to show in Rerun"),
 # ----------------------------------------------------------------------------- characterize
 @app.command()
 @friendly
-def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift or workspace"),
+def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, drift, workspace "
+                                            "or repeatability"),
                  joint: int = typer.Option(2, "--joint", help="joint 1..5"),
-                 targets: int = typer.Option(300, "--targets", help="workspace: targets drawn"),
-                 out: Optional[Path] = typer.Option(None, "--out", help="JSON result (only "
-                                                    "what is named is written; neither "
-                                                    "--out nor --plot: both, as "
-                                                    "run.out_dir/characterize-NAME.json "
-                                                    "and .png)"),
-                 plot: Optional[Path] = typer.Option(None, "--plot", help="PNG figure"),
+                 targets: Optional[int] = typer.Option(None, "--targets", help="workspace: "
+                                                       "targets drawn (300); repeatability: "
+                                                       "target postures (12)"),
+                 out: Optional[Path] = typer.Option(None, "--out", help="recording to write "
+                                                    "(.mcap)"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
                  arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
                  camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
-    """Reproduce the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift), and
-    measure the target workspace (section III-C) in mm and px."""
+    """Measure the plant: the paper's figures 4 (hysteresis), 5 (relaxation) and 6 (drift),
+    the target workspace (section III-C) in mm and px, or how repeatable a posture is
+    reached directly or from below (repeatability); recorded to one MCAP file, whose
+    figure `softarm report` draws. Prints the result's summary as JSON."""
     from softarm_cli import runner, ui
 
     cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
-    summary, out, plot = runner.run_characterize(cfg, kind, joint, out, plot, targets=targets)
-    typer.echo(json.dumps({**summary, "json": out and str(out), "figure": plot and str(plot)}))
-    ui.say("wrote " + " and ".join(str(p) for p in (out, plot) if p is not None))
+    summary, rec = runner.run_characterize(cfg, kind, joint, out, targets=targets,
+                                           argv=sys.argv, say=ui.say)
+    typer.echo(json.dumps(summary))
+    ui.say(f"recorded to {rec}; `softarm report {rec}` draws its figure")
 
 
 # ----------------------------------------------------------------------------- arm pose
@@ -623,6 +658,70 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
         ui.out(ui.sweep_table(result))
         if plot is not None:
             ui.out(f"wrote {plot}")
+
+
+# ----------------------------------------------------------------------------- check, run
+@check_app.command("controller")
+@friendly
+def check_controller(name: str = typer.Argument(..., help="an installed controller kind"),
+                     steps: int = typer.Option(40, "--steps", min=4, help="learning steps of "
+                                               "the short real run"),
+                     config: Optional[Path] = ConfigOpt,
+                     set_: Optional[List[str]] = SetOpt) -> None:
+    """The controller contract, one line per check: same seed same moves, exact snapshots,
+    no I/O, never a target's pressures, and a short real run on the simulated arm learns.
+    Exit code 0 only when every check holds."""
+    from softarm_cli import check
+
+    # the short run: fine moves from the first step at a fixed tolerance, no frames
+    sets = [f"controller.kind={json.dumps(name)}", "tolerance.amplitude_px=0",
+            "tolerance.floor_px=3.0", "fine.max_moves=10", "record.frames=none"]
+    cfg = _cfg(config, sets + list(set_ or []))
+
+    def say(line) -> None:
+        typer.echo(f"{'ok  ' if line.ok else 'FAIL'}  {line.name}: {line.detail}")
+
+    lines = check.check_controller(name, cfg, steps, say=say)
+    failed = [line for line in lines if not line.ok]
+    typer.echo(f"controller {name}: " + ("every check holds" if not failed else
+                                         f"{len(failed)} of {len(lines)} checks fail"))
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command("run")
+@friendly
+def run_cmd(name: str = typer.Argument(..., help="an installed experiment (train, grasp-train "
+                                       "or a plug-in's)"),
+            steps: Optional[int] = typer.Option(None, "--steps", min=1,
+                                                help="steps (default run.steps)"),
+            seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
+            out: Optional[Path] = typer.Option(None, "--out", help="recording to write (.mcap)"),
+            config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+            view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+    """Run any installed experiment from a fresh start through the one run loop, recording
+    to one MCAP file (`softarm train` is `softarm run train`)."""
+    from softarm_cli import runner, ui
+    from softarm_cli.experiments import EXPERIMENTS
+
+    from softarm_cli.record.events import StepSummary
+
+    EXPERIMENTS.get(name)  # an unknown name: one line with the installed ones
+    cfg = _cfg(config, set_, [f"run.seed={seed}"] if seed is not None else [])
+    total = steps if steps is not None else cfg.run.steps
+    with ui.StepProgress(total, 0, name) as bar:
+        # the bar draws a step's summary; an experiment's other results do not show
+        result = runner.run_experiment(
+            cfg, name, total, out=out, view=view,
+            info=runner.run_info(name, sys.argv, cfg.run.seed), say=ui.say,
+            force=force, on_step=lambda r: bar.update(r) if isinstance(r, StepSummary) else None)
+    if result.removed:
+        typer.echo(f"stopped before the first step: nothing recorded ({result.out} removed)",
+                   err=True)
+        raise typer.Exit(1)
+    o = result.outcome
+    state = "stopped early" if o.interrupted else "done"
+    ui.out(f"{state}: {name} steps {o.first_step}..{o.next_step - 1} recorded to {result.out}")
 
 
 # ----------------------------------------------------------------------------- bench

@@ -86,7 +86,8 @@ class NeuralMap:
     """N neurons with positions ``w`` (N, D) px, pressures ``P`` (N, M) psi and Jacobians
     ``A`` (N, M, D) psi/px; D = 4 image coordinates, M = 3 joints for position control.
 
-    Build one with :meth:`initial` (random, from a seed) or :meth:`from_arrays` (a
+    Build one with :meth:`uniform` (random in boxes, from a seed; the position map's
+    factory is control.neural.build_map) or :meth:`from_arrays` (a
     snapshot). The arrays are public for views; change them only through the
     learning calls.
     """
@@ -135,7 +136,7 @@ class NeuralMap:
         """The rank scales of the learning neighbourhood e^{-r/sigma} (eq. 4) and of the
         averaging alpha(r) = e^{-r/alpha_scale} (eq. 6, 8); the config's at start."""
         n, cfg = self.n_neurons, self.cfg
-        weights = np.exp(-np.arange(n) / sigma)
+        weights = np.asarray(self.neighbourhood(np.arange(n), sigma), dtype=float)
         n_weight = int(np.count_nonzero(weights >= cfg.weight_cutoff))
         #: ranks whose neighbourhood weight e^{-r/sigma} counts (learning updates them)
         self.n_update = max(n_weight, 1)
@@ -147,10 +148,16 @@ class NeuralMap:
         alpha = np.exp(-np.arange(self.n_average) / alpha_scale)
         self._alpha = alpha / alpha.sum()
 
+    def neighbourhood(self, ranks: np.ndarray, sigma: float) -> np.ndarray:
+        """The learning neighbourhood's weight of each rank (eq. 4): e^{-r/sigma}, 1 at
+        rank 0 and falling; a map with another neighbourhood function overrides this
+        (ranks whose weight is under ``weight_cutoff`` are not updated). Pure."""
+        return np.exp(-np.asarray(ranks, dtype=float) / sigma)
+
     # ---------------------------------------------------------------- construction
 
     @classmethod
-    def initial(cls, cfg: NetworkConfig, rng: np.random.Generator,
+    def uniform(cls, cfg: NetworkConfig, rng: np.random.Generator,
                 visual_low: np.ndarray, visual_high: np.ndarray,
                 pressure_low: np.ndarray, pressure_high: np.ndarray) -> "NeuralMap":
         """A fresh network: w uniform in the visual box (px), P uniform in the pressure

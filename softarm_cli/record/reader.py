@@ -108,6 +108,7 @@ EVENT_TOPICS: dict[type, tuple[str, ...]] = {
     ev.CylinderTruth: (topics.CYLINDER_TRUTH,),
     ev.GripperCommand: (topics.GRIPPER,),
     ev.GraspTrial: (topics.GRASP_TRIAL,),
+    ev.Measurement: (topics.MEASUREMENT,),
     ev.NetworkSnapshot: (),
 }
 _VIDEO_SCHEMA = CompressedVideo.DESCRIPTOR.full_name

@@ -1,43 +1,18 @@
-"""Experiment configuration: TOML -> typed, frozen dataclasses, validated on load.
-
-The TOML file is the single source of truth. Every section is a frozen dataclass
-whose fields carry their unit in the name (``_psi``, ``_mm``, ``_s``, ``_deg``,
-``_px``) or in the field's ``help``. ``load_config`` reads a file (or the defaults,
-which are the paper's position experiment), applies ``--set section.key=value``
-overrides and validates every key: unknown keys, wrong types and out-of-range
-values raise :class:`ConfigError` with one line naming the file, the key and what is
-allowed. ``dump_toml`` writes the complete effective configuration back out; that
-text loads to an equal configuration.
-"""
+"""The config's sections: one frozen dataclass per TOML table, the whole :class:`Config`,
+and the rules that involve more than one key (:func:`validate_whole`). Every field
+carries its unit in its name (``_psi``, ``_mm``, ``_s``, ``_deg``, ``_px``) or in its
+help. A controller kind's own settings live beside its code (``Settings``, the table
+``[controller.settings]``); the loader is config/machinery.py. Pure."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import tomllib
-import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from softarm_cli.arm.limits import pressure_limits
+from softarm_cli.config.fields import field_spec as _f
 from softarm_cli.errors import ConfigError
-
-
-def _f(default: Any, help: str, lo: float | None = None, hi: float | None = None,
-       choices: tuple[str, ...] | None = None, length: int | None = None,
-       ports: int | None = None) -> Any:
-    """A config field with its help text, its allowed range and (for lists) its length.
-
-    ``ports=N``: a string, or a list of N strings (one serial line per unit)."""
-    meta = {"help": help, "min": lo, "max": hi, "choices": choices, "length": length,
-            "ports": ports}
-    if isinstance(default, list):
-        return field(default_factory=lambda d=tuple(default): tuple(d), metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-field_spec = _f  # for other frozen tables checked like the config (a sweep spec's [session])
 
 
 # --------------------------------------------------------------------------- sections
@@ -311,64 +286,21 @@ class NetworkConfig:
                                "targets", 0.0, 1000.0)
 
 
-CONTROLLER_KINDS = ("neural-map", "neural-map+", "broyden", "table")
-
-
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Which controller position control learns with (control/controller.py), and the
-    settings of the kinds other than the paper's neural map ([network] holds those).
+    """Which controller position control learns with, found by name among the installed
+    kinds (softarm_cli/controllers.py: the built-ins and the ``softarm.controllers``
+    entry points), and that kind's own settings: the table ``[controller.settings]``,
+    a frozen dataclass the kind declares beside its code (``Settings``), checked on
+    load like every other key. The paper's map keeps its settings in [network]."""
 
-    neural-map+ is the paper's map with four components, each switched off by its
-    key's off value: a babbling start, an annealed neighbourhood, a learning-rate
-    floor and secant fine moves."""
-
-    kind: str = _f("neural-map", "position controller: the paper's neural map, neural-map+ "
-                   "(the map with the plus_* components), broyden (one global Jacobian, "
-                   "Broyden's rule) or table (locally weighted regression over a memory)",
-                   choices=CONTROLLER_KINDS)
-    plus_init_targets: int = _f(0, "neural-map+: w starts at this many observed target "
-                                "positions (babbling; 0: the paper's random start)", 0, 100_000)
-    plus_rate_floor: float = _f(0.05, "neural-map+: the time factor of eq. (4) never falls "
-                                "below this, so the map keeps tracking the plant (0: the "
-                                "paper's, which decays towards 0)", 0.0, 1.0)
-    plus_anneal_steps: int = _f(500, "neural-map+: over this many steps the rank scales of "
-                                "learning (network.sigma) and averaging (network.alpha_scale) "
-                                "shrink geometrically to plus_sigma_end (0: the paper's fixed "
-                                "scales)", 0, 10_000_000)
-    plus_anneal_from: int = _f(300, "neural-map+: the step the annealing starts at (the "
-                               "paper's scales until then, while the map unfolds)", 0,
-                               10_000_000)
-    plus_sigma_end: float = _f(2.0, "neural-map+: the learning neighbourhood's rank scale "
-                               "after the annealing (the averaging's shrinks by the same "
-                               "factor)", 0.01, 1000.0)
-    plus_secant: bool = _f(False, "neural-map+: within a reach, Broyden's rule corrects the "
-                           "reach's Jacobian after every fine move (false: eq. 8 alone)")
-    plus_jacobian_rate: float = _f(0.3, "neural-map+: the Jacobians' learning rate epsilon "
-                                   "of eq. (11) (0: network.epsilon, the paper's)", 0.0, 1.0)
-    plus_approach_psi: float = _f(16.0, "neural-map+: every move reaches its pressures from "
-                                  "below: on the coarse move every joint, on a fine move every "
-                                  "joint whose pressure falls, first goes this far below its "
-                                  "new pressure and back up, so the tubes' hysteresis is on its "
-                                  "rising branch whatever came before (0: the paper's direct "
-                                  "moves)", 0.0, 100.0)
-    plus_approach_s: float = _f(0.25, "neural-map+: how long (s) the pressures below are held "
-                                "before the move goes up to its own (long enough for the "
-                                "valves to get there, not for the arm to settle)", 0.0, 10.0)
-    max_step_psi: float = _f(5.0, "broyden (coarse and fine moves) and table (fine moves): "
-                             "a move changes no pressure by more than this (a trust region: "
-                             "a poor early Jacobian would otherwise throw the lights out of "
-                             "view)", 0.1, 100.0)
-    broyden_rate: float = _f(1.0, "broyden: step of Broyden's rule, 1 = the full secant "
-                             "update", 0.0, 1.0)
-    table_memory: int = _f(4000, "table: (u, P) pairs kept; the oldest is overwritten "
-                           "beyond this (brute-force search: cost O(memory) a fit)", 10,
-                           1_000_000)
-    table_neighbours: int = _f(64, "table: nearest pairs in each locally weighted fit",
-                               6, 10_000)
-    table_ridge: float = _f(1.0, "table: weight (in pairs) of the prior Jacobian in each "
-                            "fit, so that a fit over few or collinear pairs stays defined",
-                            0.0, 1e6)
+    kind: str = _f("neural-map", "position controller, an installed kind: neural-map (the "
+                   "paper's map), neural-map+ (the map with the components of "
+                   "[controller.settings]), broyden (one global Jacobian, Broyden's rule), "
+                   "table (locally weighted regression over a memory), or a plug-in's; "
+                   "`softarm check controller NAME` checks one")
+    settings: Any = _f(None, "the kind's own settings (its Settings dataclass)",
+                       settings_of="kind")
 
 
 @dataclass(frozen=True)
@@ -408,8 +340,9 @@ class GraspConfig:
 
     steps: int = _f(800, "learning steps of `softarm grasp train` (paper IV-C: 800)", 1,
                     10_000_000)
-    gamma: float = _f(100.0, "time scale of the orientation learning rate e^{-t/gamma} (IV-C)",
-                      0.01, 1e6)
+    rate_time_scale: float = _f(100.0, "time scale T of the orientation learning rate "
+                                "e^{-t/T} (IV-C's gamma; not [network]'s gamma, whose rate "
+                                "is e^{-sqrt(t)/gamma})", 0.01, 1e6)
     sigma: float = _f(5.0, "rank scale of the orientation neighbourhood e^{-r/sigma}", 0.01,
                       1000.0)
     epsilon: float = _f(0.1, "orientation Jacobian learning rate of eq. (11)", 0.0, 1.0)
@@ -591,153 +524,8 @@ class Config:
     workcell: WorkcellConfig = field(default_factory=WorkcellConfig)
 
 
-# ------------------------------------------------------------------------- machinery
 
-
-_TYPES = {"int": int, "float": float, "bool": bool, "str": str, "list": list}
-
-
-def _coerce(value: Any, f: dataclasses.Field, where: str) -> Any:
-    """Check one value against its field's type and range; return it in canonical form."""
-    meta = f.metadata
-    if meta.get("ports"):
-        return _coerce_ports(value, meta["ports"], where)
-    tp = _TYPES[f.type] if isinstance(f.type, str) else f.type
-    lo, hi, choices, length = meta.get("min"), meta.get("max"), meta.get("choices"), meta.get("length")
-
-    def scalar(v: Any, want: type, key: str) -> Any:
-        if want is bool:
-            if not isinstance(v, bool):
-                raise ConfigError(f"{key}: expected true or false, got {v!r}")
-            return v
-        if want is int:
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"{key}: expected an integer, got {v!r}")
-        elif want is float:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{key}: expected a number, got {v!r}")
-            v = float(v)
-            if not math.isfinite(v):
-                raise ConfigError(f"{key}: expected a finite number, got {v!r}")
-        elif want is str:
-            if not isinstance(v, str):
-                raise ConfigError(f"{key}: expected a string, got {v!r}")
-            if choices and v not in choices:
-                raise ConfigError(f"{key}: {v!r} is not allowed; choose one of {', '.join(choices)}")
-            return v
-        if lo is not None and v < lo or hi is not None and v > hi:
-            rng = f"{lo if lo is not None else '-inf'} .. {hi if hi is not None else 'inf'}"
-            raise ConfigError(f"{key}: {v!r} is out of range; allowed {rng}")
-        return v
-
-    if tp is list:
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
-        if length is not None and len(value) != length:
-            raise ConfigError(f"{where}: expected {length} values, got {len(value)}")
-        return tuple(scalar(v, float, where) for v in value)
-    return scalar(value, tp, where)
-
-
-def _coerce_wrappers(value: Any, source: str, key: str) -> tuple:
-    """``arm.wrappers``: a list of tables, each a ``kind`` registered in
-    arm/wrappers.py's ARM_WRAPPERS (built in or by entry point) and that kind's
-    parameters, checked against its ``Params`` as config keys are. Returns a tuple of
-    (kind, Params) pairs; pairs already built pass as they are."""
-    from softarm_cli.arm.wrappers import wrapper_class
-
-    if not isinstance(value, (list, tuple)):
-        raise ConfigError(f"{source}: {key}: expected a list of tables "
-                          f"[{{kind = \"knock-camera\", ...}}], got {value!r}")
-    out = []
-    for i, entry in enumerate(value):
-        where = f"{key}[{i}]"
-        if (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
-                and dataclasses.is_dataclass(entry[1])):
-            out.append(entry)
-            continue
-        if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
-            raise ConfigError(f"{source}: {where}: expected a table with kind = NAME and "
-                              f"the kind's parameters, got {entry!r}")
-        try:
-            cls = wrapper_class(entry["kind"], key=f"{where}.kind")
-        except ConfigError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
-        params = {k: v for k, v in entry.items() if k != "kind"}
-        out.append((entry["kind"], _build(cls.Params, params, f"{where}.", source)))
-    return tuple(out)
-
-
-def _coerce_ports(value: Any, n: int, where: str) -> str | tuple[str, ...]:
-    """One port (a non-empty string) or a list of ``n`` of them."""
-    if isinstance(value, str) and value.strip():
-        return value
-    if (isinstance(value, (list, tuple)) and len(value) == n
-            and all(isinstance(v, str) and v.strip() for v in value)):
-        return tuple(value)
-    raise ConfigError(f"{where}: expected a port (\"/dev/ttyUSB0\", \"socket://host:port\") or a "
-                      f"list of {n} ports, one per unit; got {value!r}")
-
-
-def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            allowed = ", ".join(names)
-            raise ConfigError(f"{source}: unknown key '{prefix}{key}'; allowed: {allowed}")
-    defaults = cls()
-    kwargs = {}
-    for name, f in names.items():
-        where = f"{source}: {prefix}{name}"
-        if name not in data:
-            continue
-        value = data[name]
-        sub = getattr(defaults, name)
-        if dataclasses.is_dataclass(sub):
-            if not isinstance(value, dict):
-                raise ConfigError(f"{where}: expected a table [{prefix}{name}]")
-            if hasattr(type(sub), "upgrade"):  # keys of older versions
-                value = type(sub).upgrade(value, where)
-            # section defaults (e.g. camera positions) stay unless overridden
-            merged = {**_as_dict(sub), **value}
-            kwargs[name] = _build(type(sub), merged, f"{prefix}{name}.", source)
-        elif f.metadata.get("wrappers"):
-            kwargs[name] = _coerce_wrappers(value, source, f"{prefix}{name}")
-        else:
-            kwargs[name] = _coerce(value, f, where)
-    return cls(**kwargs)
-
-
-def build_table(cls: type, data: dict, prefix: str, source: str) -> Any:
-    """One frozen dataclass whose fields are made with ``_f`` (e.g. a sweep spec's
-    ``[session]``) from TOML-shaped ``data``, checked as every config key is: unknown
-    keys, types and ranges raise ConfigError with one line naming ``source`` and the key."""
-    return _build(cls, data, prefix, source)
-
-
-def _as_dict(obj: Any) -> dict:
-    out = {}
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        out[f.name] = _as_dict(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
-    return out
-
-
-def _parse_override(item: str) -> tuple[list[str], Any]:
-    if "=" not in item:
-        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
-    key, raw = item.split("=", 1)
-    path = key.strip().split(".")
-    if len(path) < 2 or not all(path):
-        raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. run.steps=200")
-    try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word is a string: --set targets.start=random
-    return path, value
-
-
-def _validate_whole(cfg: Config, source: str) -> None:
+def validate_whole(cfg: Config, source: str) -> None:
     """Checks that involve more than one key."""
     h = cfg.hysteresis
     if len(h.play_half_width_psi) != len(h.play_weight):
@@ -806,119 +594,6 @@ def _validate_whole(cfg: Config, source: str) -> None:
                           "line) or 5 (one per unit)")
     if cfg.plant.control_period_s < cfg.plant.timestep_s:
         raise ConfigError(f"{source}: plant.control_period_s must be at least plant.timestep_s")
-
-
-def config_from_dict(data: dict, source: str = "<config>") -> Config:
-    """Build and validate a Config from TOML-shaped data; raises ConfigError."""
-    cfg = _build(Config, data, "", source)
-    _validate_whole(cfg, source)
-    return cfg
-
-
-def load_config(path: str | Path | None = None, overrides: typing.Sequence[str] = ()) -> Config:
-    """Load ``path`` (or the defaults when None), apply ``--set`` overrides, validate.
-
-    Raises ConfigError with one line naming the file and key.
-    """
-    source = str(path) if path is not None else "<defaults>"
-    data = read_toml(path, "config file") if path is not None else {}
-    _apply_overrides(data, overrides)
-    return config_from_dict(data, source + (" with --set" if overrides else ""))
-
-
-def read_toml(path: str | Path, what: str) -> dict:
-    """The TOML-shaped data of a file (blocks on reading). ConfigError with one line
-    naming the file when it cannot be read or is not TOML."""
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ConfigError(f"{path}: cannot read {what} ({reason})") from None
-    if text.startswith("\ufeff"):  # tomllib's own line would be "Invalid statement (at line 1)"
-        raise ConfigError(f"{path}: starts with a byte-order mark (BOM, some Windows editors "
-                          "add it); TOML is plain UTF-8: save the file without the BOM")
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-
-
-def set_key(data: dict, keys: typing.Sequence[str], value: Any, where: str) -> None:
-    """Put one ``section.key`` value into TOML-shaped ``data`` (in place); ``where``
-    names the override in the error when a part of the path is not a section."""
-    node = data
-    for k in keys[:-1]:
-        node = node.setdefault(k, {})
-        if not isinstance(node, dict):
-            raise ConfigError(f"{where}: '{k}' is not a section")
-    key = keys[-1]
-    if list(keys[:-1]) == ["record"]:  # an old key given last replaces the new one
-        key, value = RecordConfig.rename(key, value, where)
-        for old, (new, _) in RecordConfig.RENAMED.items():
-            if new == key:
-                node.pop(old, None)
-    node[key] = value
-
-
-def _apply_overrides(data: dict, overrides: typing.Sequence[str]) -> None:
-    """Put ``--set section.key=value`` items into TOML-shaped ``data`` (in place)."""
-    for item in overrides:
-        keys, value = _parse_override(item)
-        set_key(data, keys, value, f"--set {item!r}")
-
-
-def config_from_toml(text: str, source: str = "<recorded config>",
-                     overrides: typing.Sequence[str] = (),
-                     fresh_sections: typing.Sequence[str] = ()) -> Config:
-    """Load a configuration from TOML text (as recorded in an MCAP's metadata), with
-    ``--set``-style overrides (e.g. another arm for `softarm evaluate --arm serial`).
-    ``fresh_sections``: tables of the text that are ignored and take the defaults (plus
-    overrides) instead: the grasp demo's ``workcell`` is the demo's, not the training's."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
-    for name in fresh_sections:
-        data.pop(name, None)
-    _apply_overrides(data, overrides)
-    return config_from_dict(data, source + (" with --set" if overrides else ""))
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, tuple) and len(v) == 2 and isinstance(v[0], str) \
-            and dataclasses.is_dataclass(v[1]):  # an arm wrapper: (kind, its Params)
-        items = [("kind", v[0])] + [(f.name, getattr(v[1], f.name))
-                                    for f in dataclasses.fields(v[1])]
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in items) + "}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
-
-
-def dump_toml(cfg: Config) -> str:
-    """The complete configuration as TOML, with each key's help as a comment."""
-    lines = ["# softarm configuration (complete; `softarm config show` prints it)"]
-    for sec in dataclasses.fields(cfg):
-        obj = getattr(cfg, sec.name)
-        lines.append("")
-        lines.append(f"[{sec.name}]")
-        for f in dataclasses.fields(obj):
-            if f.metadata.get("wrappers") and not getattr(obj, f.name):
-                # no arm wrappers: written only when there are some, so a config without
-                # them is the same text as before the key existed (a sweep compares its
-                # trials' recorded configs as text when it resumes)
-                continue
-            help_ = f.metadata.get("help", "")
-            lines.append(f"{f.name} = {_toml_value(getattr(obj, f.name))}  # {help_}")
-    return "\n".join(lines) + "\n"
 
 
 def pressure_step_psi(cfg: Config) -> float:
