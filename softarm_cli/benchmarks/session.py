@@ -85,6 +85,7 @@ class _Times:
         self.arm, self.recorder = rig.arm, recorder
         # outside the Arm protocol: the simulator's own split of its time, if it has one
         self.sim_before = dict(getattr(rig.arm, "timings", {}))
+        self.steps_before = getattr(rig.arm, "physics_steps", 0)
         self.t0 = time.perf_counter()
         self.cpu0, self.thread0 = time.process_time(), time.thread_time()
 
@@ -92,6 +93,7 @@ class _Times:
         self.sim = {k: v - self.sim_before.get(k, 0.0)
                     for k, v in getattr(self.arm, "timings", {}).items()
                     if k in ("physics", "render")}
+        self.physics_steps = getattr(self.arm, "physics_steps", 0) - self.steps_before
         self.t_done = time.perf_counter()
 
     def closed(self) -> None:
@@ -121,8 +123,9 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
     process's threads (renderers and writer included) and ``control_thread_cpu_s``
     that of the session's own thread over the same span: unlike the wall time they
     hardly depend on what else the machine runs. ``controller`` names the kind timed.
-    ``keep``: write the recording there instead of a temporary file. Blocks for the
-    run; wall times depend on the machine's load."""
+    ``physics_steps``: the simulator's MuJoCo steps over the run (0 on an arm without
+    the count). ``keep``: write the recording there instead of a temporary file. Blocks
+    for the run; wall times depend on the machine's load."""
     from softarm_cli import runner
 
     timer, times = StageTimes(), _Times()
@@ -147,6 +150,7 @@ def bench_train(cfg: Config, steps: int = 100, keep: Path | None = None) -> dict
         "observations": timer.calls["vision"],
         "calls": dict(timer.calls),
         "observations_per_step": timer.calls["vision"] / max(n, 1),
+        "physics_steps": times.physics_steps,
         "mean_fine_moves": float(np.mean([s.fine_moves for s in outcome.summaries])),
         "wall_s": wall,
         "stage_s": dict(stage),

@@ -11,7 +11,9 @@ Blocks for about 10 ms per frame and setting.
 
 from __future__ import annotations
 
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -84,6 +86,50 @@ def bench_video(run, settings: list[dict]) -> list[dict]:
     return rows
 
 
+def bare_replay(cfg, run) -> dict:
+    """The observations of recording ``run`` made again bare: its pressure commands sent
+    to a fresh arm of the same config and seed, the arm time between two commands with no
+    observation between them held as a rest (an approach from below), and at each
+    observation settle + capture both cameras + find the lights; no session, learning or
+    recording. Returns wall ms per learning step and the simulator's physics steps (the
+    run's own count says how faithful the replay is). Blocks for the replay."""
+    from softarm_cli.arm.factory import make_arm
+    from softarm_cli.record.events import PressureCommandEvent, StepSummary
+    from softarm_cli.vision.lights import locate
+
+    plan, last_t, steps = [], 0.0, 0
+    for e in open_recording(run).events((PressureCommandEvent, Observation, StepSummary),
+                                        encoded_frames=True):
+        if isinstance(e, StepSummary):
+            steps += 1
+        elif isinstance(e, Observation):
+            plan.append(None)
+            last_t = e.t_s
+        else:
+            plan.append((max(0.0, e.t_s - last_t) if plan and plan[-1] is not None else 0.0,
+                         e.pressures_psi))
+            last_t = e.t_s
+    arm = make_arm(cfg, seed=cfg.run.seed)
+    try:
+        arm.capture()  # the GL context, as bench observe: not timed
+        steps0 = getattr(arm, "physics_steps", 0)
+        t0 = time.perf_counter()
+        for op in plan:
+            if op is None:
+                arm.settle()
+                locate(arm.capture(), cfg.vision)
+            else:
+                if op[0] > 0:
+                    arm.rest(op[0])
+                arm.command(op[1])
+        wall = time.perf_counter() - t0
+        physics_steps = getattr(arm, "physics_steps", 0) - steps0
+    finally:
+        arm.close()
+    return {"ms_per_step": 1e3 * wall / max(steps, 1), "physics_steps": physics_steps,
+            "observations": sum(op is None for op in plan)}
+
+
 def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
     """The session's time per learning step against the bare observations it makes
     (issue 19 item 6): ``softarm bench train`` for ``steps`` steps with the config's
@@ -91,15 +137,28 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
     bare time of the same mix of observations: one target-sized observation per step,
     the rest fine-sized. ``ratio`` = train ms per step / that bare ms per step.
     ``observe_n``: observations of each size (default: as many as the run made, at
-    least 50). Blocks for the run and the observations; wall times."""
+    least 50).
+
+    That mix has fewer physics steps than the run (a step has two large moves, the
+    target's and the coarse one, and the fine moves settle longer than +/-0.5 psi
+    ones): ``physics_steps_per_step`` gives both. So the run's own observations are also
+    made again bare (:func:`bare_replay`: its commands on a fresh arm, settle, capture,
+    lights): ``ratio_replayed`` = train ms per step / that, the session's overhead
+    over the very same physics, rendering and detection. Blocks for the run, the
+    observations and the replay; wall times."""
     from softarm_cli.benchmarks.session import bench_observe, bench_train
 
-    train = bench_train(cfg, steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "overhead.mcap"
+        train = bench_train(cfg, steps, keep=path)
+        replay = bare_replay(cfg, path)
     per_step = train["observations_per_step"]
     n = observe_n or max(50, int(train["observations"] / 2))
     obs = bench_observe(cfg, n)
     bare_ms = (obs["target_moves"]["ms_per_observation"]
                + (per_step - 1) * obs["fine_moves"]["ms_per_observation"])
+    bare_physics = (obs["target_moves"]["physics_steps"]
+                    + (per_step - 1) * obs["fine_moves"]["physics_steps"])
     train_ms = 1e3 * train["wall_s"] / train["steps"]
     return {"frames": cfg.record.frames, "steps": train["steps"],
             "observations_per_step": round(per_step, 3),
@@ -108,6 +167,13 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
             "observe_fine_ms": round(obs["fine_moves"]["ms_per_observation"], 2),
             "bare_ms_per_step": round(bare_ms, 2),
             "ratio": round(train_ms / bare_ms, 3),
+            "replayed_ms_per_step": round(replay["ms_per_step"], 2),
+            "ratio_replayed": round(train_ms / replay["ms_per_step"], 3),
+            "physics_steps_per_step": {
+                "train": round(train["physics_steps"] / train["steps"]),
+                "mix": round(bare_physics),
+                "replayed": round(replay["physics_steps"] / train["steps"])},
             "recording_mb": round(train["recording_mb"], 2),
+            "process_cpu_ms_per_step": round(1e3 * train["process_cpu_s"] / train["steps"], 1),
             "writer_thread_share": round(train["writer_thread_share"], 3),
             "share": {k: round(v, 3) for k, v in train["share"].items()}}

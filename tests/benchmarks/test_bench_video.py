@@ -16,7 +16,7 @@ runner = CliRunner()
 SHORT = ["tolerance.amplitude_px=0", "fine.max_moves=4"]
 
 
-def test_overhead_compares_train_with_the_same_mix_of_bare_observations():
+def test_overhead_compares_train_with_the_same_mix_and_with_its_own_observations_bare():
     res = bench_overhead(load_config(None, SHORT), steps=3, observe_n=5)
     assert res["frames"] == "video" and res["steps"] == 3
     mix = res["observe_target_ms"] + (res["observations_per_step"] - 1) * res["observe_fine_ms"]
@@ -24,6 +24,11 @@ def test_overhead_compares_train_with_the_same_mix_of_bare_observations():
     assert res["ratio"] == pytest.approx(res["train_ms_per_step"] / res["bare_ms_per_step"],
                                          rel=2e-3)
     assert res["observations_per_step"] >= 2  # the target and at least the coarse move
+    # the replay makes the run's very observations again: the same physics, step for step
+    physics = res["physics_steps_per_step"]
+    assert physics["replayed"] == physics["train"] > 0
+    assert res["ratio_replayed"] == pytest.approx(
+        res["train_ms_per_step"] / res["replayed_ms_per_step"], rel=2e-3)
 
 
 @pytest.mark.slow
