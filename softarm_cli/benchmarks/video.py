@@ -91,8 +91,9 @@ def bare_replay(cfg, run) -> dict:
     to a fresh arm of the same config and seed, the arm time between two commands with no
     observation between them held as a rest (an approach from below), and at each
     observation settle + capture both cameras + find the lights; no session, learning or
-    recording. Returns wall ms per learning step and the simulator's physics steps (the
-    run's own count says how faithful the replay is). Blocks for the replay."""
+    recording. Returns wall and process CPU ms per learning step (CPU: every thread,
+    the cameras' too) and the simulator's physics steps (the run's own count says how
+    faithful the replay is). Blocks for the replay."""
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.record.events import PressureCommandEvent, StepSummary
     from softarm_cli.vision.lights import locate
@@ -113,7 +114,7 @@ def bare_replay(cfg, run) -> dict:
     try:
         arm.capture()  # the GL context, as bench observe: not timed
         steps0 = getattr(arm, "physics_steps", 0)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         for op in plan:
             if op is None:
                 arm.settle()
@@ -122,11 +123,12 @@ def bare_replay(cfg, run) -> dict:
                 if op[0] > 0:
                     arm.rest(op[0])
                 arm.command(op[1])
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         physics_steps = getattr(arm, "physics_steps", 0) - steps0
     finally:
         arm.close()
-    return {"ms_per_step": 1e3 * wall / max(steps, 1), "physics_steps": physics_steps,
+    return {"ms_per_step": 1e3 * wall / max(steps, 1),
+            "cpu_ms_per_step": 1e3 * cpu / max(steps, 1), "physics_steps": physics_steps,
             "observations": sum(op is None for op in plan)}
 
 
@@ -144,7 +146,10 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
     ones): ``physics_steps_per_step`` gives both. So the run's own observations are also
     made again bare (:func:`bare_replay`: its commands on a fresh arm, settle, capture,
     lights): ``ratio_replayed`` = train ms per step / that, the session's overhead
-    over the very same physics, rendering and detection. Blocks for the run, the
+    over the very same physics, rendering and detection, and ``cpu_ratio_replayed`` the
+    same for the process's CPU time (all threads), which depends far less on what else
+    the machine runs: on a loaded machine the writer thread's work no longer fits
+    beside the session's and the wall ratios grow. Blocks for the run, the
     observations and the replay; wall times."""
     from softarm_cli.benchmarks.session import bench_observe, bench_train
 
@@ -169,6 +174,9 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
             "ratio": round(train_ms / bare_ms, 3),
             "replayed_ms_per_step": round(replay["ms_per_step"], 2),
             "ratio_replayed": round(train_ms / replay["ms_per_step"], 3),
+            "replayed_cpu_ms_per_step": round(replay["cpu_ms_per_step"], 1),
+            "cpu_ratio_replayed": round(1e3 * train["process_cpu_s"] / train["steps"]
+                                        / replay["cpu_ms_per_step"], 3),
             "physics_steps_per_step": {
                 "train": round(train["physics_steps"] / train["steps"]),
                 "mix": round(bare_physics),

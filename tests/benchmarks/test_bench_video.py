@@ -29,6 +29,8 @@ def test_overhead_compares_train_with_the_same_mix_and_with_its_own_observations
     assert physics["replayed"] == physics["train"] > 0
     assert res["ratio_replayed"] == pytest.approx(
         res["train_ms_per_step"] / res["replayed_ms_per_step"], rel=2e-3)
+    assert res["cpu_ratio_replayed"] == pytest.approx(
+        res["process_cpu_ms_per_step"] / res["replayed_cpu_ms_per_step"], rel=5e-3)
 
 
 @pytest.mark.slow
