@@ -547,7 +547,15 @@ class VideoEncoder:
     (libx264 through PyAV). 4:2:0 needs even sizes: an odd width or height is padded by
     repeating the last column or row (``crop`` gives the frame back); chroma is flat grey
     and the luma full range (0-255, flagged in the stream), so the grey values go in and
-    out unchanged but for the codec's loss. Not thread-safe; blocks ~2 ms a frame."""
+    out unchanged but for the codec's loss. Not thread-safe; blocks ~1 ms a frame.
+
+    One picture is reused for every frame: its luma plane is written in place and its
+    flat chroma planes are filled once (libx264 copies the picture in when it is sent,
+    and a packet comes back for every frame, so nothing still reads it). Besides the
+    encoding itself, which runs without the GIL, a frame then costs ~10 us of the GIL
+    instead of ~150 us (padding, joining the planes, a new picture): on the recorder's
+    writer thread that is time the session's own Python (the tube model between MuJoCo
+    steps, the learning) would otherwise wait for."""
 
     def __init__(self, width: int, height: int, *, crf: int = VIDEO_CRF,
                  preset: str = VIDEO_PRESET, gop: int = VIDEO_GOP, threads: int = 1) -> None:
@@ -568,7 +576,13 @@ class VideoEncoder:
         ctx.open()
         self._ctx = ctx
         self._av = av
-        self._chroma = np.full(2 * (h // 2) * (w // 2), 128, np.uint8)
+        self._picture = av.VideoFrame(w, h, "yuv420p")
+        self._picture.color_range = 2
+        for plane in self._picture.planes[1:]:
+            np.frombuffer(plane, np.uint8)[:] = 128  # flat chroma: grey
+        luma = self._picture.planes[0]
+        # the luma plane's rows are line_size bytes apart (aligned); the view is w x h
+        self._luma = np.frombuffer(luma, np.uint8).reshape(h, luma.line_size)[:, :w]
         self._count = 0
 
     def encode(self, frame: np.ndarray, keyframe: bool = False) -> bytes:
@@ -580,17 +594,17 @@ class VideoEncoder:
             raise RecordingError(f"video frames of this camera are uint8 ({self.height}, "
                                  f"{self.width}); got {frame.dtype} {frame.shape} "
                                  "(record.frames = \"png\" stores other frames)")
-        if frame.shape[1] != self._ctx.width:
-            frame = np.pad(frame, ((0, 0), (0, 1)), mode="edge")
-        if frame.shape[0] != self._ctx.height:
-            frame = np.pad(frame, ((0, 1), (0, 0)), mode="edge")
-        yuv = np.concatenate([frame.reshape(-1), self._chroma])
-        vf = self._av.VideoFrame.from_ndarray(
-            yuv.reshape(self._ctx.height * 3 // 2, self._ctx.width), format="yuv420p")
+        h, w = frame.shape
+        luma = self._luma
+        luma[:h, :w] = frame
+        if w != luma.shape[1]:  # odd width: the last column repeated
+            luma[:h, w] = frame[:, w - 1]
+        if h != luma.shape[0]:  # odd height: the last row repeated
+            luma[h] = luma[h - 1]
+        vf = self._picture
         vf.pts = self._count
-        vf.color_range = 2
-        if keyframe or self._count == 0:
-            vf.pict_type = self._av.video.frame.PictureType.I
+        types = self._av.video.frame.PictureType
+        vf.pict_type = types.I if keyframe or self._count == 0 else types.NONE
         self._count += 1
         packets = self._ctx.encode(vf)
         if len(packets) != 1:
