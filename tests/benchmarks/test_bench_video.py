@@ -20,7 +20,9 @@ def test_overhead_compares_train_with_the_same_mix_and_with_its_own_observations
     res = bench_overhead(load_config(None, SHORT), steps=3, observe_n=5)
     assert res["frames"] == "video" and res["steps"] == 3
     mix = res["observe_target_ms"] + (res["observations_per_step"] - 1) * res["observe_fine_ms"]
-    assert res["bare_ms_per_step"] == pytest.approx(mix, abs=0.02)
+    # the printed parts are rounded to 0.005 ms, and the fine one counts per_step - 1 times
+    assert res["bare_ms_per_step"] == pytest.approx(
+        mix, abs=0.005 * res["observations_per_step"] + 0.006)
     assert res["ratio"] == pytest.approx(res["train_ms_per_step"] / res["bare_ms_per_step"],
                                          rel=2e-3)
     assert res["observations_per_step"] >= 2  # the target and at least the coarse move
