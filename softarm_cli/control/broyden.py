@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softarm_cli.config import Config, field_spec
+from softarm_cli.config.fields import field_spec
+from softarm_cli.config.schema import Config
 from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
                                             require_arrays, secant_update, within_box)
 from softarm_cli.errors import ControllerError

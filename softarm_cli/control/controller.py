@@ -31,7 +31,7 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from softarm_cli.config import Config
+from softarm_cli.config.schema import Config
 from softarm_cli.errors import ControllerError
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softarm_cli.config import NetworkConfig
+from softarm_cli.config.schema import NetworkConfig
 # tolerance_px and learning_rate are re-exported: sessions import them from here too
 from softarm_cli.control.schedules import (ORIENTATION_GAMMA, learning_rate,  # noqa: F401
                                            orientation_learning_rate, tolerance_px)

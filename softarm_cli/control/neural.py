@@ -42,7 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softarm_cli.config import Config, field_spec
+from softarm_cli.config.fields import field_spec
+from softarm_cli.config.schema import Config
 from softarm_cli.control.controller import pressure_box, secant_update, visual_box
 from softarm_cli.control.network import NeuralMap, Ranking, learning_rate
 

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from softarm_cli.config import FineMoveConfig, ToleranceConfig
+from softarm_cli.config.schema import FineMoveConfig, ToleranceConfig
 
 #: gamma of the orientation network's learning rate e^{-t/gamma} (paper IV-C).
 ORIENTATION_GAMMA = 100.0

@@ -61,12 +61,10 @@ CASES = {
                          ["report", str(r), "--out", str(t / "rep")])[1],
         "is a recording"),
     "characterize --out a recording": (
-        lambda t, r, v: ["characterize", "hysteresis", "--out", str(v),
-                         "--plot", str(t / "h.png")],
+        lambda t, r, v: ["characterize", "hysteresis", "--out", str(v)],
         "is a recording"),
-    "characterize --plot a link to a recording": (
-        lambda t, r, v: ["characterize", "hysteresis", "--out", str(t / "h.json"),
-                         "--plot", str(_link(t, v, "h.png"))],
+    "characterize --out a link to a recording": (
+        lambda t, r, v: ["characterize", "hysteresis", "--out", str(_link(t, v, "h.mcap"))],
         "is a recording"),
     "arm pose --out-dir with a frame linked to a recording": (
         lambda t, r, v: (_link(t, v, "pose/camera1.png"),

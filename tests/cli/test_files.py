@@ -25,16 +25,22 @@ def test_a_refused_pose_creates_no_folder(tmp_path, softarm_exe):
         assert list(tmp_path.iterdir()) == [], list(tmp_path.iterdir())  # no recordings/pose/
 
 
-def test_characterize_writes_only_what_is_named(tmp_path, softarm_exe):
-    plot = tmp_path / "h.png"
-    res = subprocess.run([softarm_exe, "characterize", "relaxation", "--plot", str(plot),
+def test_characterize_writes_only_its_recording(tmp_path, softarm_exe):
+    rec = tmp_path / "h.mcap"
+    res = subprocess.run([softarm_exe, "characterize", "relaxation", "--out", str(rec),
                           "--set", "run.out_dir=recordings"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.png"]  # no JSON in recordings/
-    summary = json.loads(res.stdout)
-    assert summary["figure"] == str(plot) and summary["json"] is None
-    assert res.stderr.strip() == f"wrote {plot}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.mcap"]  # nothing in recordings/
+    summary = json.loads(res.stdout)  # the result on stdout, the hint on stderr
+    assert summary["kind"] == "relaxation" and "change_10_200_deg" in summary
+    assert f"recorded to {rec}" in res.stderr
+    # its figure is the report's, drawn from the recording, where --out says
+    res = subprocess.run([softarm_exe, "report", str(rec), "--out", str(tmp_path / "figs")],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert [p.name for p in (tmp_path / "figs").iterdir()] == ["relaxation.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs", "h.mcap"]
 
 
 def test_git_ignores_what_softarm_writes_into_recordings(tmp_path):

@@ -172,11 +172,11 @@ class SimWorkcell:
         of the probe arm settled at random pressures (``draw_pressures``: postures the
         networks were trained for), redrawn until the fingers' travel leans at most
         ``workcell.max_tilt_deg`` from the horizontal."""
-        from softarm_cli.arm.sim.arm import SimArm
-
         probe_seed = int(rng.integers(1 << 31))  # drawn always: a seed gives one placement
         if self._probe is None:
-            self._probe = SimArm(self.cfg, seed=probe_seed)
+            # a second arm of the workcell arm's own class (a SimArm), made from it rather
+            # than imported: arm.py builds its scene from this module (through model.py)
+            self._probe = type(self.arm)(self.cfg, seed=probe_seed)
             # one posture of the workspace first: straight from home, the tubes' hysteresis
             # leaves the arm lower than it stands at the same pressures later on
             self._probe.command(self._draw(np.random.default_rng(probe_seed)))
