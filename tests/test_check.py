@@ -1,0 +1,83 @@
+"""`softarm check controller`: every built-in kind keeps the contract, and each check
+fails for a controller that breaks its rule (so a pass means something)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from softarm_cli import check
+from softarm_cli.config import load_config
+from softarm_cli.control.broyden import BroydenController
+from softarm_cli.controllers import CONTROLLERS
+
+BUILT_IN = ("broyden", "neural-map", "neural-map+", "table")
+# the command's short run: fine moves from the first step at a fixed tolerance, no frames
+SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "fine.max_moves=10",
+         "record.frames=none"]
+
+
+def _cfg(kind: str):
+    return load_config(None, SHORT + [f'controller.kind="{kind}"'])
+
+
+def test_the_built_in_kinds_are_the_registered_ones():
+    assert set(BUILT_IN) <= set(CONTROLLERS.names())
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_built_in_kinds_pass_the_pure_checks(name):
+    kind = CONTROLLERS.get(name)
+    cfg = _cfg(name)
+    for line in (check.check_determinism(kind, cfg), check.check_snapshot(kind, cfg),
+                 check.check_no_io(kind, cfg)):
+        assert line.ok, (line.name, line.detail)
+
+
+class _Unseeded(BroydenController):
+    """Draws its start from the operating system's entropy, not the session's rng."""
+
+    kind = "unseeded"
+
+    @classmethod
+    def initial(cls, cfg, rng, seen_px=None):
+        return super().initial(cfg, np.random.default_rng(), seen_px)
+
+
+class _Clocked(BroydenController):
+    """Reads the clock on every coarse move."""
+
+    kind = "clocked"
+
+    def coarse(self, u):
+        time.monotonic()
+        return super().coarse(u)
+
+
+class _Forgetful(BroydenController):
+    """Its snapshot leaves out the Jacobian it learnt."""
+
+    kind = "forgetful"
+
+    def to_arrays(self):
+        arrays = super().to_arrays()
+        return {k: (np.zeros_like(v) if v.ndim == 2 else v) for k, v in arrays.items()}
+
+
+def test_each_pure_check_fails_for_a_controller_that_breaks_it():
+    cfg = _cfg("broyden")
+    assert not check.check_determinism(_Unseeded, cfg).ok
+    assert check.check_determinism(_Clocked, cfg).ok  # a clock alone is not randomness
+    line = check.check_no_io(_Clocked, cfg)
+    assert not line.ok and "monotonic" in line.detail, line.detail
+    assert not check.check_snapshot(_Forgetful, cfg).ok
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_built_in_kinds_pass_every_check_on_the_simulated_arm(name):
+    lines = check.check_controller(name, _cfg(name), steps=24)
+    assert len(lines) == 5
+    assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]
