@@ -112,5 +112,5 @@ def test_an_installed_experiment_runs_through_the_one_loop(plugins, tmp_path):
     assert [e.step for e in arrivals] == [0, 1, 2, 3]
     done = plugins("run", "nope", "--steps", "1", cwd=tmp_path)
     assert done.returncode == 2
-    assert "no such experiment; installed: evaluate, grasp-demo, grasp-evaluate, grasp-train, " \
-           "repeat, train" in done.stderr
+    assert "no such experiment; installed: characterize, evaluate, grasp-demo, grasp-evaluate, " \
+           "grasp-train, repeat, train" in done.stderr
