@@ -634,7 +634,8 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
     from softarm_cli.sessions.characterize import KINDS
 
     if kind not in KINDS:
-        raise UsageError(f"{kind!r}: allowed {', '.join(KINDS[:-1])} or {KINDS[-1]}")
+        raise UsageError(f"no such characterisation {kind!r}; allowed: {', '.join(KINDS[:-1])} or "
+                         f"{KINDS[-1]}")
     if not 1 <= joint <= 5:
         raise UsageError(f"--joint {joint}: allowed 1..5")
     if kind == "workspace" and targets is not None and targets < 10:

@@ -113,7 +113,7 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> Any:
     names = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in names:
-            allowed = ", ".join(names)
+            allowed = ", ".join(names) or "none (this table has no keys)"
             raise ConfigError(f"{source}: unknown key '{prefix}{key}'; allowed: {allowed}")
     defaults = cls()
     kwargs = {}

@@ -69,3 +69,23 @@ def test_a_path_that_is_not_utf8_is_refused_and_nothing_written(softarm_exe, tmp
     line = _one_error(res.stderr)
     assert "bad\\xff.mcap" in line and "UTF-8" in line, line
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("args, says", [
+    (["run", "nope"], "no such experiment; installed: characterize, evaluate, grasp-demo"),
+    (["check", "controller", "nope"],
+     "no such controller; installed: broyden, neural-map, neural-map+, table"),
+    (["train", "--steps", "1", "--set", "controller.kind=nope"], "no such controller"),
+    (["train", "--steps", "1", "--set", "controller.settings.foo=1"],
+     "unknown key 'controller.settings.foo'; allowed: none (this table has no keys)"),
+    (["train", "--steps", "1", "--set", 'controller.kind="table"', "--set",
+      "controller.settings.foo=1"], "unknown key 'controller.settings.foo'; allowed: memory"),
+    (["characterize", "nope"], "no such characterisation 'nope'; allowed: hysteresis"),
+])
+def test_an_unknown_named_part_is_one_line_naming_the_installed_ones(tmp_path, args, says):
+    res = runner.invoke(app, args + (["--out", str(tmp_path / "x.mcap")]
+                                     if args[0] in ("train", "run") else []))
+    assert res.exit_code == 2, res.output
+    line = _one_error(res.stderr)
+    assert says in line, line
+    assert not list(tmp_path.iterdir())
