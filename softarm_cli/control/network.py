@@ -115,7 +115,7 @@ class NeuralMap:
         self.n_neurons, self.dim_in, self.dim_out = n, d, m
 
         self.set_scales(cfg.sigma, cfg.alpha_scale)
-        self.jacobian_rate = cfg.epsilon  # epsilon of eq. (11); neural-map+ may set its own
+        self.jacobian_rate = cfg.epsilon  # epsilon of eq. (11) (network.epsilon, for both map kinds)
 
         self._adj: list[dict[int, int]] = [dict() for _ in range(n)]
         if edges is not None:
