@@ -633,15 +633,15 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
 def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
                   table: Optional[str] = None) -> None:
     from softarm_cli import ui
-    from softarm_cli.sweep import report as sr
+    from softarm_cli.sweep import aggregate
 
-    if table is not None and table not in sr.TABLES:
-        raise UsageError(f"--table {table!r}: allowed {', '.join(sr.TABLES)}")
-    result = sr.sweep_report(folder)
+    if table is not None and table not in aggregate.TABLES:
+        raise UsageError(f"--table {table!r}: allowed {', '.join(aggregate.TABLES)}")
+    result = aggregate.sweep_report(folder)
     if table is not None:
-        text = sr.markdown_table(result, table)
+        text = aggregate.markdown_table(result, table)
         if plot is not None:
-            sr.draw_fine_moves(result, plot)
+            aggregate.draw_fine_moves(result, plot)
         for w in result["warnings"]:
             _warn(w)
         typer.echo(text)
@@ -649,7 +649,7 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
             typer.echo(f"wrote {plot}", err=True)
         return
     if plot is not None:
-        result["figure"] = str(sr.draw_fine_moves(result, plot))
+        result["figure"] = str(aggregate.draw_fine_moves(result, plot))
     for w in result["warnings"]:
         _warn(w)
     if as_json:

@@ -46,7 +46,7 @@ CONNECT_TIMEOUT = "10s"  # how long to try a --scheduler address before giving u
 
 def _done_result(trial: Trial, folder: Path) -> TrialResult:
     """The result of a trial found complete: its measures read back (blocks)."""
-    from softarm_cli.sweep.report import trial_measures
+    from softarm_cli.sweep.aggregate import trial_measures
 
     recs = {st: trial.recording(folder, st) for st in trial.stages()}
     result = TrialResult(trial.variant, trial.seed, "skipped",

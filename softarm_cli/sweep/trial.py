@@ -42,7 +42,7 @@ INCOMPLETE = ".incomplete"
 @dataclass
 class TrialResult:
     """What a trial did: ``status`` "done", "skipped" (already complete) or "failed"
-    (``cause``: one line); its recordings; its measures (sweep.report.trial_measures)."""
+    (``cause``: one line); its recordings; its measures (sweep.aggregate.trial_measures)."""
 
     variant: str
     seed: int
@@ -195,7 +195,7 @@ def run_trial(trial: Trial, folder: str, cpu_share: int | None = None) -> TrialR
 
 
 def _run_trial(trial: Trial, folder: Path) -> TrialResult:
-    from softarm_cli.sweep.report import trial_measures
+    from softarm_cli.sweep.aggregate import trial_measures
 
     t0 = time.perf_counter()
     result = TrialResult(trial.variant, trial.seed, "done",

@@ -20,7 +20,7 @@ from softarm_cli.cli import app
 from softarm_cli.errors import OutputError
 from softarm_cli.record.reader import open_recording
 from softarm_cli.sweep.cluster import plan
-from softarm_cli.sweep.report import sweep_report
+from softarm_cli.sweep.aggregate import sweep_report
 from softarm_cli.sweep.spec import load_spec
 from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, pending_stages, run_trial
 

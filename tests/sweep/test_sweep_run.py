@@ -240,7 +240,7 @@ pause_steps = 6
     # the figure gets a second panel for the steps around the pause
     from matplotlib.image import imread
 
-    from softarm_cli.sweep.report import _pause_rows, draw_fine_moves, sweep_report
+    from softarm_cli.sweep.aggregate import _pause_rows, draw_fine_moves, sweep_report
 
     result = sweep_report(folder)
     steps, rested, straight, at = _pause_rows(result["trials"])

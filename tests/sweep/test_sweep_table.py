@@ -1,4 +1,4 @@
-"""`softarm sweep report DIR --table learning|evaluate|pause` (sweep/report.py's
+"""`softarm sweep report DIR --table learning|evaluate|pause` (sweep/aggregate.py's
 markdown_table) on hand-counted trials: every cell is the mean ± sd over seeds that the
 step lists below give by hand; and once through the CLI on a real sweep folder."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from softarm_cli.errors import UsageError
 from softarm_cli.record.events import StepSummary
-from softarm_cli.sweep.report import (
+from softarm_cli.sweep.aggregate import (
     MEASURES,
     _evaluate_measures,
     _pause_measures,

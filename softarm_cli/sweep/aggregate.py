@@ -1,15 +1,17 @@
-"""A sweep's numbers over seeds, read back from its recordings alone.
+"""A sweep's numbers over seeds, read back from its recordings alone: `softarm sweep report`.
 
-Each trial's measures come from softarm_cli/report.py's per-run rules (``step_table``,
-``headline``, ``windows``, ``lost_lights``, ``evaluation_stats``), so a sweep and
-``softarm report`` never disagree about one run; only the steps per second (learning
-steps over the wall time the steps took, s) are defined here. ``sweep_report`` finds
-the recordings of a folder by their run information (``sweep_variant``, ``sweep_seed``,
-``sweep_stage``, written by the trial), measures every trial and gives per variant the
-mean and the sample standard deviation over its seeds of each measure (None where no
-trial has it, sd None for one seed); ``draw_fine_moves`` is the figure and
-``markdown_table`` the docs' tables (``--table learning|evaluate|pause``). Errors are
-image pixels (max-norm), distances mm. Every call blocks on reading.
+The top-level ``softarm_cli/report.py`` measures one recording; this module aggregates
+those measures over a sweep folder. Each trial's measures come from report.py's
+per-run rules (``step_table``, ``headline``, ``windows``, ``lost_lights``,
+``evaluation_stats``), so a sweep and ``softarm report`` never disagree about one
+run; only the steps per second (learning steps over the wall time the steps took, s)
+are defined here. ``sweep_report`` finds the recordings of a folder by their run
+information (``sweep_variant``, ``sweep_seed``, ``sweep_stage``, written by the
+trial), measures every trial and gives per variant the mean and the sample standard
+deviation over its seeds of each measure (None where no trial has it, sd None for one
+seed); ``draw_fine_moves`` is the figure and ``markdown_table`` the docs' tables
+(``--table learning|evaluate|pause``). Errors are image pixels (max-norm), distances
+mm. Every call blocks on reading.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The pause measures of softarm_cli/sweep/report.py against hand-counted step lists:
+"""The pause measures of softarm_cli/sweep/aggregate.py against hand-counted step lists:
 how far the fine moves rise after the rest and how soon they come back."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from softarm_cli.record.events import StepSummary
-from softarm_cli.sweep.report import RECOVERY_FACTOR, RECOVERY_WINDOW, _pause_measures
+from softarm_cli.sweep.aggregate import RECOVERY_FACTOR, RECOVERY_WINDOW, _pause_measures
 
 
 def _steps(first: int, fine_moves: list[int]) -> list[StepSummary]:
@@ -54,7 +54,7 @@ def test_the_figure_goes_logarithmic_only_for_variants_far_apart():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from softarm_cli.sweep.report import _scale
+    from softarm_cli.sweep.aggregate import _scale
 
     fig, (near, far) = plt.subplots(2)
     _scale(near, [1.6, 1.1, 0.9])  # the maps alone
