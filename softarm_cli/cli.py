@@ -730,7 +730,7 @@ def run_cmd(name: str = typer.Argument(..., help="an installed experiment (train
 def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
                   config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Observations per second (settle + render both cameras + detect), time split."""
-    from softarm_cli.benchmarks import session as bench
+    from softarm_cli.benchmarks import bench_session as bench
 
     typer.echo(json.dumps(bench.bench_observe(_cfg(config, set_), n), indent=1))
 
@@ -740,7 +740,7 @@ def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
 def bench_train(steps: int = typer.Option(100, "--steps", min=1, max=STEPS_MAX),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Learning steps per second with recording on, time split."""
-    from softarm_cli.benchmarks import session as bench
+    from softarm_cli.benchmarks import bench_session as bench
 
     typer.echo(json.dumps(bench.bench_train(_cfg(config, set_), steps), indent=1))
 
@@ -753,7 +753,7 @@ def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
                                             "compare, joined by commas (the first is the base)"),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """The same sweep on 1 and on 2 worker processes: wall time, speedup, peak RSS per worker."""
-    from softarm_cli.benchmarks.sweep import bench_sweep as bs
+    from softarm_cli.benchmarks.bench_sweep import bench_sweep as bs
 
     try:
         counts = tuple(int(x) for x in workers.split(","))
@@ -768,7 +768,7 @@ def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
 @friendly
 def bench_replay(run: Path = typer.Argument(...)) -> None:
     """Camera frames per second of replaying a recording into an .rrd file."""
-    from softarm_cli.benchmarks.replay import bench_replay as br
+    from softarm_cli.benchmarks.bench_replay import bench_replay as br
 
     typer.echo(json.dumps(br(_existing(run)), indent=1))
 
@@ -778,7 +778,7 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
 def bench_overhead(steps: int = typer.Option(300, "--steps", min=1),
                    config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Train ms per step against the same mix of bare observations (1 target-sized a step)."""
-    from softarm_cli.benchmarks.video import bench_overhead as bo
+    from softarm_cli.benchmarks.bench_video import bench_overhead as bo
 
     typer.echo(json.dumps(bo(_cfg(config, set_), steps), indent=1))
 
@@ -790,7 +790,7 @@ def bench_video(run: Path = typer.Argument(..., help="a recording made with reco
                 preset: str = typer.Option("ultrafast", "--preset", help="x264 presets, by commas"),
                 gop: int = typer.Option(250, "--gop", min=1)) -> None:
     """H.264 settings on a recording's frames: bytes, encode ms, PSNR, light shift (px)."""
-    from softarm_cli.benchmarks.video import bench_video as bv
+    from softarm_cli.benchmarks.bench_video import bench_video as bv
 
     try:
         settings = [dict(crf=int(c), preset=p.strip(), gop=gop)
@@ -809,7 +809,7 @@ def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1, max=STEP
                       config: Optional[Path] = ConfigOpt,
                       set_: Optional[List[str]] = SetOpt) -> None:
     """RSS of the served Rerun viewer over a `softarm train --view serve`, MiB."""
-    from softarm_cli.benchmarks.view_memory import bench_view_memory as bvm
+    from softarm_cli.benchmarks.bench_view_memory import bench_view_memory as bvm
 
     typer.echo(json.dumps(bvm(_cfg(config, set_), steps, list(set_ or []), every,
                               config=config), indent=1))

@@ -1,10 +1,11 @@
-"""`softarm_cli.benchmarks.network`: per-call times of the neural map over real learning steps."""
+"""`softarm_cli.benchmarks.bench_network`: per-call times of the neural map over real
+learning steps."""
 
 from __future__ import annotations
 
 import pytest
 
-from softarm_cli.benchmarks.network import bench_network
+from softarm_cli.benchmarks.bench_network import bench_network
 
 
 def test_bench_network_times_every_call_of_every_step():

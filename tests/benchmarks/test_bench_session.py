@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from softarm_cli.benchmarks.session import bench_observe, bench_train
+from softarm_cli.benchmarks.bench_session import bench_observe, bench_train
 from softarm_cli.config import load_config
 from softarm_cli.record.events import Move, Observation, StepSummary
 from softarm_cli.record.reader import open_recording

@@ -8,7 +8,7 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from softarm_cli.benchmarks.video import bench_overhead, bench_video
+from softarm_cli.benchmarks.bench_video import bench_overhead, bench_video
 from softarm_cli.cli import app
 from softarm_cli.config import load_config
 

@@ -23,7 +23,7 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from typer.testing import CliRunner
 
-from softarm_cli.benchmarks.video import light_shifts
+from softarm_cli.benchmarks.bench_video import light_shifts
 from softarm_cli.cli import app
 from softarm_cli.config import config_from_toml, dump_toml, load_config
 from softarm_cli.errors import ConfigError

@@ -20,7 +20,7 @@ from softarm_cli.record import codec, topics
 from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
-from softarm_cli.benchmarks.replay import bench_replay, train_recording
+from softarm_cli.benchmarks.bench_replay import bench_replay, train_recording
 from softarm_cli.viz.replay import REPLAY_KINDS, replay
 from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz import paths

@@ -1,9 +1,9 @@
 """Micro benchmark of the neural map's per-step calls (the pure controller has no clock).
 
-It times ranking, coarse, fine,
-learn_position, learn_jacobian and update_topology on the default network (200
-neurons) with synthetic inputs. ``python -m softarm_cli.benchmarks.network [n_steps]``
-prints the result; the call blocks for roughly n_steps x 0.2 ms.
+It times ranking, coarse, fine, learn_position, learn_jacobian and update_topology on
+the default network (200 neurons, made by ``control.neural.build_map`` as `softarm
+train`'s) with synthetic inputs. ``python -m softarm_cli.benchmarks.bench_network
+[n_steps]`` prints the result; the call blocks for roughly n_steps x 0.2 ms.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from softarm_cli.config import load_config
-from softarm_cli.control.network import NeuralMap
+from softarm_cli.control.neural import build_map
 
 
 def bench_network(n_steps: int = 2000, seed: int = 0) -> dict:
@@ -28,9 +28,8 @@ def bench_network(n_steps: int = 2000, seed: int = 0) -> dict:
     """
     cfg = load_config(None)
     rng = np.random.default_rng(seed)
+    net = build_map(cfg, rng)  # the map `softarm train` starts from
     lo, hi = np.zeros(4), np.array([565.0, 350.0, 565.0, 350.0])
-    net = NeuralMap.uniform(cfg.network, rng, lo, hi, cfg.targets.pressure_min_psi,
-                            cfg.targets.pressure_max_psi)
     targets = rng.uniform(lo + 100, hi - 100, size=(n_steps, 4))
     offsets = rng.normal(0.0, 5.0, size=(n_steps, 2, 4))
     clock = time.perf_counter

@@ -1,8 +1,8 @@
 """Replay speed: camera frames per second from an MCAP recording into an .rrd file.
 
     softarm bench replay RUN.mcap                       # a recording you have
-    python -m softarm_cli.benchmarks.replay RUN.mcap
-    python -m softarm_cli.benchmarks.replay --train 1500  # trains a 1500-step run first
+    python -m softarm_cli.benchmarks.bench_replay RUN.mcap
+    python -m softarm_cli.benchmarks.bench_replay --train 1500  # trains a 1500-step run first
 
 The goal is 1000 frames/s or more for a 1500-step run on a 2-core machine. A benchmark,
 not a test: it prints and returns numbers, it asserts nothing. Blocks for the run.

@@ -92,7 +92,7 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
     the rest fine-sized. ``ratio`` = train ms per step / that bare ms per step.
     ``observe_n``: observations of each size (default: as many as the run made, at
     least 50). Blocks for the run and the observations; wall times."""
-    from softarm_cli.benchmarks.session import bench_observe, bench_train
+    from softarm_cli.benchmarks.bench_session import bench_observe, bench_train
 
     train = bench_train(cfg, steps)
     per_step = train["observations_per_step"]
