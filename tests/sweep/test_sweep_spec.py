@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
-from softarm_cli.config import config_from_toml, load_config
+from softarm_cli.config import config_from_toml, load_config, migrate, set_key
 from softarm_cli.errors import ConfigError
 from softarm_cli.sweep.spec import load_spec
 
@@ -205,3 +205,27 @@ def test_unreachable_scheduler_is_one_line(tmp_path):
     assert res.exit_code == 2, res.output
     err = res.stderr.strip()
     assert len(err.splitlines()) == 1 and "cannot reach a Dask scheduler" in err, err
+
+
+def test_the_shipped_specs_name_todays_keys():
+    """No shipped spec leans on the migration of older keys (``config.migrate`` has
+    nothing to say about any variant's overrides), and every measured neural-map+ row
+    (a variant named ``neural-map+...``) runs it as measured: eq. (11)'s epsilon 0.3
+    (``network.epsilon``), but the row that switches that off."""
+    specs = sorted((REPO / "configs").glob("sweep-*.toml"))
+    assert len(specs) >= 8
+    plus_rows = 0
+    for path in specs:
+        spec = load_spec(path)
+        for v in spec.variants:
+            data: dict = {}
+            for key, value in spec.overrides + v.overrides:
+                set_key(data, key.split("."), value, key)
+            assert migrate(data) == [], f"{path.name}: variant {v.name}"
+        for t in spec.trials():
+            cfg = config_from_toml(t.config_toml)
+            if cfg.controller.kind == "neural-map+" and t.variant.startswith("neural-map+"):
+                plus_rows += 1
+                want = 0.1 if t.variant.endswith("-no-jacobian-rate") else 0.3
+                assert cfg.network.epsilon == want, f"{path.name}: {t.name}"
+    assert plus_rows > 0
