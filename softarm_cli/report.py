@@ -27,7 +27,10 @@ from softarm_cli.record.events import NeuralMapEvent, Observation, StepSummary, 
 from softarm_cli.sessions.observe import LOSS_CAUSES
 
 WINDOW = 50
-MATURE_FROM, MATURE_TO = 485, 1484  # the paper's Fig. 9 range, inclusive
+# "mature" means these steps of a run and nothing else: the paper's Fig. 9 range (1000
+# steps of the mature network), inclusive. (Evaluation's tolerance is another thing:
+# tol(t) at sessions/position.EVALUATION_TOLERANCE_STEP, i.e. eq. 13's floor.)
+MATURE_FROM, MATURE_TO = 485, 1484
 ACTIVE_WINDOW = 500  # active_neurons: neurons that won in the last this many steps
 COMPARE_STEPS = 100  # compare_runs: the steps right after the resume point
 _LOST_COLUMNS = tuple(f"targets_lost_{c}" for c in LOSS_CAUSES) + (

@@ -7,12 +7,13 @@ Pure numpy, no I/O, no clock.
 """
 
 from softarm_cli.control.controller import Controller, ControllerKind, Reach
-from softarm_cli.control.network import (NeuralMap, OrientationMap, PositionStats, Ranking,
-                                         orientation_config)
-from softarm_cli.control.schedules import (ORIENTATION_GAMMA, error_euclid_px, error_max_px,
-                                           extra_move, learning_rate, move_kind,
+from softarm_cli.control.network import (NeuralMap, OrientationMap, OrientationNetworkConfig,
+                                         PositionStats, Ranking, orientation_config)
+from softarm_cli.control.schedules import (ORIENTATION_RATE_TIME_SCALE, error_euclid_px,
+                                           error_max_px, extra_move, learning_rate, move_kind,
                                            orientation_learning_rate, tolerance_px)
 
-__all__ = ["Controller", "ControllerKind", "Reach", "NeuralMap", "OrientationMap", "PositionStats", "Ranking", "orientation_config",
-           "ORIENTATION_GAMMA", "error_euclid_px", "error_max_px", "extra_move",
+__all__ = ["Controller", "ControllerKind", "Reach", "NeuralMap", "OrientationMap",
+           "OrientationNetworkConfig", "PositionStats", "Ranking", "orientation_config",
+           "ORIENTATION_RATE_TIME_SCALE", "error_euclid_px", "error_max_px", "extra_move",
            "learning_rate", "move_kind", "orientation_learning_rate", "tolerance_px"]

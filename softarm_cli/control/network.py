@@ -34,7 +34,7 @@ import numpy as np
 
 from softarm_cli.config import NetworkConfig
 # tolerance_px and learning_rate are re-exported: sessions import them from here too
-from softarm_cli.control.schedules import (ORIENTATION_GAMMA, learning_rate,  # noqa: F401
+from softarm_cli.control.schedules import (ORIENTATION_RATE_TIME_SCALE, learning_rate,  # noqa: F401
                                            orientation_learning_rate, tolerance_px)
 from softarm_cli.errors import ControllerError
 
@@ -115,7 +115,7 @@ class NeuralMap:
         self.n_neurons, self.dim_in, self.dim_out = n, d, m
 
         self.set_scales(cfg.sigma, cfg.alpha_scale)
-        self.jacobian_rate = cfg.epsilon  # epsilon of eq. (11); neural-map+ may set its own
+        self.jacobian_rate = cfg.epsilon  # epsilon of eq. (11): network.epsilon, every kind
 
         self._adj: list[dict[int, int]] = [dict() for _ in range(n)]
         if edges is not None:
@@ -389,21 +389,35 @@ class OrientationMap(NeuralMap):
     """The orientation network of section IV: the same neurons and rules over the 4-D
     orientation input (the unit vectors between the lights in both cameras), with a
     1 x 4 Jacobian per neuron for the pressure of joint 4 (psi), and the learning rate
-    e^{-t/gamma} (gamma = 100 in the paper) instead of e^{-sqrt(t)/gamma}.
+    e^{-t/T} (T = 100 in the paper, which calls it gamma) instead of e^{-sqrt(t)/gamma}.
 
-    ``cfg.min_dv_px`` is read in the orientation input's units; build the config with
-    :func:`orientation_config`. The session gives joint 5 the opposite change of
+    Its config is an :class:`OrientationNetworkConfig` (build it with
+    :func:`orientation_config`): T is its ``rate_time_scale``, ``min_dv_px`` is read in
+    the orientation input's units. The session gives joint 5 the opposite change of
     joint 4 so that the gripper rolls about its axis.
     """
 
     def time_factor(self, t: int) -> float:
-        """e^{-t/gamma}, the paper's learning rate for orientation (IV-C)."""
-        return orientation_learning_rate(t, self.cfg.gamma)
+        """e^{-t/T}, the paper's learning rate for orientation (IV-C), T = rate_time_scale."""
+        return orientation_learning_rate(t, self.cfg.rate_time_scale)
 
 
-def orientation_config(network: NetworkConfig, gamma: float = ORIENTATION_GAMMA,
-                       min_dv: float = 0.01) -> NetworkConfig:
-    """A NetworkConfig for :class:`OrientationMap`: the position network's neurons,
-    sigma, epsilon and averaging, with the orientation ``gamma`` and a ``min_dv`` in
-    unit-vector units (a light moving ~0.2 px on a ~20 px light separation)."""
-    return dataclasses.replace(network, gamma=float(gamma), min_dv_px=float(min_dv))
+@dataclass(frozen=True)
+class OrientationNetworkConfig(NetworkConfig):
+    """The orientation network's settings: a NetworkConfig's fields and the time scale T
+    of its learning rate e^{-t/T} (``grasp.rate_time_scale``). Its ``gamma`` (eq. 4's
+    e^{-sqrt(t)/gamma}, the position map's) is not read."""
+
+    rate_time_scale: float = ORIENTATION_RATE_TIME_SCALE
+
+
+def orientation_config(network: NetworkConfig,
+                       rate_time_scale: float = ORIENTATION_RATE_TIME_SCALE,
+                       min_dv: float = 0.01) -> OrientationNetworkConfig:
+    """The config of an :class:`OrientationMap`: the position network's neurons, sigma,
+    epsilon and averaging, with the orientation's ``rate_time_scale`` T (of e^{-t/T})
+    and a ``min_dv`` in unit-vector units (a light moving ~0.2 px on a ~20 px light
+    separation)."""
+    fields = {f.name: getattr(network, f.name) for f in dataclasses.fields(NetworkConfig)}
+    return OrientationNetworkConfig(**{**fields, "min_dv_px": float(min_dv)},
+                                    rate_time_scale=float(rate_time_scale))

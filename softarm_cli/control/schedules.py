@@ -13,8 +13,9 @@ import numpy as np
 
 from softarm_cli.config import FineMoveConfig, ToleranceConfig
 
-#: gamma of the orientation network's learning rate e^{-t/gamma} (paper IV-C).
-ORIENTATION_GAMMA = 100.0
+#: T of the orientation network's learning rate e^{-t/T} (paper IV-C calls it gamma, as eq.
+#: 4's time scale; here, as in the config, ``gamma`` is only eq. 4's: ``grasp.rate_time_scale``).
+ORIENTATION_RATE_TIME_SCALE = 100.0
 
 
 def tolerance_px(t: int, cfg: ToleranceConfig) -> float:
@@ -31,9 +32,10 @@ def learning_rate(t: int, gamma: float) -> float:
     return math.exp(-math.sqrt(max(float(t), 0.0)) / gamma)
 
 
-def orientation_learning_rate(t: int, gamma: float = ORIENTATION_GAMMA) -> float:
-    """The time factor the paper uses for the orientation network (IV-C): e^{-t/gamma}."""
-    return math.exp(-max(float(t), 0.0) / gamma)
+def orientation_learning_rate(t: int, time_scale: float = ORIENTATION_RATE_TIME_SCALE) -> float:
+    """The time factor the paper uses for the orientation network (IV-C): e^{-t/T}, T =
+    ``time_scale``."""
+    return math.exp(-max(float(t), 0.0) / time_scale)
 
 
 def error_max_px(u: np.ndarray, v: np.ndarray) -> float:

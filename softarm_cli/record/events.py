@@ -139,7 +139,7 @@ class StepSummary:
     orientation_coarse_error_px: float | None = None
     orientation_error_px: float | None = None  # after the last move
     orientation_error_deg: float | None = None  # from ground truth (None without it)
-    orientation_learning_rate: float | None = None  # e^{-t/gamma}
+    orientation_learning_rate: float | None = None  # e^{-t/T}, T = grasp.rate_time_scale
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ One trial (:meth:`DemoSession.trial`):
    ``OUTSIDE_MAP_PX``), is "target unreachable";
 4. swing out to a point ``ASIDE_DEG`` aside of the pre-grasp point (about the vertical
    through the mount) and a little higher, with the learned networks: coarse then fine
-   moves (``sessions/grasp.reach``, mature position tolerance, the demo's orientation
+   moves (``sessions/grasp.reach``, the evaluation position tolerance, the demo's orientation
    tolerance ``workcell.orientation_tolerance_px``, no learning). From the parked
    posture the fingers rise from below and inside, where the cylinder stands, and the
    coarse move lands ~8 px (~25 mm) off; aside of it neither hits it. Then fine moves
@@ -252,7 +252,7 @@ class DemoSession:
 
     def __post_init__(self) -> None:
         self.observer = Observer(self.arm, self.cfg, self.sink)
-        # the demo's orientation tolerance (the reach's mature one is the [grasp] floor)
+        # the demo's orientation tolerance (the reach's evaluation one is the [grasp] floor)
         g = dataclasses.replace(self.cfg.grasp,
                                 tolerance_floor_px=self.cfg.workcell.orientation_tolerance_px)
         self._reach_cfg = dataclasses.replace(self.cfg, grasp=g)

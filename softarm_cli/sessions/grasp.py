@@ -13,7 +13,7 @@ tolerances are met, through the shared fine loop (``sessions/fine.py``); after e
 move both Jacobians may learn (eq. 11 on each). One learning step of `softarm grasp
 train` (:class:`GraspSession`): random pressures on joints 1-4, joint 5 compensating
 joint 4 (the paper's targets), the reach, then eq. (10) and (3) on both networks
-(the orientation one with the learning rate e^{-t/gamma}, IV-C).
+(the orientation one with the learning rate e^{-t/T}, T = grasp.rate_time_scale, IV-C).
 
 Errors:
 - position: max-norm |u_target - v| over the four image coordinates, px (eq. 13).
@@ -41,9 +41,9 @@ from typing import Callable
 import numpy as np
 
 from softarm_cli.arm.protocol import Arm, GroundTruth
-from softarm_cli.config import Config, NetworkConfig, ToleranceConfig
-from softarm_cli.control.network import (NeuralMap, OrientationMap, Ranking, orientation_config,
-                                         tolerance_px)
+from softarm_cli.config import Config, ToleranceConfig
+from softarm_cli.control.network import (NeuralMap, OrientationMap, OrientationNetworkConfig,
+                                         Ranking, orientation_config, tolerance_px)
 from softarm_cli.control.neural import build_map
 from softarm_cli.control.schedules import error_euclid_px, error_max_px, learning_rate
 from softarm_cli.errors import ArmError, ControllerError
@@ -128,11 +128,11 @@ def orientation_tolerance(cfg: Config) -> ToleranceConfig:
                            time_scale=g.tolerance_time_scale)
 
 
-def orientation_network_config(cfg: Config) -> NetworkConfig:
-    """The orientation network's NetworkConfig: [network]'s neurons and averaging, with
+def orientation_network_config(cfg: Config) -> OrientationNetworkConfig:
+    """The orientation network's config: [network]'s neurons and averaging, with
     [grasp]'s rate_time_scale, sigma, epsilon, min_dv and initial Jacobian scale."""
     g = cfg.grasp
-    base = orientation_config(cfg.network, gamma=g.rate_time_scale, min_dv=g.min_dv)
+    base = orientation_config(cfg.network, rate_time_scale=g.rate_time_scale, min_dv=g.min_dv)
     return dataclasses.replace(base, sigma=g.sigma, epsilon=g.epsilon,
                                jacobian_init_scale=g.jacobian_init_scale)
 
@@ -285,8 +285,8 @@ def reach(observer: Observer, nets: GraspNetworks, cfg: Config, goal: GraspGoal,
     from the orientation network, joint 5 = P4 + P5 of the home posture minus joint 4),
     then fine moves of both until the position error is under tol(step) (eq. 13) and
     the orientation error under the [grasp] tolerance at ``step``, at most
-    ``fine.max_moves`` moves. ``step`` None: the mature tolerances (what evaluation
-    and the grasp demo use). ``learn``: the Jacobians learn from every move (eq. 11);
+    ``fine.max_moves`` moves. ``step`` None: the evaluation tolerances, at
+    EVALUATION_TOLERANCE_STEP (what evaluation and the grasp demo use). ``learn``: the Jacobians learn from every move (eq. 11);
     eq. (10)/(3) are the caller's (:meth:`GraspSession.step`). Every move is emitted
     as a Move (kind "coarse", "fine", "extra") with its orientation fields, at the
     observer's current step. Blocks on the arm; ``check_stop`` is called after every
@@ -361,7 +361,7 @@ class GraspSession:
     ``nets`` may be None until :meth:`start`, which observes the home posture once and
     builds fresh networks from it. Targets are drawn per step from
     ``target_generator(targets_seed, t)`` like the position session's. With ``learn``
-    False and ``mature`` True it evaluates (:func:`evaluate`)."""
+    False and ``evaluation_tolerances`` True it evaluates (:func:`evaluate`)."""
 
     arm: Arm
     nets: GraspNetworks | None
@@ -373,7 +373,7 @@ class GraspSession:
     wall: Callable[[], float] = time.perf_counter
     timer: StageTimer = NO_TIMING
     targets_seed: int | None = None  # seeds target_generator(); None: cfg.run.seed
-    mature: bool = False  # reach with the mature tolerances whatever the step (evaluation)
+    evaluation_tolerances: bool = False  # tolerances of EVALUATION_TOLERANCE_STEP at every step
     observer: Observer = field(init=False)
     _abandoned_fine: int = field(init=False, default=0)
     _draws: tuple[int, np.random.Generator] | None = field(init=False, default=None)
@@ -448,7 +448,7 @@ class GraspSession:
             rng = self._draws[1]  # the step's own draws, as the position session's
             obs.send_joints(GRASP_JOINTS, np.r_[draw_pressures(cfg, rng), _draw_roll(cfg, rng)])
             obs.settle()
-        r = reach(obs, nets, cfg, drawn.goal, step=None if self.mature else t,
+        r = reach(obs, nets, cfg, drawn.goal, step=None if self.evaluation_tolerances else t,
                   learn=self.learn, check_stop=self._check_stop)
         if r.lost:
             self._abandoned_fine += r.moves
@@ -528,7 +528,7 @@ class GraspTrainExperiment(AroundSession):
 class GraspEvaluateExperiment(GraspTrainExperiment):
     """`softarm evaluate` of a grasp run (the ``grasp-evaluate`` experiment): fresh grasp
     targets (seeded by ``setup.seed``) with the recorded networks, learning frozen, the
-    mature tolerances."""
+    evaluation tolerances."""
 
     prefix = "evaluate"
     snapshots = False
@@ -537,7 +537,7 @@ class GraspEvaluateExperiment(GraspTrainExperiment):
         nets = GraspNetworks.from_arrays(setup.cfg, setup.restore)
         self.session = GraspSession(setup.arm, nets, setup.cfg, setup.sink, setup.rng,
                                     learn=False, stop=setup.stop, targets_seed=setup.seed,
-                                    mature=True, timer=setup.timer)
+                                    evaluation_tolerances=True, timer=setup.timer)
 
     def snapshot(self, t_next: int, final: bool) -> None:
         pass

@@ -65,8 +65,9 @@ from softarm_cli.vision.lights import Sighting
 
 MAX_TARGET_ATTEMPTS = 20  # targets whose lights cannot be seen are drawn again
 POSITION_JOINTS = (0, 1, 2)  # position control moves joints 1-3 (paper III)
-# evaluation's tolerance: tol(t) at this step, far beyond the schedule (not report.py's
-# "mature" window of a run's steps, which is what a report averages over)
+# evaluation's tolerance (and the grasp demo's): tol(t) at this step, far beyond the
+# schedule, i.e. eq. 13's floor. Not "mature": that word means report.py's window of a
+# run's steps (MATURE_FROM..MATURE_TO, the paper's Fig. 9), what a report averages over.
 EVALUATION_TOLERANCE_STEP = 10_000
 
 
@@ -390,7 +391,7 @@ class TrainExperiment(AroundSession):
 class EvaluateExperiment:
     """`softarm evaluate` of a position run (the ``evaluate`` experiment): fresh targets
     (seeded by ``setup.seed``) reached with the recorded controller, learning frozen,
-    at the tolerance of a mature network. ``options``: ``start`` ("target" or
+    at the evaluation tolerance (tol at EVALUATION_TOLERANCE_STEP). ``options``: ``start`` ("target" or
     "random"), ``warm_up`` targets reached first and not counted (the tubes warm with
     use, as they did during training), then ``rest_s`` s of rest (the paper's one-hour
     pause: the tubes cool and creep) before step ``warm_up``. Steps are numbered on
@@ -447,7 +448,7 @@ def evaluate(session: PositionSession, targets: int,
              warm_up: int = 0, rest_s: float = 0.0) -> list[StepSummary]:
     """Reach ``targets`` fresh targets with learning frozen through the run loop
     (blocks); returns their summaries (:class:`EvaluateExperiment` around ``session``,
-    whose tolerance step is set to a mature one)."""
+    whose tolerance step is set to EVALUATION_TOLERANCE_STEP)."""
     assert not session.learn
     loop = Loop(EvaluateExperiment.around(session, warm_up, rest_s), 0, session.stop, on_step)
     loop.run(warm_up + targets)

@@ -15,7 +15,7 @@ from softarm_cli.record.events import Move, Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 from softarm_cli.report import lost_lights, step_table
 
-# the tolerance of a mature step from the start, so the short run makes fine moves
+# the floor tolerance from the start, so the short run makes fine moves
 SHORT = ["tolerance.amplitude_px=0", "fine.max_moves=4"]
 
 

@@ -179,7 +179,7 @@ def test_snapshot_that_does_not_fit_is_refused():
 def test_orientation_map_learns_a_joint4_jacobian_with_its_own_rate():
     rng = np.random.default_rng(9)
     cfg = orientation_config(dataclasses.replace(CFG.network, neurons=8))
-    assert cfg.gamma == 100.0
+    assert cfg.rate_time_scale == 100.0 and cfg.gamma == CFG.network.gamma  # eq. 4's, unread
     j = rng.normal(0.0, 0.02, (4, 1))  # orientation change per psi of joint 4
     o0 = np.array([0.6, 0.8, -0.8, 0.6])
     plant = lambda p4: o0 + (j @ np.atleast_1d(p4)) - j[:, 0] * 30.0  # noqa: E731

@@ -1,6 +1,6 @@
 """The orientation network of section IV against small cases computed by hand: two
 neurons over the 4-D orientation input, a 1x4 Jacobian each for joint 4, learning rate
-e^{-t/gamma}; and the grasp session's error measures."""
+e^{-t/T} (T = grasp.rate_time_scale, the paper's gamma of IV-C); and the grasp session's error measures."""
 
 import dataclasses
 import math
@@ -37,7 +37,7 @@ O = np.array([0.6, 0.1, 0.8, 0.0])  # nearer neuron 0: distance 0.1 against sqrt
 
 def test_the_config_takes_the_papers_orientation_parameters():
     net = orientation_network_config(CFG)
-    assert (net.gamma, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
+    assert (net.rate_time_scale, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
     assert net.neurons == CFG.network.neurons  # the same 200 neurons as position (IV-C)
     assert net.min_dv_px == CFG.grasp.min_dv  # in unit-vector units, not px
 
@@ -76,7 +76,7 @@ def test_jacobian_rule_eq11_on_a_1x4_jacobian():
     np.testing.assert_array_equal(m.A, before)
 
 
-def test_position_rules_use_the_rate_e_to_the_minus_t_over_gamma():
+def test_position_rules_use_the_rate_e_to_the_minus_t_over_T():
     m = two_neurons()
     t = 50
     lr = math.exp(-t / 100.0)

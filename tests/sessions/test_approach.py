@@ -25,7 +25,7 @@ def _commands_by_move(events) -> dict[int, list[PressureCommandEvent]]:
 
 
 def _train(kind: str, steps: int = 4):
-    # a mature tolerance from step 0, so that the reaches make fine moves
+    # the floor tolerance from step 0, so that the reaches make fine moves
     cfg = load_config(None, [f"controller.kind={kind}", "tolerance.amplitude_px=0"])
     rng = np.random.default_rng(3)
     sink = ListSink()

@@ -18,7 +18,7 @@ from softarm_cli.record.events import Move, StepSummary
 from softarm_cli.record.reader import open_recording
 
 STEPS = 6
-# fine moves from the first step (a mature tolerance) and a snapshot in the middle
+# fine moves from the first step (the floor tolerance) and a snapshot in the middle
 SETTINGS = ["tolerance.amplitude_px=0", "fine.max_moves=4", "run.snapshot_every=3"]
 
 

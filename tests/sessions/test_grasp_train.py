@@ -89,7 +89,7 @@ def test_both_networks_load_from_the_recording(grasp_run):
     assert snap.final and snap.step == STEPS - 1
     assert nets.position.A.shape == (cfg.network.neurons, 3, 4)
     assert nets.orientation.A.shape == (cfg.network.neurons, 1, 4)
-    assert nets.orientation.cfg.gamma == 100.0
+    assert nets.orientation.cfg.rate_time_scale == cfg.grasp.rate_time_scale == 100.0
     # the orientation network learnt: w moved off its random start, Jacobians updated
     assert nets.orientation.counters["position_updates"] == STEPS
     assert nets.orientation.counters["jacobian_updates"] > 0

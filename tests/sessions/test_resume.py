@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow  # four short training runs, one after another
 
 runner = CliRunner()
 STEPS, EVERY, AT = 18, 6, 6
-# fine moves from the first step (a mature tolerance), few of them
+# fine moves from the first step (the floor tolerance), few of them
 SETTINGS = ["tolerance.amplitude_px=0", "fine.max_moves=4", f"run.snapshot_every={EVERY}"]
 # The replay rebuilds the plant, not the cameras' sensor noise: that is drawn per frame
 # and the replay takes none, so with noise the resumed run's frames (and all that

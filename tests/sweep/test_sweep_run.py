@@ -218,7 +218,7 @@ pause_steps = 6
 [overrides]
 "record.camera_frames" = false
 "run.snapshot_every" = 4
-"tolerance.amplitude_px" = 0.0  # the mature tolerance from step 0: fine moves to count
+"tolerance.amplitude_px" = 0.0  # the floor tolerance from step 0: fine moves to count
 "fine.max_moves" = 3
 [variants.paper]
 """)
