@@ -4,7 +4,9 @@ the ``softarm.controllers`` entry-point group (softarm_cli/registry.py).
 A name stands for a :class:`~softarm_cli.control.controller.ControllerKind` (the
 controller class itself for the built-ins): its ``Settings`` dataclass is the table
 ``[controller.settings]``, ``initial`` and ``from_arrays`` build one, ``babble_targets``
-says how many targets to observe before learning. This is the only place that goes
+says how many targets to observe before learning. A fresh controller is made one way:
+:func:`new_controller` -> the kind's ``initial`` (for the two maps, which then call
+``control.neural.build_map``, the one factory of a position map). This is the only place that goes
 from ``controller.kind`` to code; the control/ layer stays pure (this module reads entry
 points, so it lives above it). Nothing here blocks, but the first lookup imports the
 plug-ins' modules.

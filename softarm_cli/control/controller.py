@@ -125,7 +125,7 @@ def visual_box(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
 
 
 def random_jacobian(cfg: Config, rng: np.random.Generator) -> np.ndarray:
-    """One (3, 4) psi/px Jacobian of the neural map's initial kind (NeuralMap.uniform):
+    """One (3, 4) psi/px Jacobian drawn as NeuralMap.uniform draws each neuron's:
     entry (i, j) jacobian_init_scale * span(P_i) / span(u_j) times a factor uniform in
     [0.5, 1.5] with a random sign. The start of the kinds that learn one Jacobian."""
     plo, phi = pressure_box(cfg)

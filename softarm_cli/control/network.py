@@ -86,10 +86,11 @@ class NeuralMap:
     """N neurons with positions ``w`` (N, D) px, pressures ``P`` (N, M) psi and Jacobians
     ``A`` (N, M, D) psi/px; D = 4 image coordinates, M = 3 joints for position control.
 
-    Build one with :meth:`uniform` (random in boxes, from a seed; the position map's
-    factory is control.neural.build_map) or :meth:`from_arrays` (a
-    snapshot). The arrays are public for views; change them only through the
-    learning calls.
+    Made fresh by :meth:`uniform` (the draw in given boxes, from a seed) or rebuilt by
+    :meth:`from_arrays` (a snapshot). Neither picks the boxes: a position map is made
+    by control.neural.build_map alone (the orientation network by
+    sessions.grasp.build_orientation_map). The arrays are public for views; change
+    them only through the learning calls.
     """
 
     def __init__(self, cfg: NetworkConfig, w: np.ndarray, P: np.ndarray, A: np.ndarray,
@@ -160,8 +161,9 @@ class NeuralMap:
     def uniform(cls, cfg: NetworkConfig, rng: np.random.Generator,
                 visual_low: np.ndarray, visual_high: np.ndarray,
                 pressure_low: np.ndarray, pressure_high: np.ndarray) -> "NeuralMap":
-        """A fresh network: w uniform in the visual box (px), P uniform in the pressure
-        box (psi), A random of the right order of magnitude.
+        """A fresh network in the boxes given: w uniform in the visual box (px), P uniform
+        in the pressure box (psi), A random of the right order of magnitude. (The boxes of
+        a position map are control.neural.build_map's choice; call that.)
 
         Entry (i, j) of each A_k is jacobian_init_scale * span(P_i) / span(u_j) times a
         factor uniform in [0.5, 1.5] with a random sign: all-zero Jacobians would give

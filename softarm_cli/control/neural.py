@@ -115,7 +115,10 @@ class PlusMap(NeuralMap):
 
 def build_map(cfg: Config, rng: np.random.Generator, seen_px: np.ndarray | None = None,
               cls: type[NeuralMap] = NeuralMap) -> NeuralMap:
-    """A fresh map, P uniform over the target pressure range (psi).
+    """A fresh position map, P uniform over the target pressure range (psi): the one
+    factory of a position map (the map kinds' ``initial``, which
+    ``controllers.new_controller`` calls, the grasp session's position network and
+    `softarm bench network` all come here; ``cls`` is the kind's map class).
 
     Without ``seen_px``, w is uniform over the central half of each camera image; with
     target positions already observed ((K, 4) px), w starts at randomly chosen ones

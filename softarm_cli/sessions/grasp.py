@@ -168,11 +168,12 @@ class GraspNetworks:
                    OrientationMap.from_arrays(orientation_network_config(cfg), orient))
 
 
-def initial_orientation_network(cfg: Config, rng: np.random.Generator,
-                                home_orientation) -> OrientationMap:
-    """A fresh orientation network: w uniform within grasp.init_spread of the home
-    orientation (unit 4-vector components), P uniform over the joint-4 target range
-    (psi), A random of the order of that pressure range over the orientation range."""
+def build_orientation_map(cfg: Config, rng: np.random.Generator,
+                          home_orientation) -> OrientationMap:
+    """A fresh orientation network (its one factory, as control.neural.build_map is the
+    position map's): w uniform within grasp.init_spread of the home orientation (unit
+    4-vector components), P uniform over the joint-4 target range (psi), A random of
+    the order of that pressure range over the orientation range."""
     g = cfg.grasp
     o = np.asarray(home_orientation, dtype=float)
     return OrientationMap.uniform(orientation_network_config(cfg), rng,
@@ -412,7 +413,7 @@ class GraspSession:
         else:
             raise ArmError("the lights are not seen at the home posture; check the cameras")
         self.observer.take_lost()
-        self.nets = GraspNetworks(pos, initial_orientation_network(self.cfg, self.rng,
+        self.nets = GraspNetworks(pos, build_orientation_map(self.cfg, self.rng,
                                                                    seen.orientation))
         return self.nets
 

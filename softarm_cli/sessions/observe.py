@@ -68,7 +68,8 @@ def loss_cause(sighting: Sighting, truth: GroundTruth | None,
     return "hidden_or_faint"  # both "ok", yet the lights coincide: one hides the other
 
 
-def _recorded(d: FrameDetection) -> LightDetection:
+def _light_detection(d: FrameDetection) -> LightDetection:
+    """The recorded form (record/events.py) of one camera's detection (vision/lights.py)."""
     return LightDetection(camera=d.camera, status=d.status, lights_px=d.lights_px,
                           areas_px=d.areas_px)
 
@@ -171,7 +172,7 @@ class Observer:
             sighting = locate(frames, self.cfg.vision)
         self.emit(Observation(
             step=self.step, move=self.move, t_s=frames.t_s, purpose=purpose,
-            frames=tuple(frames.images), detections=tuple(map(_recorded, sighting.detections)),
+            frames=tuple(frames.images), detections=tuple(map(_light_detection, sighting.detections)),
             u=sighting.u, orientation=sighting.orientation,
             settled=settle.settled, settle_s=settle.duration_s))
         with self.timer("arm"):
