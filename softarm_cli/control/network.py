@@ -116,7 +116,6 @@ class NeuralMap:
         self.n_neurons, self.dim_in, self.dim_out = n, d, m
 
         self.set_scales(cfg.sigma, cfg.alpha_scale)
-        self.jacobian_rate = cfg.epsilon  # epsilon of eq. (11): network.epsilon, every kind
 
         self._adj: list[dict[int, int]] = [dict() for _ in range(n)]
         if edges is not None:
@@ -331,7 +330,7 @@ class NeuralMap:
                 idx = ranking.indices[:n]
                 Ak = self.A[idx]
                 resid = dP - np.einsum("kmd,d->km", Ak, dv)
-                c = (self.jacobian_rate * self._neigh[:n])[:, None, None]
+                c = (self.cfg.epsilon * self._neigh[:n])[:, None, None]  # eq. (11)'s epsilon
                 new_A = Ak + c * resid[:, :, None] * (dv / n2)[None, None, :]
                 ok = bool(np.all(np.isfinite(new_A)))
         if not ok:
