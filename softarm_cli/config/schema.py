@@ -307,7 +307,8 @@ class ControllerConfig:
 class ToleranceConfig:
     """Eq. (13): tol(t) = floor + amplitude * exp(-t^2 / time_scale), max-norm in px."""
 
-    floor_px: float = _f(1.51, "the tolerance once the schedule has decayed (t > ~250)", 0.01, 1000.0)
+    floor_px: float = _f(1.51, "the tolerance once the schedule has decayed (t > ~250)", 0.01,
+                         1000.0)
     amplitude_px: float = _f(150.0, "extra tolerance at t = 0", 0.0, 10000.0)
     time_scale: float = _f(5000.0, "the t^2 scale of the decay", 1.0, 1e9)
 
@@ -355,8 +356,8 @@ class GraspConfig:
     roll_span_psi: float = _f(8.0, "grasp targets: joint 4 gets a random pressure within this of "
                               "its home pressure, joint 5 the opposite change (a pure roll; "
                               "~3.5 deg of roll per psi, so about +/-28 deg)", 0.0, 100.0)
-    tolerance_floor_px: float = _f(1.51, "orientation tolerance once its schedule has decayed, px (as eq. 13)",
-                                   0.01, 1000.0)
+    tolerance_floor_px: float = _f(1.51, "orientation tolerance once its schedule has decayed, "
+                                   "px (as eq. 13)", 0.01, 1000.0)
     tolerance_amplitude_px: float = _f(30.0, "extra orientation tolerance at t = 0, px", 0.0,
                                        10000.0)
     tolerance_time_scale: float = _f(5000.0, "the t^2 scale of the orientation tolerance's "

@@ -284,15 +284,15 @@ def reach(observer: Observer, nets: GraspNetworks, cfg: Config, goal: GraspGoal,
     """Reach ``goal`` (position u px and orientation o, see :class:`GraspGoal`) with both
     networks: the coarse move of both (joints 1-3 from the position network, joint 4
     from the orientation network, joint 5 = P4 + P5 of the home posture minus joint 4),
-    then fine moves of both until the position error is under tol(step) (eq. 13) and
-    the orientation error under the [grasp] tolerance at ``step``, at most
+    then fine moves of both until the position error is under tol(step) (eq. 13) and the
+    orientation error under the [grasp] tolerance at ``step``, at most
     ``fine.max_moves`` moves. ``step`` None: the evaluation tolerances, at
-    EVALUATION_TOLERANCE_STEP (what evaluation and the grasp demo use). ``learn``: the Jacobians learn from every move (eq. 11);
-    eq. (10)/(3) are the caller's (:meth:`GraspSession.step`). Every move is emitted
-    as a Move (kind "coarse", "fine", "extra") with its orientation fields, at the
-    observer's current step. Blocks on the arm; ``check_stop`` is called after every
-    move and may raise to abandon the reach. Never raises for lost lights: the result
-    says ``lost``."""
+    EVALUATION_TOLERANCE_STEP (what evaluation and the grasp demo use). ``learn``: the
+    Jacobians learn from every move (eq. 11); eq. (10)/(3) are the caller's
+    (:meth:`GraspSession.step`). Every move is emitted as a Move (kind "coarse", "fine",
+    "extra") with its orientation fields, at the observer's current step. Blocks on the
+    arm; ``check_stop`` is called after every move and may raise to abandon the reach.
+    Never raises for lost lights: the result says ``lost``."""
     t = EVALUATION_TOLERANCE_STEP if step is None else step
     tol_u = tolerance_px(t, cfg.tolerance)
     tol_o = tolerance_px(t, orientation_tolerance(cfg))

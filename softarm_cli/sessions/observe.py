@@ -172,7 +172,8 @@ class Observer:
             sighting = locate(frames, self.cfg.vision)
         self.emit(Observation(
             step=self.step, move=self.move, t_s=frames.t_s, purpose=purpose,
-            frames=tuple(frames.images), detections=tuple(map(_light_detection, sighting.detections)),
+            frames=tuple(frames.images),
+            detections=tuple(map(_light_detection, sighting.detections)),
             u=sighting.u, orientation=sighting.orientation,
             settled=settle.settled, settle_s=settle.duration_s))
         with self.timer("arm"):

@@ -390,12 +390,12 @@ class TrainExperiment(AroundSession):
 
 class EvaluateExperiment:
     """`softarm evaluate` of a position run (the ``evaluate`` experiment): fresh targets
-    (seeded by ``setup.seed``) reached with the recorded controller, learning frozen,
-    at the evaluation tolerance (tol at EVALUATION_TOLERANCE_STEP). ``options``: ``start`` ("target" or
-    "random"), ``warm_up`` targets reached first and not counted (the tubes warm with
-    use, as they did during training), then ``rest_s`` s of rest (the paper's one-hour
-    pause: the tubes cool and creep) before step ``warm_up``. Steps are numbered on
-    from the warm-up, so the recorded events stay in order."""
+    (seeded by ``setup.seed``) reached with the recorded controller, learning frozen, at
+    the evaluation tolerance (tol at EVALUATION_TOLERANCE_STEP). ``options``: ``start``
+    ("target" or "random"), ``warm_up`` targets reached first and not counted (the tubes
+    warm with use, as they did during training), then ``rest_s`` s of rest (the paper's
+    one-hour pause: the tubes cool and creep) before step ``warm_up``. Steps are
+    numbered on from the warm-up, so the recorded events stay in order."""
 
     section = "run"
     prefix = "evaluate"

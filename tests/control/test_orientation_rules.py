@@ -1,6 +1,7 @@
 """The orientation network of section IV against small cases computed by hand: two
 neurons over the 4-D orientation input, a 1x4 Jacobian each for joint 4, learning rate
-e^{-t/T} (T = grasp.rate_time_scale, the paper's gamma of IV-C); and the grasp session's error measures."""
+e^{-t/T} (T = grasp.rate_time_scale, the paper's gamma of IV-C); and the grasp session's
+error measures."""
 
 import dataclasses
 import math
