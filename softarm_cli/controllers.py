@@ -6,10 +6,10 @@ controller class itself for the built-ins): its ``Settings`` dataclass is the ta
 ``[controller.settings]``, ``initial`` and ``from_arrays`` build one, ``babble_targets``
 says how many targets to observe before learning. A fresh controller is made one way:
 :func:`new_controller` -> the kind's ``initial`` (for the two maps, which then call
-``control.neural.build_map``, the one factory of a position map). This is the only place that goes
-from ``controller.kind`` to code; the control/ layer stays pure (this module reads entry
-points, so it lives above it). Nothing here blocks, but the first lookup imports the
-plug-ins' modules.
+``control.neural.build_map``, the one factory of a position map). This is the only
+place that goes from ``controller.kind`` to code; the control/ layer stays pure (this
+module reads entry points, so it lives above it). Nothing here blocks, but the first
+lookup imports the plug-ins' modules.
 """
 
 from __future__ import annotations

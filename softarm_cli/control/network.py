@@ -34,8 +34,8 @@ import numpy as np
 
 from softarm_cli.config import NetworkConfig
 # tolerance_px and learning_rate are re-exported: sessions import them from here too
-from softarm_cli.control.schedules import (ORIENTATION_RATE_TIME_SCALE, learning_rate,  # noqa: F401
-                                           orientation_learning_rate, tolerance_px)
+from softarm_cli.control.schedules import (  # noqa: F401
+    ORIENTATION_RATE_TIME_SCALE, learning_rate, orientation_learning_rate, tolerance_px)
 from softarm_cli.errors import ControllerError
 
 _COUNTERS = ("position_updates", "jacobian_updates", "jacobian_skips", "topology_updates")

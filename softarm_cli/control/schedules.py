@@ -13,8 +13,8 @@ import numpy as np
 
 from softarm_cli.config import FineMoveConfig, ToleranceConfig
 
-#: T of the orientation network's learning rate e^{-t/T} (paper IV-C calls it gamma, as eq.
-#: 4's time scale; here, as in the config, ``gamma`` is only eq. 4's: ``grasp.rate_time_scale``).
+#: T of the orientation network's learning rate e^{-t/T} (paper IV-C, which calls it gamma
+#: too; here, as in the config, ``gamma`` is only eq. 4's): grasp.rate_time_scale's default.
 ORIENTATION_RATE_TIME_SCALE = 100.0
 
 

@@ -22,10 +22,10 @@ One trial (:meth:`DemoSession.trial`):
    ``OUTSIDE_MAP_PX``), is "target unreachable";
 4. swing out to a point ``ASIDE_DEG`` aside of the pre-grasp point (about the vertical
    through the mount) and a little higher, with the learned networks: coarse then fine
-   moves (``sessions/grasp.reach``, the evaluation position tolerance, the demo's orientation
-   tolerance ``workcell.orientation_tolerance_px``, no learning). From the parked
-   posture the fingers rise from below and inside, where the cylinder stands, and the
-   coarse move lands ~8 px (~25 mm) off; aside of it neither hits it. Then fine moves
+   moves (``sessions/grasp.reach``, the evaluation position tolerance, the demo's
+   orientation tolerance ``workcell.orientation_tolerance_px``, no learning). From the
+   parked posture the fingers rise from below and inside, where the cylinder stands, and
+   the coarse move lands ~8 px (~25 mm) off; aside of it neither hits it. Then fine moves
    only (the learnt Jacobians; relative moves, no coarse jump), through waypoints at
    most ``PATH_STEP_MM`` apart: round to the pre-grasp point and down onto the grasp
    point (the fingers come down on both sides of the cylinder; the gripper reaches out

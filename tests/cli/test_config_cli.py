@@ -35,7 +35,8 @@ def test_shipped_paper_config_equals_defaults():
 
 def test_shipped_grasp_config_is_the_papers_section_iv():
     """configs/paper-grasp.toml: the position experiment (the defaults) with IV-C's
-    orientation network: e^{-t/T}, T = 100 (IV-C's gamma), sigma = 5, epsilon = 0.1, 800 steps."""
+    orientation network: e^{-t/T}, T = 100 (IV-C's gamma), sigma = 5, epsilon = 0.1, 800
+    steps."""
     import math
 
     import numpy as np
@@ -48,7 +49,8 @@ def test_shipped_grasp_config_is_the_papers_section_iv():
     g = cfg.grasp
     assert (g.rate_time_scale, g.sigma, g.epsilon, g.steps) == (100.0, 5.0, 0.1, 800)
     net = orientation_network_config(cfg)
-    assert net.neurons == 200 and (net.rate_time_scale, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
+    assert net.neurons == 200
+    assert (net.rate_time_scale, net.sigma, net.epsilon) == (100.0, 5.0, 0.1)
     m = OrientationMap.uniform(net, np.random.default_rng(0),
                                [0.0] * 4, [1.0] * 4, [30.0], [40.0])
     assert m.time_factor(100) == math.exp(-1.0)
