@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softarm_cli.config import NetworkConfig
+from softarm_cli.config.schema import NetworkConfig
 # tolerance_px and learning_rate are re-exported: sessions import them from here too
 from softarm_cli.control.schedules import (  # noqa: F401
     ORIENTATION_RATE_TIME_SCALE, learning_rate, orientation_learning_rate, tolerance_px)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from softarm_cli.config import FineMoveConfig, ToleranceConfig
+from softarm_cli.config.schema import FineMoveConfig, ToleranceConfig
 
 #: T of the orientation network's learning rate e^{-t/T} (paper IV-C, which calls it gamma
 #: too; here, as in the config, ``gamma`` is only eq. 4's): grasp.rate_time_scale's default.
