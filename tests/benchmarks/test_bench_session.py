@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import pytest
 
-from softarm_cli.benchmarks.session import bench_observe, bench_train
+from softarm_cli.benchmarks.bench_session import bench_observe, bench_train
 from softarm_cli.config import load_config
 from softarm_cli.record.events import Move, Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 from softarm_cli.report import lost_lights, step_table
 
-# the tolerance of a mature step from the start, so the short run makes fine moves
+# the floor tolerance from the start, so the short run makes fine moves
 SHORT = ["tolerance.amplitude_px=0", "fine.max_moves=4"]
 
 

@@ -49,7 +49,9 @@ def plugins(tmp_path_factory):
     for pkg in ("softarm-cauchy-map", "softarm-repeat-experiment"):
         install(HERE / pkg, target)
     assert list(target.glob("softarm_cauchy_map-*.dist-info"))
-    env = {**os.environ, "PYTHONPATH": str(target)}
+    # the plug-ins first, then the softarm under test (this checkout, not whichever one
+    # the environment installed)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(target), str(HERE.parents[1])])}
 
     def softarm(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         return subprocess.run([SOFTARM, *args], capture_output=True, text=True, env=env,
