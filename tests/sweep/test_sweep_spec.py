@@ -229,3 +229,16 @@ def test_the_shipped_specs_name_todays_keys():
                 want = 0.1 if t.variant.endswith("-no-jacobian-rate") else 0.3
                 assert cfg.network.epsilon == want, f"{path.name}: {t.name}"
     assert plus_rows > 0
+
+
+def test_the_shipped_neural_map_plus_config_is_the_measured_one():
+    """configs/neural-map-plus.toml gives the controller and map of the controller
+    table's neural-map+ row (configs/sweep-controllers.toml)."""
+    from softarm_cli.config import load_config
+
+    mine = load_config(REPO / "configs" / "neural-map-plus.toml")
+    spec = load_spec(REPO / "configs" / "sweep-controllers.toml")
+    row = next(config_from_toml(t.config_toml) for t in spec.trials()
+               if t.variant == "neural-map+")
+    assert mine.controller == row.controller and mine.network == row.network
+    assert mine.network.epsilon == 0.3 and mine.controller.kind == "neural-map+"
