@@ -815,6 +815,76 @@ def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1, max=STEP
                               config=config), indent=1))
 
 
+@bench_app.command("pause")
+@friendly
+def bench_pause(steps: int = typer.Option(1000, "--steps", min=1, max=STEPS_MAX,
+                                          help="training steps before the pause"),
+                after: int = typer.Option(100, "--after", min=1, max=STEPS_MAX,
+                                          help="steps of each continuation"),
+                rest_s: float = typer.Option(3600.0, "--rest-s", min=0.0,
+                                             max=7 * 24 * 3600.0,  # runner.MAX_REST_S
+                                             help="the rest, s (at most 7 days)"),
+                config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """The one-hour pause (III-C): fine moves after STEPS steps, straight on or after a rest."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_pause import bench_pause as bp
+
+    typer.echo(json.dumps(bp(_cfg(config, set_), steps, after, rest_s, say=ui.say), indent=1))
+
+
+@bench_app.command("recording")
+@friendly
+def bench_recording(observations: int = typer.Option(600, "--observations", min=1),
+                    frames: str = typer.Option("video,png", "--frames",
+                                               help="record.frames values, joined by commas"),
+                    scenes: str = typer.Option("scene,noise", "--scenes",
+                                               help="scene (rendered-like), noise, by commas")) -> None:
+    """The MCAP recorder and reader alone: ms per observation written, frames/s read."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_recording import bench_recording as br
+
+    for row in br(observations, _commas(frames), _commas(scenes), say=ui.say):
+        typer.echo(json.dumps(row))
+
+
+@bench_app.command("vision")
+@friendly
+def bench_vision(postures: int = typer.Option(30, "--postures", min=0,
+                                              help="random postures for the accuracy (0: none)"),
+                 jitter: int = typer.Option(30, "--jitter", min=0,
+                                            help="random postures for the jitter (0: none)"),
+                 frames: int = typer.Option(10, "--frames", min=3, help="frames per jitter posture"),
+                 wrist_psi: float = typer.Option(10.0, "--wrist-psi", min=0.0, help="accuracy: "
+                                                 "the wrist within +- this of home (0: at home)"),
+                 seed: int = typer.Option(2024, "--seed", help="of the postures"),
+                 n: int = typer.Option(200, "--n", min=1, help="calls timed"),
+                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Light detection on simulator frames: us per frame, centroid error (px), u's jitter."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_vision import bench_vision as bv
+
+    typer.echo(json.dumps(bv(_cfg(config, set_), postures, jitter, frames, wrist_psi, seed, n,
+                             say=ui.say), indent=1))
+
+
+@bench_app.command("serial-train")
+@friendly
+def bench_serial_train(steps: int = typer.Option(120, "--steps", min=1, max=STEPS_MAX),
+                       seed: int = typer.Option(11, "--seed"),
+                       config: Optional[Path] = ConfigOpt,
+                       set_: Optional[List[str]] = SetOpt) -> None:
+    """`train` on the emulated serial arm against the simulator directly (issue 10's rule)."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_serial_train import bench_serial_train as bst
+
+    _cfg(config, set_)  # a bad config or --set: one line before anything runs
+    typer.echo(json.dumps(bst(steps, seed, config, list(set_ or []), say=ui.say), indent=1))
+
+
+def _commas(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
 def main() -> None:  # pragma: no cover - `python -m softarm_cli`
     app()
 
