@@ -837,8 +837,8 @@ def bench_pause(steps: int = typer.Option(1000, "--steps", min=1, max=STEPS_MAX,
 def bench_recording(observations: int = typer.Option(600, "--observations", min=1),
                     frames: str = typer.Option("video,png", "--frames",
                                                help="record.frames values, joined by commas"),
-                    scenes: str = typer.Option("scene,noise", "--scenes",
-                                               help="scene (rendered-like), noise, by commas")) -> None:
+                    scenes: str = typer.Option("scene,noise", "--scenes", help="scene "
+                                               "(rendered-like), noise, by commas")) -> None:
     """The MCAP recorder and reader alone: ms per observation written, frames/s read."""
     from softarm_cli import ui
     from softarm_cli.benchmarks.bench_recording import bench_recording as br
@@ -853,7 +853,8 @@ def bench_vision(postures: int = typer.Option(30, "--postures", min=0,
                                               help="random postures for the accuracy (0: none)"),
                  jitter: int = typer.Option(30, "--jitter", min=0,
                                             help="random postures for the jitter (0: none)"),
-                 frames: int = typer.Option(10, "--frames", min=3, help="frames per jitter posture"),
+                 frames: int = typer.Option(10, "--frames", min=3,
+                                            help="frames per jitter posture"),
                  wrist_psi: float = typer.Option(10.0, "--wrist-psi", min=0.0, help="accuracy: "
                                                  "the wrist within +- this of home (0: at home)"),
                  seed: int = typer.Option(2024, "--seed", help="of the postures"),

@@ -160,8 +160,11 @@ def bench_vision(cfg: Config, postures: int = 30, jitter_postures: int = 30, fra
     left out, null). ``say`` gets a progress line per part."""
     say(f"timing detection on the home frames ({n} calls)")
     out = {"ccd_enabled": cfg.ccd.enabled, "timing": timing(cfg, n)}
-    say(f"accuracy over {postures} postures")
-    out["accuracy"] = accuracy(cfg, postures, seed, wrist_psi) if postures else None
-    say(f"jitter over {jitter_postures} postures x {frames} frames")
-    out["jitter"] = jitter(cfg, jitter_postures, seed, frames) if jitter_postures else None
+    out["accuracy"] = out["jitter"] = None
+    if postures:
+        say(f"accuracy over {postures} postures")
+        out["accuracy"] = accuracy(cfg, postures, seed, wrist_psi)
+    if jitter_postures:
+        say(f"jitter over {jitter_postures} postures x {frames} frames")
+        out["jitter"] = jitter(cfg, jitter_postures, seed, frames)
     return out

@@ -13,7 +13,7 @@ the accuracy requirement. With the wrist rolled, one camera now and then sees th
 pair end-on (the lights overlap or one hides behind the light bar), which vision must
 report as a failed detection rather than a biased position; so the share of "ok"
 there is a property of the plant's geometry, measured by
-``tests/vision/bench_vision.py --accuracy 30`` rather than asserted.
+``softarm bench vision --postures 30 --seed 2025`` rather than asserted.
 """
 
 from __future__ import annotations
