@@ -81,8 +81,14 @@ def bench_pause(cfg: Config, steps: int = 1000, after: int = 100, rest_s: float 
     with tempfile.TemporaryDirectory() as tmp:
         trained = Path(tmp) / "train.mcap"
         say(f"training {steps} steps")
+        tenth = max(steps // 10, 1)
+
+        def progress(summary) -> None:
+            if (summary.step + 1) % tenth == 0:
+                say(f"  step {summary.step + 1} of {steps} ({time.perf_counter() - t0:.0f} s)")
+
         runner.run_train(cfg, trained, None, steps, None, ARGV, say=quiet, warn=say,
-                         info={"bench": "pause"})
+                         info={"bench": "pause"}, on_step=progress)
         out["tube_temperature_c_end_of_training"] = _temperatures(trained, last=True)
         for label, rest in (("no_rest", 0.0), ("rest", rest_s)):
             say(f"continuing {after} steps from step {steps} after {rest:g} s of rest "
