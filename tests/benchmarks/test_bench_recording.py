@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from typer.testing import CliRunner
 
 from softarm_cli.cli import app
@@ -33,8 +32,7 @@ def test_bench_recording_reads_back_what_it_wrote():
         # the cut copy keeps a prefix of the observations, each whole
         assert 0 < r["truncated_observations"] <= N
         assert r["truncated_frames"] == per_frame * r["truncated_observations"]
-        assert r["kb_per_observation"] * N / 1e3 == \
-            pytest.approx(r["mb"], abs=1e-3)
+        assert r["kb_per_observation"] * N / 1e3 == pytest.approx(r["mb"], abs=1e-3)
         assert r["write_ms_per_observation"] > 0 and r["emit_observation_ms"] > 0
     by = {(r["scene"], r["frames"]): r for r in rows}
     # noise does not compress; a run without frames is the same size whatever the scene
