@@ -423,11 +423,13 @@ def _characterize_report(rec, run: Path, out: Optional[Path], as_json: bool) -> 
     for w in rec.warnings:
         _warn(w)
     summary = {k: v for k, v in result.items() if not isinstance(v, list)}
-    summary["figures"] = [str(png)]
     if as_json:
-        typer.echo(json.dumps(summary))
+        typer.echo(json.dumps({**summary, "figures": [str(png)]}))
     else:
-        typer.echo(json.dumps(summary, indent=1))
+        from softarm_cli import ui
+
+        ui.out(ui.dict_table(summary, f"{result['kind']} ({run.name})"))
+        ui.out(f"wrote {png}")
 
 
 def _demo_report(rec, as_json: bool) -> None:

@@ -40,6 +40,9 @@ def test_characterize_writes_only_its_recording(tmp_path, softarm_exe):
                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     assert [p.name for p in (tmp_path / "figs").iterdir()] == ["relaxation.png"]
+    # its summary as a table on stdout, as every report's, and the figure it wrote
+    assert "relaxation (h.mcap)" in res.stdout and "change_10_200_deg" in res.stdout
+    assert res.stdout.rstrip().endswith(f"wrote {tmp_path / 'figs' / 'relaxation.png'}")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figs", "h.mcap"]
 
 
