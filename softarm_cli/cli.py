@@ -423,11 +423,13 @@ def _characterize_report(rec, run: Path, out: Optional[Path], as_json: bool) -> 
     for w in rec.warnings:
         _warn(w)
     summary = {k: v for k, v in result.items() if not isinstance(v, list)}
-    summary["figures"] = [str(png)]
     if as_json:
-        typer.echo(json.dumps(summary))
+        typer.echo(json.dumps({**summary, "figures": [str(png)]}))
     else:
-        typer.echo(json.dumps(summary, indent=1))
+        from softarm_cli import ui
+
+        ui.out(ui.dict_table(summary, f"{result['kind']} ({run.name})"))
+        ui.out(f"wrote {png}")
 
 
 def _demo_report(rec, as_json: bool) -> None:
@@ -633,15 +635,15 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
 def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
                   table: Optional[str] = None) -> None:
     from softarm_cli import ui
-    from softarm_cli.sweep import report as sr
+    from softarm_cli.sweep import aggregate
 
-    if table is not None and table not in sr.TABLES:
-        raise UsageError(f"--table {table!r}: allowed {', '.join(sr.TABLES)}")
-    result = sr.sweep_report(folder)
+    if table is not None and table not in aggregate.TABLES:
+        raise UsageError(f"--table {table!r}: allowed {', '.join(aggregate.TABLES)}")
+    result = aggregate.sweep_report(folder)
     if table is not None:
-        text = sr.markdown_table(result, table)
+        text = aggregate.markdown_table(result, table)
         if plot is not None:
-            sr.draw_fine_moves(result, plot)
+            aggregate.draw_fine_moves(result, plot)
         for w in result["warnings"]:
             _warn(w)
         typer.echo(text)
@@ -649,7 +651,7 @@ def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
             typer.echo(f"wrote {plot}", err=True)
         return
     if plot is not None:
-        result["figure"] = str(sr.draw_fine_moves(result, plot))
+        result["figure"] = str(aggregate.draw_fine_moves(result, plot))
     for w in result["warnings"]:
         _warn(w)
     if as_json:
@@ -730,7 +732,7 @@ def run_cmd(name: str = typer.Argument(..., help="an installed experiment (train
 def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
                   config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Observations per second (settle + render both cameras + detect), time split."""
-    from softarm_cli.benchmarks import session as bench
+    from softarm_cli.benchmarks import bench_session as bench
 
     typer.echo(json.dumps(bench.bench_observe(_cfg(config, set_), n), indent=1))
 
@@ -740,7 +742,7 @@ def bench_observe(n: int = typer.Option(200, "--n", min=1, help="observations"),
 def bench_train(steps: int = typer.Option(100, "--steps", min=1, max=STEPS_MAX),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Learning steps per second with recording on, time split."""
-    from softarm_cli.benchmarks import session as bench
+    from softarm_cli.benchmarks import bench_session as bench
 
     typer.echo(json.dumps(bench.bench_train(_cfg(config, set_), steps), indent=1))
 
@@ -753,7 +755,7 @@ def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
                                             "compare, joined by commas (the first is the base)"),
                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """The same sweep on 1 and on 2 worker processes: wall time, speedup, peak RSS per worker."""
-    from softarm_cli.benchmarks.sweep import bench_sweep as bs
+    from softarm_cli.benchmarks.bench_sweep import bench_sweep as bs
 
     try:
         counts = tuple(int(x) for x in workers.split(","))
@@ -768,7 +770,7 @@ def bench_sweep(trials: int = typer.Option(4, "--trials", min=1),
 @friendly
 def bench_replay(run: Path = typer.Argument(...)) -> None:
     """Camera frames per second of replaying a recording into an .rrd file."""
-    from softarm_cli.benchmarks.replay import bench_replay as br
+    from softarm_cli.benchmarks.bench_replay import bench_replay as br
 
     typer.echo(json.dumps(br(_existing(run)), indent=1))
 
@@ -778,7 +780,7 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
 def bench_overhead(steps: int = typer.Option(300, "--steps", min=1),
                    config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
     """Train ms per step against the same mix of bare observations (1 target-sized a step)."""
-    from softarm_cli.benchmarks.video import bench_overhead as bo
+    from softarm_cli.benchmarks.bench_video import bench_overhead as bo
 
     typer.echo(json.dumps(bo(_cfg(config, set_), steps), indent=1))
 
@@ -790,7 +792,7 @@ def bench_video(run: Path = typer.Argument(..., help="a recording made with reco
                 preset: str = typer.Option("ultrafast", "--preset", help="x264 presets, by commas"),
                 gop: int = typer.Option(250, "--gop", min=1)) -> None:
     """H.264 settings on a recording's frames: bytes, encode ms, PSNR, light shift (px)."""
-    from softarm_cli.benchmarks.video import bench_video as bv
+    from softarm_cli.benchmarks.bench_video import bench_video as bv
 
     try:
         settings = [dict(crf=int(c), preset=p.strip(), gop=gop)
@@ -809,10 +811,81 @@ def bench_view_memory(steps: int = typer.Option(3000, "--steps", min=1, max=STEP
                       config: Optional[Path] = ConfigOpt,
                       set_: Optional[List[str]] = SetOpt) -> None:
     """RSS of the served Rerun viewer over a `softarm train --view serve`, MiB."""
-    from softarm_cli.benchmarks.view_memory import bench_view_memory as bvm
+    from softarm_cli.benchmarks.bench_view_memory import bench_view_memory as bvm
 
     typer.echo(json.dumps(bvm(_cfg(config, set_), steps, list(set_ or []), every,
                               config=config), indent=1))
+
+
+@bench_app.command("pause")
+@friendly
+def bench_pause(steps: int = typer.Option(1000, "--steps", min=1, max=STEPS_MAX,
+                                          help="training steps before the pause"),
+                after: int = typer.Option(100, "--after", min=1, max=STEPS_MAX,
+                                          help="steps of each continuation"),
+                rest_s: float = typer.Option(3600.0, "--rest-s", min=0.0,
+                                             max=7 * 24 * 3600.0,  # runner.MAX_REST_S
+                                             help="the rest, s (at most 7 days)"),
+                config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """The one-hour pause (III-C): fine moves after STEPS steps, straight on or after a rest."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_pause import bench_pause as bp
+
+    typer.echo(json.dumps(bp(_cfg(config, set_), steps, after, rest_s, say=ui.say), indent=1))
+
+
+@bench_app.command("recording")
+@friendly
+def bench_recording(observations: int = typer.Option(600, "--observations", min=1),
+                    frames: str = typer.Option("video,png", "--frames",
+                                               help="record.frames values, joined by commas"),
+                    scenes: str = typer.Option("scene,noise", "--scenes", help="scene "
+                                               "(rendered-like), noise, by commas")) -> None:
+    """The MCAP recorder and reader alone: ms per observation written, frames/s read."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_recording import bench_recording as br
+
+    for row in br(observations, _commas(frames), _commas(scenes), say=ui.say):
+        typer.echo(json.dumps(row))
+
+
+@bench_app.command("vision")
+@friendly
+def bench_vision(postures: int = typer.Option(30, "--postures", min=0,
+                                              help="random postures for the accuracy (0: none)"),
+                 jitter: int = typer.Option(30, "--jitter", min=0,
+                                            help="random postures for the jitter (0: none)"),
+                 frames: int = typer.Option(10, "--frames", min=3,
+                                            help="frames per jitter posture"),
+                 wrist_psi: float = typer.Option(10.0, "--wrist-psi", min=0.0, help="accuracy: "
+                                                 "the wrist within +- this of home (0: at home)"),
+                 seed: int = typer.Option(2024, "--seed", help="of the postures"),
+                 n: int = typer.Option(200, "--n", min=1, help="calls timed"),
+                 config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+    """Light detection on simulator frames: us per frame, centroid error (px), u's jitter."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_vision import bench_vision as bv
+
+    typer.echo(json.dumps(bv(_cfg(config, set_), postures, jitter, frames, wrist_psi, seed, n,
+                             say=ui.say), indent=1))
+
+
+@bench_app.command("serial-train")
+@friendly
+def bench_serial_train(steps: int = typer.Option(120, "--steps", min=1, max=STEPS_MAX),
+                       seed: int = typer.Option(11, "--seed"),
+                       config: Optional[Path] = ConfigOpt,
+                       set_: Optional[List[str]] = SetOpt) -> None:
+    """`train` on the emulated serial arm against the simulator directly (issue 10's rule)."""
+    from softarm_cli import ui
+    from softarm_cli.benchmarks.bench_serial_train import bench_serial_train as bst
+
+    _cfg(config, set_)  # a bad config or --set: one line before anything runs
+    typer.echo(json.dumps(bst(steps, seed, config, list(set_ or []), say=ui.say), indent=1))
+
+
+def _commas(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
 def main() -> None:  # pragma: no cover - `python -m softarm_cli`

@@ -11,10 +11,11 @@ import math
 
 import numpy as np
 
-from softarm_cli.config import FineMoveConfig, ToleranceConfig
+from softarm_cli.config.schema import FineMoveConfig, ToleranceConfig
 
-#: gamma of the orientation network's learning rate e^{-t/gamma} (paper IV-C).
-ORIENTATION_GAMMA = 100.0
+#: T of the orientation network's learning rate e^{-t/T} (paper IV-C, which calls it gamma
+#: too; here, as in the config, ``gamma`` is only eq. 4's): grasp.rate_time_scale's default.
+ORIENTATION_RATE_TIME_SCALE = 100.0
 
 
 def tolerance_px(t: int, cfg: ToleranceConfig) -> float:
@@ -31,9 +32,10 @@ def learning_rate(t: int, gamma: float) -> float:
     return math.exp(-math.sqrt(max(float(t), 0.0)) / gamma)
 
 
-def orientation_learning_rate(t: int, gamma: float = ORIENTATION_GAMMA) -> float:
-    """The time factor the paper uses for the orientation network (IV-C): e^{-t/gamma}."""
-    return math.exp(-max(float(t), 0.0) / gamma)
+def orientation_learning_rate(t: int, time_scale: float = ORIENTATION_RATE_TIME_SCALE) -> float:
+    """The time factor the paper uses for the orientation network (IV-C): e^{-t/T}, T =
+    ``time_scale``."""
+    return math.exp(-max(float(t), 0.0) / time_scale)
 
 
 def error_max_px(u: np.ndarray, v: np.ndarray) -> float:

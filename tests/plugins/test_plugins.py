@@ -49,7 +49,9 @@ def plugins(tmp_path_factory):
     for pkg in ("softarm-cauchy-map", "softarm-repeat-experiment"):
         install(HERE / pkg, target)
     assert list(target.glob("softarm_cauchy_map-*.dist-info"))
-    env = {**os.environ, "PYTHONPATH": str(target)}
+    # the plug-ins first, then the softarm under test (this checkout, not whichever one
+    # the environment installed)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(target), str(HERE.parents[1])])}
 
     def softarm(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         return subprocess.run([SOFTARM, *args], capture_output=True, text=True, env=env,
@@ -112,5 +114,5 @@ def test_an_installed_experiment_runs_through_the_one_loop(plugins, tmp_path):
     assert [e.step for e in arrivals] == [0, 1, 2, 3]
     done = plugins("run", "nope", "--steps", "1", cwd=tmp_path)
     assert done.returncode == 2
-    assert "no such experiment; installed: evaluate, grasp-demo, grasp-evaluate, grasp-train, " \
-           "repeat, train" in done.stderr
+    assert "no such experiment; installed: characterize, evaluate, grasp-demo, grasp-evaluate, " \
+           "grasp-train, repeat, train" in done.stderr

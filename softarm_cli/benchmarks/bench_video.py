@@ -151,7 +151,7 @@ def bench_overhead(cfg, steps: int = 300, observe_n: int | None = None) -> dict:
     the machine runs: on a loaded machine the writer thread's work no longer fits
     beside the session's and the wall ratios grow. Blocks for the run, the
     observations and the replay; wall times."""
-    from softarm_cli.benchmarks.session import bench_observe, bench_train
+    from softarm_cli.benchmarks.bench_session import bench_observe, bench_train
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "overhead.mcap"
