@@ -779,7 +779,9 @@ def bench_replay(run: Path = typer.Argument(...)) -> None:
 @friendly
 def bench_overhead(steps: int = typer.Option(300, "--steps", min=1),
                    config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
-    """Train ms per step against the same mix of bare observations (1 target-sized a step)."""
+    """Train ms per step against bare observations: the issue's mix (1 target-sized a step,
+    the rest fine-sized; ratio) and the run's own commands replayed on a fresh arm, the
+    same physics steps (ratio_replayed, and its CPU ratio)."""
     from softarm_cli.benchmarks.bench_video import bench_overhead as bo
 
     typer.echo(json.dumps(bo(_cfg(config, set_), steps), indent=1))
