@@ -1,8 +1,11 @@
-"""Shared test fixtures: configs for fast runs and the installed `softarm` command."""
+"""Shared test fixtures: configs for fast runs, the installed `softarm` command, a small
+tmpfs for a disk that really fills up."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -39,3 +42,27 @@ def train_run():
         return out
 
     return run
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """``tmpfs(size)``: a tmpfs of ``size`` ("400k", "3m") mounted at a fresh folder, for
+    a disk that really fills up; unmounted afterwards. Skips with the reason where
+    mounting is not permitted (it needs root, as CI has here)."""
+    mounted = []
+
+    def mount(size: str) -> Path:
+        if os.geteuid() != 0:
+            pytest.skip("mounting a small tmpfs needs root; run as root to test a full disk")
+        mnt = tmp_path / f"disk{len(mounted)}"
+        mnt.mkdir()
+        res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
+        mounted.append(mnt)
+        return mnt
+
+    yield mount
+    for mnt in mounted:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import errno
 import os
-import subprocess
 
 import pytest
 from typer.testing import CliRunner
@@ -18,27 +17,18 @@ runner = CliRunner()
 
 
 @pytest.fixture
-def full_disk(tmp_path):
-    """A 3 MB tmpfs with every block taken by one file; unmounted afterwards."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
-                         capture_output=True, text=True)
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here (needs root): {res.stderr.strip()}")
-    try:
-        with open(mnt / "filler", "wb") as f:
-            try:
-                while True:
-                    f.write(b"\0" * 65536)
-                    f.flush()
-            except OSError as exc:
-                assert exc.errno == errno.ENOSPC
-        st = os.statvfs(mnt)
-        assert st.f_bavail == 0
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
+def full_disk(tmpfs):
+    """A 3 MB tmpfs with every block taken by one file."""
+    mnt = tmpfs("3m")
+    with open(mnt / "filler", "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * 65536)
+                f.flush()
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+    assert os.statvfs(mnt).f_bavail == 0
+    return mnt
 
 
 def _one_error(res) -> str:

@@ -5,8 +5,6 @@ step the line names."""
 
 from __future__ import annotations
 
-import os
-import subprocess
 
 import pytest
 from typer.testing import CliRunner
@@ -19,20 +17,9 @@ runner = CliRunner()
 
 
 @pytest.fixture
-def small_disk(tmp_path):
-    """A 400 KB tmpfs mounted at a fresh folder, unmounted afterwards."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a small tmpfs needs root; run as root to test a full disk")
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(mnt)],
-                         capture_output=True, text=True)
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
+def small_disk(tmpfs):
+    """A 400 KB tmpfs mounted at a fresh folder."""
+    return tmpfs("400k")
 
 
 def _errors(stderr: str) -> list[str]:
