@@ -76,6 +76,30 @@ def plan(spec: SweepSpec, folder: Path) -> tuple[list[Trial], list[TrialResult]]
     return todo, settled
 
 
+def _refused(scheduler: str) -> None:
+    """UsageError at once when nothing listens at a tcp:// scheduler address (Dask itself
+    would retry a refused connection for CONNECT_TIMEOUT); other addresses, and a host
+    that does not answer at all, are left to Dask. Blocks at most 2 s."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(scheduler)
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        return
+    if parts.scheme != "tcp" or host is None or port is None:
+        return
+    try:
+        socket.create_connection((host, port), timeout=2.0).close()
+    except ConnectionRefusedError:
+        raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
+                         f"(connection refused: nothing listens at {host}:{port}); start "
+                         "one with `dask scheduler`") from None
+    except OSError:
+        return  # unresolvable or silent: Dask says what it found within CONNECT_TIMEOUT
+
+
 def start_client(scheduler: str | None, workers: int | None,
                  dashboard_address: str = ":8787"):
     """A ``distributed.Client``: of the scheduler at ``scheduler``, or of a new
@@ -84,6 +108,7 @@ def start_client(scheduler: str | None, workers: int | None,
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        _refused(scheduler)
         try:
             return Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as exc:

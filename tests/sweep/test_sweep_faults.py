@@ -135,7 +135,9 @@ def test_an_unreachable_scheduler_leaves_no_folder(tmp_path):
     res = runner.invoke(app, ["sweep", str(_spec(tmp_path)), "--out", str(folder),
                               "--scheduler", f"tcp://127.0.0.1:{port}"])
     assert res.exit_code == 2, res.output
-    assert "cannot reach a Dask scheduler" in _one_line(res.stderr)
+    line = _one_line(res.stderr)
+    # said at once: nothing listens there (Dask alone would retry for 10 s)
+    assert "cannot reach a Dask scheduler" in line and f"nothing listens at 127.0.0.1:{port}" in line
     assert not folder.exists()
 
 
