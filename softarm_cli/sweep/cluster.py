@@ -76,6 +76,12 @@ def plan(spec: SweepSpec, folder: Path) -> tuple[list[Trial], list[TrialResult]]
     return todo, settled
 
 
+def _unreachable(scheduler: str, why: str) -> UsageError:
+    """The one line for a --scheduler address that does not answer, with ``why``."""
+    return UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({why}); "
+                      "start one with `dask scheduler`")
+
+
 def _refused(scheduler: str) -> None:
     """UsageError at once when nothing listens at a tcp:// scheduler address (Dask itself
     would retry a refused connection for CONNECT_TIMEOUT); other addresses, and a host
@@ -93,9 +99,8 @@ def _refused(scheduler: str) -> None:
     try:
         socket.create_connection((host, port), timeout=2.0).close()
     except ConnectionRefusedError:
-        raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
-                         f"(connection refused: nothing listens at {host}:{port}); start "
-                         "one with `dask scheduler`") from None
+        raise _unreachable(scheduler, f"connection refused: nothing listens at {host}:{port}") \
+            from None
     except OSError:
         return  # unresolvable or silent: Dask says what it found within CONNECT_TIMEOUT
 
@@ -112,9 +117,8 @@ def start_client(scheduler: str | None, workers: int | None,
         try:
             return Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError, ValueError) as exc:
-            raise UsageError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
-                             f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''});"
-                             " start one with `dask scheduler`") from None
+            first = str(exc).splitlines()[0] if str(exc) else ""
+            raise _unreachable(scheduler, f"{type(exc).__name__}: {first}") from None
     # The workers are spawned with SIGINT ignored (an ignored signal stays ignored across
     # exec): a terminal's Ctrl-C reaches the whole process group, and only this process
     # should answer it, by closing the cluster (run_sweep), not each worker with a traceback.
