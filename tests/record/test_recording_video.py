@@ -191,18 +191,24 @@ def test_frame_bytes_fit_the_size_budget(video_run):
     assert video_run.stat().st_size <= 60e6 * STEPS / 1500
 
 
+def _evaluated_and_resumed(run, tmp_path, targets: int, more_steps: int):
+    """`evaluate RUN` (``targets`` targets) and `train --resume RUN` for ``more_steps``
+    steps both succeed; the resumed run's recording, opened."""
+    res = runner.invoke(app, ["evaluate", str(run), "--targets", str(targets), "--json"])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "resumed.mcap"
+    res = runner.invoke(app, ["train", "--resume", str(run), "--steps", str(STEPS + more_steps),
+                              "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    return open_recording(out)
+
+
 @pytest.mark.slow
 def test_report_evaluate_resume_read_a_video_run(video_run, tmp_path):
     res = runner.invoke(app, ["report", str(video_run), "--json", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "r" / "neural-map.png").exists()
-    res = runner.invoke(app, ["evaluate", str(video_run), "--targets", "2", "--json"])
-    assert res.exit_code == 0, res.output
-    out = tmp_path / "resumed.mcap"
-    res = runner.invoke(app, ["train", "--resume", str(video_run), "--steps", str(STEPS + 3),
-                              "--out", str(out)])
-    assert res.exit_code == 0, res.output
-    rec = open_recording(out)
+    rec = _evaluated_and_resumed(video_run, tmp_path, targets=2, more_steps=3)
     assert rec.frames == "video"
     steps = sorted({o.step for o in rec.events((ev.Observation,))})
     assert steps == list(range(STEPS, STEPS + 3))
@@ -240,13 +246,7 @@ def test_an_old_recording_with_the_old_key_still_evaluates_and_resumes(video_run
     with McapRecorder(old, old_toml, rec.run_info, frames="none") as w:
         for e in rec.events():
             w.emit(e)
-    res = runner.invoke(app, ["evaluate", str(old), "--targets", "1", "--json"])
-    assert res.exit_code == 0, res.output
-    out = tmp_path / "resumed.mcap"
-    res = runner.invoke(app, ["train", "--resume", str(old), "--steps", str(STEPS + 1),
-                              "--out", str(out)])
-    assert res.exit_code == 0, res.output
-    resumed = open_recording(out)
+    resumed = _evaluated_and_resumed(old, tmp_path, targets=1, more_steps=1)
     assert resumed.frames == "none" and config_from_toml(resumed.config_toml).record.frames == "none"
 
 
