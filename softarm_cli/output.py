@@ -19,6 +19,7 @@ import datetime as _dt
 import errno
 import fcntl
 import os
+import time
 from pathlib import Path
 from typing import BinaryIO
 
@@ -172,6 +173,30 @@ def remove_quietly(path: str | Path) -> bool:
         return False
 
 
+def _holder(fd: int, patience_s: float = 1.0) -> str:
+    """The pid in a lock file another process holds. The holder writes it just after it
+    takes the lock, so an empty file, or the pid of a process that no longer runs (an
+    earlier holder's), is read again for up to ``patience_s``; then "unknown"."""
+    deadline = time.monotonic() + patience_s
+    while True:
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        if text.isdigit() and _alive(int(text)):
+            return text
+        if time.monotonic() >= deadline:
+            return text or "unknown"
+        time.sleep(0.01)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: it runs
+        return True
+    return True
+
+
 class FolderLock:
     """An exclusive lock on a folder that one process writes (``flock`` on the file
     ``FOLDER/.lock``, which holds the holder's pid). The kernel releases it when the
@@ -181,7 +206,8 @@ class FolderLock:
 
     def __init__(self, folder: str | Path, what: str, hint: str) -> None:
         """Take the lock, or raise OutputError with one line naming the holder's pid and
-        ``hint`` (what to do instead). Never waits. The folder must exist."""
+        ``hint`` (what to do instead). Never waits for the lock; a holder that has just
+        taken it is given up to a second to write its pid. The folder must exist."""
         self.path = Path(folder) / self.NAME
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -190,7 +216,7 @@ class FolderLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            holder = _holder(fd)
             os.close(fd)
             raise OutputError(f"{Path(folder)} is in use by another process (pid {holder}, "
                               f"which holds {self.path}): {what} cannot have two writers; "
@@ -198,8 +224,9 @@ class FolderLock:
         except OSError as exc:
             os.close(fd)
             raise OutputError(os_error_line(exc, self.path, f"the lock of {what}")) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        pid = f"{os.getpid()}\n".encode()
+        os.pwrite(fd, pid, 0)  # then cut what an earlier holder left: never an empty file
+        os.ftruncate(fd, len(pid))
         self._fd: int | None = fd
 
     def release(self) -> None:
