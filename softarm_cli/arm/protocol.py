@@ -102,7 +102,9 @@ class Arm(Protocol):
         ...
 
     def safe_stop(self) -> None:
-        """Leave the arm in its safe state (home pressures, gripper open). Never raises."""
+        """Leave the arm in its safe state (home pressures; the gripper as it is: an open
+        one confirmed open, a closed one kept closed, since it may hold an object that
+        must not fall from height; docs/real-arm.md). Never raises."""
         ...
 
     def close(self) -> None:
@@ -112,40 +114,60 @@ class Arm(Protocol):
 
 @dataclass(frozen=True)
 class Placement:
-    """Where a workcell put the object for a trial (ground truth, recorded only)."""
+    """Where a workcell put the object for a trial (ground truth, recorded only). A
+    person on a real rig tells nothing: ``centre_mm`` and ``axis`` are then None and only
+    the cameras know where it stands."""
 
-    centre_mm: tuple[float, float, float]  # world frame
-    axis: tuple[float, float, float]  # unit vector along the cylinder's axis, upwards
-    tilt_deg: float  # lean of the axis from the vertical, sideways to the arm's reach
+    centre_mm: tuple[float, float, float] | None  # world frame
+    axis: tuple[float, float, float] | None  # unit vector along the cylinder's axis, upwards
+    tilt_deg: float  # lean of the axis from the vertical, sideways to the arm's reach (NaN: unknown)
     reachable: bool  # False: put deliberately out of the arm's reach
 
 
 @dataclass(frozen=True)
 class CylinderPose:
     """The object's pose as the workcell knows it (the simulator's state): recorded for
-    analysis and for judging a grasp, never shown to the controller."""
+    analysis and for checking the cameras' judgement of a grasp, never shown to the
+    controller and never used to judge."""
 
     t_s: float
     centre_mm: tuple[float, float, float]
     axis: tuple[float, float, float]  # unit
 
 
+MISHAPS = ("knock",)  # what Workcell.disturb can do to the object
+
+
 @runtime_checkable
 class Workcell(Protocol):
-    """The scene around the arm for the grasp demo: an object to grasp and the means to
-    judge a grasp. The simulator's implementation is ``arm/sim/workcell.py``; a real
-    arm has none yet (``arm/factory.make_workcell`` says so)."""
+    """The scene around the arm for the grasp demo: an object to grasp, put down and
+    taken away by someone (the simulator, the emulator's control channel, or a person
+    at the prompts). Its ground truth, where it has one, only checks the cameras'
+    judgement. Implementations: ``arm/sim/workcell.py`` (in the simulator),
+    ``arm/serial/workcell.py`` (the emulator's control channel), ``operator.py`` (a
+    person). All calls block until the object rests or the person confirms."""
 
     def place(self, seed: int, reachable: bool = True) -> Placement:
-        """Put the object somewhere new (``seed`` chooses where); blocks until it rests."""
+        """Put the object somewhere new (``seed`` chooses where, where the workcell
+        chooses); blocks until it rests."""
         ...
 
-    def cylinder_pose(self) -> CylinderPose:
-        """The object's pose now (ground truth)."""
+    def remove(self) -> None:
+        """Take the object out of the closed gripper after the hold (before the gripper
+        opens, so nothing is dropped from height), or off its stand; blocks until done."""
         ...
 
-    def pads_touching(self) -> tuple[bool, bool]:
-        """Whether each finger pad touches the object now."""
+    def disturb(self, mishap: str) -> None:
+        """A deliberate mishap for checking the cameras' judgement (``MISHAPS``:
+        "knock" knocks the standing object over); blocks until it rests."""
+        ...
+
+    def cylinder_pose(self) -> CylinderPose | None:
+        """The object's pose now (ground truth); None where nobody knows it."""
+        ...
+
+    def pads_touching(self) -> tuple[bool, bool] | None:
+        """Whether each finger pad touches the object now; None where nobody knows."""
         ...
 
     def close(self) -> None:
