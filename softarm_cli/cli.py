@@ -248,12 +248,14 @@ def grasp_train(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = 
                 seed: Optional[int] = typer.Option(None, "--seed", min=0, help="random seed"),
                 out: Optional[Path] = typer.Option(None, "--out",
                                                    help="recording to write (.mcap)"),
-                view: Optional[str] = ViewOpt, force: bool = ForceOpt) -> None:
+                view: Optional[str] = ViewOpt, force: bool = ForceOpt,
+                arm: Optional[str] = ArmOpt, port: Optional[str] = PortOpt,
+                camera1: Optional[str] = Cam1Opt, camera2: Optional[str] = Cam2Opt) -> None:
     """Learn position and orientation together (paper IV), recording to one MCAP file."""
     from softarm_cli import runner, ui
 
     extra = [f"run.seed={seed}"] if seed is not None else []
-    cfg = _cfg(config, set_, extra)
+    cfg = _cfg(config, set_, extra + _arm_sets(arm, port, camera1, camera2))
     result = runner.run_grasp_train(cfg, out, steps, view, sys.argv,
                                     progress_factory=lambda total, first:
                                     ui.StepProgress(total, first, "grasp train"),
@@ -272,27 +274,56 @@ def grasp_demo(net: Optional[Path] = typer.Option(None, "--net",
                out: Optional[Path] = typer.Option(None, "--out",
                                                   help="recording to write (.mcap)"),
                view: Optional[str] = ViewOpt, force: bool = ForceOpt,
-               set_: Optional[List[str]] = SetOpt) -> None:
+               set_: Optional[List[str]] = SetOpt, arm: Optional[str] = ArmOpt,
+               port: Optional[str] = PortOpt, camera1: Optional[str] = Cam1Opt,
+               camera2: Optional[str] = Cam2Opt,
+               yes: bool = typer.Option(False, "--yes", "-y",
+                                        help="ask nobody: an emulated or automated workcell "
+                                             "places and removes the cylinder (serial arm)"),
+               workcell_url: Optional[str] = typer.Option(
+                   None, "--workcell-url", help="the workcell's control channel, e.g. the one "
+                   "`softarm emulate --workcell` prints (sets workcell.control_url)"),
+               mishaps: Optional[str] = typer.Option(
+                   None, "--mishaps", help="deliberate mishaps taken in turn, for checking the "
+                   "cameras' judgement: none, knock, drop, beside (comma-separated)")) -> None:
     """Find a cylinder with both cameras, grasp it with the learned networks, lift and hold it;
-    prints the success rate and every failure's cause."""
+    the cameras judge each trial. Prints the success rate and every failure's cause.
+
+    With --arm serial a person places the cylinder at the prompts, trial by trial, and
+    takes it out of the gripper after the hold (--yes: nobody is asked)."""
     from softarm_cli import runner, ui
 
     if net is None:
         net = _newest_grasp_run()
     _existing(net)
+    sets = list(set_ or []) + _arm_sets(arm, port, camera1, camera2)
+    if workcell_url is not None:
+        sets.append(f"workcell.control_url={json.dumps(workcell_url)}")
 
     def said(r) -> None:
-        state = "ok" if r.success else f"FAILED: {r.cause}"
-        held = "" if r.lift_mm != r.lift_mm else (  # NaN: never lifted
-            f"  lift {r.lift_mm:6.1f} mm  slip {r.slip_mm:5.2f} mm")
-        ui.out(f"trial {r.trial:3d}  {state:32s}{held}".rstrip())
+        ui.out(ui.grasp_trial_line(r))
+
+    operator = None
+    if not yes:
+        from softarm_cli.operator import OperatorWorkcell
+        from softarm_cli.sessions.grasp import GraspNetworks
+
+        def operator(arm_, cfg_, truth, restore, stop):
+            neurons = GraspNetworks.from_arrays(cfg_, restore).position.w
+            return OperatorWorkcell(arm_, cfg_, ui.ask, neurons, truth, stop)
 
     result = runner.run_grasp_demo(net, trials, seed, out, view, sys.argv, say=ui.say,
-                                   warn=_warn, force=force, overrides=list(set_ or []),
-                                   on_trial=said)
-    done = result.outcome.results
-    k, n = sum(r.success for r in done), len(done)
-    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %), recorded to {result.out}")
+                                   warn=_warn, force=force, overrides=sets, on_trial=said,
+                                   mishaps=_commas(mishaps) if mishaps else (),
+                                   operator=operator)
+    if result.removed:
+        typer.echo(f"stopped before the first trial: nothing recorded ({result.out} removed)",
+                   err=True)
+        raise typer.Exit(1)
+    ui.out(ui.grasp_demo_summary(result.outcome.results, result.out))
+    if result.outcome.interrupted:
+        ui.out(f"stopped early: trials {result.outcome.first_step}.."
+               f"{result.outcome.next_step - 1} recorded to {result.out}")
 
 
 def _newest_grasp_run() -> Path:
@@ -454,11 +485,21 @@ def _demo_report(rec, as_json: bool) -> None:
                f"{f(r['position_error_px'], 6, 2)} {f(r['orientation_error_px'], 6, 2)} "
                f"{f(r['detection_error_mm'], 8, 2)}")
     k, n = result["successes"], result["trials"]
-    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %)")
+    ui.out(f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %, judged by "
+           f"{' and '.join(result['judged_by']) or '-'})")
     summary = {key: result[key] for key in ("failures", "lift_mm", "slip_mm",
-                                            "detection_error_mm") if result[key]}
+                                            "detection_error_mm", "redraws", "redraw_causes")
+               if result[key]}
     if summary:
         ui.out(ui.dict_table(summary, "grasp demo"))
+    a = result["agreement"]
+    if a:
+        cells = [c for c in a if c.startswith("cameras ")]
+        ui.out(ui.dict_table({c: a[c] for c in cells},
+                             f"the cameras' judgement against the ground truth: agree on "
+                             f"{a['agree']}/{a['trials']} ({100.0 * a['agreement']:.1f} %)"))
+        ui.out(ui.dict_table({m: f"{v['agree']}/{v['trials']}" for m, v in a["by_mishap"].items()},
+                             "agreement by mishap"))
 
 
 # ----------------------------------------------------------------------------- replay

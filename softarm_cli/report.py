@@ -569,6 +569,33 @@ def _draw_comparison(table, btable, shared, start: int, out_dir: Path, name: str
 
 
 # ----------------------------------------------------------------------------- grasp demo
+def agreement(trials) -> dict | None:
+    """The cameras' judgement against the ground truth's over the trials that have one
+    (GraspTrial events): the confusion table, the fraction that agree, and both per
+    mishap. None without any ground truth (a real rig)."""
+    known = [t for t in trials if t.truth_success is not None]
+    if not known:
+        return None
+
+    def table(ts) -> dict:
+        cells = {"cameras ok, truth ok": 0, "cameras ok, truth failed": 0,
+                 "cameras failed, truth ok": 0, "cameras failed, truth failed": 0}
+        for t in ts:
+            cells[f"cameras {'ok' if t.success else 'failed'}, "
+                  f"truth {'ok' if t.truth_success else 'failed'}"] += 1
+        agree = cells["cameras ok, truth ok"] + cells["cameras failed, truth failed"]
+        return {"trials": len(ts), "agree": agree, "agreement": agree / len(ts), **cells}
+
+    by = {}
+    for m in dict.fromkeys(t.mishap or "none" for t in known):
+        by[m] = table([t for t in known if (t.mishap or "none") == m])
+    # the trials that closed the gripper: where the judgement had something to judge
+    judged = [t for t in known if t.cause not in ("cylinder not found", "target unreachable",
+                                                   "lights lost", "tolerance not met")]
+    return {**table(known), "judged_grasps": table(judged) if judged else None,
+            "by_mishap": by}
+
+
 def is_demo(rec) -> bool:
     """Whether a recording is a `softarm grasp demo` one (it has GraspTrial events)."""
     from softarm_cli.record.events import GraspTrial
@@ -578,8 +605,10 @@ def is_demo(rec) -> bool:
 
 def demo_report(rec) -> dict:
     """The success table of a `softarm grasp demo` recording (blocks on reading it): one
-    row per trial, the success rate, the failures by cause, lift and slip (mm) of the
-    trials that held the cylinder."""
+    row per trial, the success rate (as the cameras judged, ``judged_by``), the
+    failures by cause, lift and slip (mm) of the trials that held the cylinder, the
+    placements redrawn, and, where the workcell had a ground truth, the confusion table
+    of the cameras' judgement against it (``agreement``)."""
     from softarm_cli.record.events import GraspTrial
 
     trials = list(rec.events(kinds=(GraspTrial,)))
@@ -592,7 +621,10 @@ def demo_report(rec) -> dict:
              "pads_touching": list(t.pads_touching), "moves": t.moves,
              "position_error_px": num(t.position_error_px),
              "orientation_error_px": num(t.orientation_error_px),
-             "detection_error_mm": num(t.detection_error_mm)} for t in trials]
+             "detection_error_mm": num(t.detection_error_mm), "judged_by": t.judged_by,
+             "mishap": t.mishap or "-", "redraws": t.redraws,
+             "truth_success": t.truth_success, "truth_cause": t.truth_cause or "-",
+             "truth_lift_mm": num(t.truth_lift_mm)} for t in trials]
     k, n = sum(t.success for t in trials), len(trials)
     causes: dict[str, int] = {}
     for t in trials:
@@ -604,8 +636,16 @@ def demo_report(rec) -> dict:
         return None if v.size == 0 else {"median": float(np.median(v)), "max": float(v.max())}
 
     held = [t for t in trials if t.success]
+    redraws: dict[str, int] = {}
+    for t in trials:
+        for part in filter(None, t.redraw_causes.split(", ")):
+            c, _, x = part.rpartition(" x")
+            redraws[c] = redraws.get(c, 0) + int(x)
     return {"recording": str(rec.path), "truncated": rec.truncated, "trials": n,
             "successes": k, "success_rate": k / n if n else None, "failures": causes,
+            "judged_by": sorted({t.judged_by for t in trials}),
             "lift_mm": stats(t.lift_mm for t in held), "slip_mm": stats(t.slip_mm for t in held),
             "detection_error_mm": stats(t.detection_error_mm for t in trials),
+            "redraws": sum(t.redraws for t in trials), "redraw_causes": redraws,
+            "agreement": agreement(trials),
             "table": rows}

@@ -278,7 +278,8 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
                    options: dict | None = None, view_name: str | None = None,
                    fallback: Path | None = None, say: Say = print, force: bool = False,
                    progress_factory=None, on_step=None, timer: StageTimer = NO_TIMING,
-                   hooks: Hooks | None = None, arm_seed: int | None = None) -> Run:
+                   hooks: Hooks | None = None, arm_seed: int | None = None,
+                   operator=None) -> Run:
     """Run the experiment ``name`` (softarm_cli/experiments.py) up to step ``last_step``
     - 1 from ``first_step``: the one assembly of every command. Checks what can fail
     without touching anything (the recording's name, the view), then creates the
@@ -290,7 +291,9 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
     ``restore`` arrays, the arm's ``history``, ``options``) and runs it through the
     loop, snapshotting every run.snapshot_every steps when it snapshots.
     ``progress_factory(total, first)``: a progress bar whose ``update`` sees every step.
-    Blocks until done or stopped (SIGINT/SIGTERM)."""
+    ``operator(arm, cfg, truth, restore, stop)``: the person at a serial rig's workcell
+    (``arm.factory.make_workcell``; None: nobody is asked). Blocks until done or stopped
+    (SIGINT/SIGTERM)."""
     kind = EXPERIMENTS.get(name)
     seed = cfg.run.seed if seed is None else seed
     hooks = hooks or Hooks()
@@ -300,8 +303,6 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
         if fallback is None and out is not None:
             fallback = out.with_suffix(".rrd")
         check_view(view, cfg, fallback, force)
-        if kind.workcell and cfg.arm.backend != "sim":
-            make_workcell(cfg, None)  # refuses with the reason, before anything is built
         with _recording(cfg, out if record else None, info or {}, view, stop, record=record,
                         prefix=kind.prefix, say=say, force=force, workcell=kind.workcell,
                         seed=seed if arm_seed is None else arm_seed, view_name=view_name,
@@ -309,7 +310,9 @@ def run_experiment(cfg: Config, name: str, last_step: int, *, out: Path | None =
             cell = None
             if kind.workcell:
                 place = getattr(kind, "place")
-                cell = make_workcell(cfg, run.rig.arm, lambda r: place(cfg, r))
+                cell = make_workcell(cfg, run.rig.arm, lambda r: place(cfg, r),
+                                     None if operator is None else
+                                     (lambda truth: operator(run.rig.arm, cfg, truth, restore, stop)))
             try:
                 setup = Setup(cfg, run.rig.arm, run.sink,
                               np.random.default_rng(seed) if rng is None else rng, seed, stop,
@@ -515,21 +518,33 @@ def run_grasp_train(cfg: Config, out: Path | None, steps: int | None, view: str 
 
 def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: str | None,
                    argv: list[str], say: Say = print, warn: Say = print, force: bool = False,
-                   overrides=(), on_trial=None, reachable: bool = True) -> Run:
+                   overrides=(), on_trial=None, reachable: bool = True, mishaps=(),
+                   operator=None) -> Run:
     """`softarm grasp demo`: the ``grasp-demo`` experiment, ``trials`` grasps of a
     cylinder the cameras find, with the final networks of the `softarm grasp train`
     recording ``net``, all recorded into ``out``. ``reachable=False`` places every
-    cylinder out of the arm's reach (the failure path). Blocks until done or stopped."""
+    cylinder out of the arm's reach (the failure path); ``mishaps`` are taken in turn
+    (sessions/demo.py MISHAPS, "none"); ``operator``: the person at a serial rig's
+    workcell (see :func:`run_experiment`; None: nobody is asked, ``--yes``). Blocks
+    until done or stopped."""
     # the arm, cameras and networks as trained; the workcell is the demo's own
     cfg, snap, _ = _recorded_snapshot(net, "final", warn, overrides, ("workcell",))
     from softarm_cli.sessions.grasp import GraspNetworks
 
+    from softarm_cli.sessions.demo import mishap_cycle
+
     GraspNetworks.from_arrays(cfg, snap.arrays)  # refuses a position run before anything
+    try:
+        mishap_cycle(mishaps)
+    except ValueError as exc:
+        raise UsageError(f"--mishaps: {exc}") from None
     info = run_info("grasp-demo", argv, seed)
     info["network"] = str(net)
     return run_experiment(cfg, "grasp-demo", trials, out=out, view=view, info=info,
-                          seed=seed, restore=snap.arrays, options={"reachable": reachable},
-                          say=say, force=force, on_step=on_trial, arm_seed=cfg.run.seed)
+                          seed=seed, restore=snap.arrays,
+                          options={"reachable": reachable, "mishaps": list(mishaps)},
+                          say=say, force=force, on_step=on_trial, arm_seed=cfg.run.seed,
+                          operator=operator)
 
 
 def run_evaluate(run: Path, targets: int, seed: int, start: str, view: str | None,

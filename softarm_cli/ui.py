@@ -43,6 +43,15 @@ def say(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def ask(text: str) -> str | None:
+    """A prompt to the person at the rig: ``text`` on stderr, then the line they type on
+    stdin (blocks); None at the end of input (they closed it: treated as "stop")."""
+    print(text, file=sys.stderr, flush=True)
+    print("> ", end="", file=sys.stderr, flush=True)
+    line = sys.stdin.readline()
+    return None if line == "" else line.rstrip("\n")
+
+
 # ----------------------------------------------------------------------------- tables
 @dataclass
 class Tabular:
@@ -212,6 +221,49 @@ class TrialProgress:
         self._say(trial_line(r))
         if self._task is not None:
             self._progress.update(self._task, advance=1)
+
+
+# ----------------------------------------------------------------------------- grasp demo
+def grasp_trial_line(r) -> str:
+    """One line per demo trial (sessions.demo.GraspTrialResult): the cameras' verdict,
+    the lift and slip they measured, the ground truth's verdict where there is one, and
+    the placements redrawn."""
+    e = r.event
+    state = "ok" if r.success else f"FAILED: {r.cause}"
+    line = f"trial {r.trial:3d}  {state:32s}"
+    if r.lift_mm == r.lift_mm:  # NaN: never lifted
+        line += f"  lift {r.lift_mm:6.1f} mm  slip {r.slip_mm:5.2f} mm"
+    if e.mishap:
+        line += f"  [mishap: {e.mishap}]"
+    if e.truth_success is not None:
+        line += "  truth: " + ("ok" if e.truth_success else e.truth_cause or "failed")
+    if e.redraws:
+        line += f"  (placement redrawn {e.redraws}x: {e.redraw_causes})"
+    return line.rstrip()
+
+
+def grasp_demo_summary(results: list, out) -> str:
+    """The demo's last line: successes judged by the cameras, the ground truth's
+    agreement where it has one, the placements redrawn, and the recording."""
+    k, n = sum(r.success for r in results), len(results)
+    line = f"grasped {k}/{n} ({100.0 * k / max(n, 1):.0f} %, judged by the cameras)"
+    truth = [r for r in results if r.event.truth_success is not None]
+    if truth:
+        agree = sum(r.event.truth_success == r.success for r in truth)
+        line += (f"; ground truth: {sum(r.event.truth_success for r in truth)}/{len(truth)} "
+                 f"grasped, agrees with the cameras on {agree}/{len(truth)}")
+    redrawn = sum(r.event.redraws for r in results)
+    if redrawn:
+        causes: dict[str, int] = {}
+        for r in results:
+            for part in filter(None, r.event.redraw_causes.split(", ")):
+                c, _, x = part.rpartition(" x")
+                causes[c] = causes.get(c, 0) + int(x)
+        line += (f"; {redrawn} placements redrawn ("
+                 + ", ".join(f"{c} x{m}" for c, m in causes.items()) + ")")
+    else:
+        line += "; no placement redrawn"
+    return f"{line}; recorded to {out}"
 
 
 # ----------------------------------------------------------------------------- sweeps

@@ -44,6 +44,25 @@ def train_run():
     return run
 
 
+GRASP_NET_STEPS = 150  # a briefly trained grasp network: ~1.5 min here
+
+
+@pytest.fixture(scope="session")
+def grasp_net(tmp_path_factory) -> Path:
+    """One real `softarm grasp train --steps 150` recording (snapshots every 50 steps),
+    made once for every test that needs a briefly trained grasp network (the demo on
+    the simulator and through the emulator, the orientation learning test)."""
+    from typer.testing import CliRunner
+
+    from softarm_cli.cli import app
+
+    out = tmp_path_factory.mktemp("grasp-net") / "grasp.mcap"
+    res = CliRunner().invoke(app, ["grasp", "train", "--steps", str(GRASP_NET_STEPS), "--out",
+                                   str(out), "--set", "run.snapshot_every=50"])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    return out
+
+
 @pytest.fixture
 def tmpfs(tmp_path):
     """``tmpfs(size)``: a tmpfs of ``size`` ("400k", "3m") mounted at a fresh folder, for

@@ -31,22 +31,64 @@ def _backend(cfg: Config, seed: int, workcell: bool) -> Arm:
     raise ArmError(f"arm.backend = {cfg.arm.backend!r} is not available; allowed: sim, serial")
 
 
-def make_workcell(cfg: Config, arm: Arm, draw_pressures=None) -> Workcell:
-    """The grasp demo's scene around ``arm`` (built by ``make_arm(..., workcell=True)``);
-    ``draw_pressures(rng)`` gives the postures (psi) it may put the cylinder at.
+def make_workcell(cfg: Config, arm: Arm, draw_pressures=None, operator=None) -> Workcell:
+    """The grasp demo's scene around ``arm`` (built by ``make_arm(..., workcell=True)``).
 
-    Only the simulator has one: it places the cylinder and knows its pose. A real arm
-    would need an operator to place the object and a way to judge the grasp without
-    ground truth; until then it is refused with a ConfigError."""
+    - the simulator (``arm.backend = "sim"``): its own cylinder, placed at the postures
+      ``draw_pressures(rng)`` gives (psi), ground truth from the physics;
+    - a serial rig: someone puts the cylinder down. ``operator(truth)`` builds the
+      person at the prompts (the shell's, softarm_cli/operator.py); ``truth`` is the
+      emulator's control channel when ``workcell.control_url`` names one (its pose then
+      checks the cameras), else None. Without an operator (``--yes``) the channel places
+      and removes the cylinder itself, or, without a channel, nobody is asked: the
+      cylinder stands wherever an automated workcell of one's own put it."""
     if cfg.arm.backend == "sim":
         from softarm_cli.arm.sim.workcell import SimWorkcell
         from softarm_cli.arm.wrappers import unwrap
 
         # the scene is built into the simulator itself, inside any wrappers
         return SimWorkcell(unwrap(arm), cfg, draw_pressures)
-    raise ConfigError(f"`softarm grasp demo` needs the simulated workcell (arm.backend = sim); "
-                      f"arm.backend = {cfg.arm.backend!r} has no one to place the cylinder and "
-                      "judge the grasp")
+    if cfg.arm.backend == "serial":
+        truth = None
+        if cfg.workcell.control_url:
+            from softarm_cli.arm.serial.workcell import RemoteWorkcell
+
+            truth = RemoteWorkcell(cfg.workcell.control_url, cfg)
+        if operator is not None:
+            return operator(truth)
+        return truth if truth is not None else UnattendedWorkcell()
+    raise ConfigError(f"arm.backend = {cfg.arm.backend!r} has no workcell; allowed: sim, serial")
+
+
+class UnattendedWorkcell:
+    """A serial rig's workcell with nobody asked (``--yes`` without a control channel):
+    the cylinder stands wherever one's own automation put it; nothing is known of it
+    but what the cameras see, and nothing takes it out of the gripper (it falls when the
+    gripper opens at the park)."""
+
+    def place(self, seed: int, reachable: bool = True, again: str = ""):
+        from softarm_cli.arm.protocol import Placement
+
+        if again:
+            raise ArmError(f"the cylinder cannot be used where it stands ({again}) and "
+                           "nobody is asked to move it (--yes without workcell.control_url)")
+        return Placement(None, None, float("nan"), reachable)
+
+    def remove(self) -> None:
+        pass
+
+    def disturb(self, mishap: str) -> None:
+        raise ArmError(f"mishap {mishap!r} needs someone to make it: a person at the prompts "
+                       "(no --yes) or workcell.control_url")
+
+    def cylinder_pose(self):
+        return None
+
+    def pads_touching(self):
+        return None
+
+    def close(self) -> None:
+        pass
 
 
 def make_emulator(cfg: Config, seed: int | None = None):

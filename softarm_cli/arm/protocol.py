@@ -147,9 +147,10 @@ class Workcell(Protocol):
     ``arm/serial/workcell.py`` (the emulator's control channel), ``operator.py`` (a
     person). All calls block until the object rests or the person confirms."""
 
-    def place(self, seed: int, reachable: bool = True) -> Placement:
+    def place(self, seed: int, reachable: bool = True, again: str = "") -> Placement:
         """Put the object somewhere new (``seed`` chooses where, where the workcell
-        chooses); blocks until it rests."""
+        chooses); blocks until it rests. ``again``: why the last placement of this trial
+        could not be used (a person is told; a simulator just draws anew)."""
         ...
 
     def remove(self) -> None:

@@ -466,6 +466,12 @@ class WorkcellConfig:
     detect_min_area_px: int = _f(40, "smallest silhouette that counts as the cylinder", 1)
     detect_min_elongation: float = _f(1.3, "a silhouette rounder than this (length / width) is "
                                       "an occluded cylinder", 1.0, 20.0)
+    max_redraws: int = _f(5, "a placement the cameras cannot find, or the grasp plan cannot use, "
+                          "is drawn again (a person is asked again) at most this often per "
+                          "trial", 0, 50)
+    control_url: str = _f("", "the workcell's control channel on a serial rig (softarm emulate "
+                          "--workcell prints it: http://127.0.0.1:PORT/workcell); empty: a "
+                          "person places the cylinder at the prompts")
     friction: float = _f(1.0, "sliding friction of pads, cylinder and pedestal", 0.1, 3.0)
     torsional_friction: float = _f(0.01, "torsional friction (condim 4 on the cylinder)",
                                    0.0, 0.5)
@@ -590,6 +596,11 @@ def validate_whole(cfg: Config, source: str) -> None:
         raise ConfigError(f"{source}: workcell.solref_time_s = {w.solref_time_s:g} s is less than "
                           f"twice plant.timestep_s = {cfg.plant.timestep_s:g} s: MuJoCo's contacts "
                           "need a time constant of at least two time steps")
+    url = cfg.workcell.control_url
+    if url and not (url.startswith("http://") or url.startswith("https://")):
+        raise ConfigError(f"{source}: workcell.control_url = {url!r}: allowed an http:// URL "
+                          "(softarm emulate --workcell prints it) or empty (a person places "
+                          "the cylinder)")
     if cfg.emulator.lines not in (1, 5):
         raise ConfigError(f"{source}: emulator.lines = {cfg.emulator.lines}: allowed 1 (one shared "
                           "line) or 5 (one per unit)")

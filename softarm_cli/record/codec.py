@@ -328,7 +328,7 @@ FIELD_DOC: dict[str, dict[str, str]] = {
                        "centres, mm",
     },
     "CylinderTruth": {
-        "label": '"placed", "closed", "lifted" or "held"',
+        "label": '"placed", "knocked", "closed", "lifted", "held" or "removed"',
         "centre_mm": "the cylinder's centre, world frame, mm (ground truth)",
         "axis": "the cylinder's unit axis, world frame (ground truth)",
         "diameter_mm": "the cylinder's diameter, mm",
@@ -341,17 +341,39 @@ FIELD_DOC: dict[str, dict[str, str]] = {
     "GraspTrial": {
         "seed": "seed of the cylinder's placement",
         "reachable": "the workcell placed the cylinder inside the arm's reach",
-        "success": "both pads touch the cylinder, lifted at least workcell.success_lift_mm "
-                   "after the hold",
+        "success": "judged by the cameras (judged_by): in both, the cylinder rose at least "
+                   "workcell.success_lift_mm, stayed between the fingers over the hold "
+                   "(slip within workcell.judge_slip_mm) and left its stand clear",
         "cause": 'empty on success, else the first thing that failed',
-        "lift_mm": "cylinder centre above its start after the hold, mm (NaN: not measured)",
-        "slip_mm": "cylinder displacement relative to the gripper over the hold, mm",
-        "pads_touching": "whether finger pad 1 and 2 touch the cylinder after the hold",
+        "lift_mm": "cylinder centre above its start after the hold, mm, triangulated from "
+                   "the frames (NaN: not measured)",
+        "slip_mm": "cylinder displacement relative to the lights over the hold, mm, from the "
+                   "frames (the larger camera's, at the cylinder's depth)",
+        "pads_touching": "whether finger pad 1 and 2 touch the cylinder after the hold "
+                         "(ground truth; false, false where there is none)",
         "position_error_px": "max-norm position error after the last reach, px",
         "orientation_error_px": "orientation error after the last reach, px",
         "moves": "coarse, fine and extra moves of the trial's reaches",
         "detection_error_mm": "distance of the triangulated centre from the ground truth, mm",
         "wall_s": "wall-clock time the trial took, s",
+        "judged_by": '"cameras" (success .. slip_mm from the frames alone) or "truth" '
+                     '(recordings made before the cameras judged)',
+        "mishap": 'a deliberate mishap ("knock", "drop", "beside") or empty',
+        "redraws": "placements drawn again before this one because the plan could not use "
+                   "them",
+        "redraw_causes": 'why, e.g. "target unreachable x2"',
+        "rise_px": "per camera, the silhouette's rise from the placed to the held frames "
+                   "along the image of world up, px",
+        "rise_needed_px": "per camera, workcell.success_lift_mm in px at the cylinder",
+        "slip_px": "per camera, change of the silhouette's centre relative to the lights "
+                   "over the hold, px",
+        "slip_bound_px": "per camera, workcell.judge_slip_mm in px at the cylinder",
+        "table_clear": "per camera, no cylinder left where it stood, after the hold",
+        "truth_success": "the ground truth's judgement (both pads touch, lifted at least "
+                         "workcell.success_lift_mm); null where there is no ground truth",
+        "truth_cause": "the ground truth's cause, empty on success",
+        "truth_lift_mm": "ground truth: cylinder centre above its start after the hold, mm",
+        "truth_slip_mm": "ground truth: displacement relative to the gripper over the hold, mm",
     },
     "Measurement": {
         "kind": '"hysteresis", "relaxation", "drift", "workspace" or "repeatability"',

@@ -9,6 +9,8 @@ y2), the lights' midpoint in camera 1 and camera 2.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -224,7 +226,13 @@ class GripperCommand:
 
 @dataclass(frozen=True)
 class GraspTrial:
-    """The outcome of one trial of `softarm grasp demo`. ``step`` is the trial."""
+    """The outcome of one trial of `softarm grasp demo`. ``step`` is the trial.
+
+    ``success``, ``cause``, ``lift_mm`` and ``slip_mm`` are the cameras' judgement
+    (``judged_by``; vision/grasp_judge.py); the ``truth_*`` fields are the workcell's
+    ground truth beside it, where it has one (the simulator, the emulator's channel),
+    which only checks the cameras. Recordings made before the cameras judged have
+    ``judged_by = "truth"`` and the truth in ``success`` .. ``slip_mm``."""
 
     step: int
     move: int
@@ -235,12 +243,25 @@ class GraspTrial:
     cause: str  # "" on success, else the first thing that failed (sessions/demo.py CAUSES)
     lift_mm: float  # cylinder centre above its start after the hold (NaN: not measured)
     slip_mm: float  # cylinder's displacement relative to the gripper over the hold
-    pads_touching: tuple[bool, bool]  # after the hold
+    pads_touching: tuple[bool, bool]  # after the hold (ground truth; False, False: unknown)
     position_error_px: float  # of the last reach made (NaN: none)
     orientation_error_px: float
     moves: int  # coarse, fine and extra moves of the trial's reaches
-    detection_error_mm: float  # |triangulated centre - ground truth| (NaN: not found)
+    detection_error_mm: float  # |triangulated centre - ground truth| (NaN: not found or no truth)
     wall_s: float
+    judged_by: str = "truth"  # "cameras": success .. slip_mm from the frames alone
+    mishap: str = ""  # a deliberate mishap of the trial (sessions/demo.py MISHAPS), "" none
+    redraws: int = 0  # placements drawn again before this one (the plan could not use them)
+    redraw_causes: str = ""  # why, e.g. "target unreachable x2"
+    rise_px: tuple[float, float] = (math.nan, math.nan)  # per camera, placed -> held
+    rise_needed_px: tuple[float, float] = (math.nan, math.nan)  # success_lift_mm in px
+    slip_px: tuple[float, float] = (math.nan, math.nan)  # per camera, over the hold
+    slip_bound_px: tuple[float, float] = (math.nan, math.nan)  # judge_slip_mm in px
+    table_clear: tuple[bool, bool] = (False, False)  # per camera, after the hold
+    truth_success: bool | None = None  # the ground truth's judgement (None: no truth)
+    truth_cause: str = ""
+    truth_lift_mm: float = math.nan
+    truth_slip_mm: float = math.nan
 
 
 # ------------------------------------------------------------------ characterisation

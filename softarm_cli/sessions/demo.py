@@ -4,11 +4,16 @@ networks, grasp it, lift it and hold it.
 One trial (:meth:`DemoSession.trial`):
 
 1. park: the home pressures, gripper open; the workcell places the cylinder
-   (``Workcell.place``; its ground truth is recorded as a CylinderTruth, never used);
+   (``Workcell.place``: the simulator, the emulator's control channel, or a person at
+   the prompts; its ground truth, where it has one, is recorded as a CylinderTruth and
+   only checks the cameras);
 2. look from the parked posture, before the arm reaches over the cylinder (the arm's
    links would hide part of it), and find it in both frames
    (``vision/cylinder.py``): centre and axis, triangulated through the config's
-   cameras. Not found in either camera: "cylinder not found";
+   cameras. A placement the cameras cannot find, or the plan (3) cannot use, is drawn
+   again (the workcell is asked again, with the reason), at most
+   ``workcell.max_redraws`` times; the trial then fails with the last reason, and
+   reports how many were redrawn and why;
 3. plan, in the world frame, from that detection only (:func:`plan_grasp`): the
    approach direction g, the gripper's axis at the grasp, from the arm's nominal
    geometry (Table I link lengths, the mount, the wrist's pitch at the grasp reaches'
@@ -34,12 +39,19 @@ One trial (:meth:`DemoSession.trial`):
    "tolerance not met"; one that loses the lights, "lights lost";
 5. close the clamp (GripperCommand), wait ``CLOSE_S``; fine moves back up to the
    pre-grasp point with the cylinder held (the lift, ``descent_mm``); hold
-   ``workcell.hold_s`` (full physics); judge from the workcell:
-   both pads touching and the cylinder at least ``success_lift_mm`` above its start,
-   else "grasp slipped" (pads lost it) or "not lifted" (held, too low). Slip is the
-   cylinder's displacement relative to the lights' midpoint (rigid on the gripper) over
-   the hold, mm;
-6. open the gripper and park again (the cylinder drops; the next trial places it anew).
+   ``workcell.hold_s`` (full physics) and look again; judge from the cameras alone
+   (``vision/grasp_judge.py``): in both frames the silhouette rose at least
+   ``success_lift_mm``, stayed between the fingers over the hold (slip within
+   ``judge_slip_mm``) and left its stand clear. Where the workcell knows the
+   cylinder's pose, its own judgement (both pads touching, the cylinder at least
+   ``success_lift_mm`` above its start) is recorded beside it (``truth_*``), never used;
+6. the workcell takes the cylinder out of the closed gripper (``Workcell.remove``: a
+   person's hands, so it never falls from height), the gripper opens and the arm parks.
+
+Mishaps (``MISHAPS``, for checking the cameras' judgement against the truth): "knock"
+has the workcell knock the cylinder over once it was found; "drop" opens the gripper
+half-way through the hold; "beside" plans the grasp a cylinder's width and a finger's
+aside of where it stands, so the fingers close on air.
 
 The session gets the arm through an ``Observer`` and the scene through the
 ``Workcell`` protocol; it never imports a backend. Everything blocks on the arm.
@@ -71,9 +83,14 @@ from softarm_cli.sessions.experiment import Setup
 from softarm_cli.vision.lights import Sighting
 from softarm_cli.sessions.observe import Observer
 from softarm_cli.vision.cylinder import CylinderFix, locate_cylinder
+from softarm_cli.vision.grasp_judge import GraspJudgement, judge_grasp
 
+# why a trial failed: before the grasp, and the cameras' judgement of it (vision/grasp_judge.py)
 CAUSES = ("cylinder not found", "target unreachable", "lights lost", "tolerance not met",
-          "grasp slipped", "not lifted")
+          "cylinder not seen", "not lifted", "grasp slipped", "table not clear")
+TRUTH_CAUSES = ("grasp slipped", "not lifted")  # the ground truth's, recorded beside
+MISHAPS = ("knock", "drop", "beside")  # deliberate, for checking the judgement
+BESIDE_MM = 16.0  # "beside": the grasp planned a cylinder's width and this much aside
 OUTSIDE_MAP_PX = 40.0  # a goal farther than this from every neuron is outside the map
 CLOSE_S = 0.5  # s the clamp takes to close and squeeze (the fingers move in ~0.1 s)
 ASIDE_DEG = 25.0  # the first move of a trial goes this far aside of the pre-grasp point
@@ -227,7 +244,8 @@ def plan_grasp(centre_mm, axis, cfg: Config) -> GraspPlan | None:
 # ----------------------------------------------------------------------------- the session
 @dataclass(frozen=True)
 class GraspTrialResult:
-    """What one grasp trial did (the GraspTrial event holds the same)."""
+    """What one grasp trial did (the GraspTrial event holds the same): the cameras'
+    judgement, and the ground truth's beside it (None: no truth)."""
 
     trial: int
     success: bool
@@ -236,10 +254,40 @@ class GraspTrialResult:
     slip_mm: float
     event: GraspTrial = field(repr=False)
 
+    @property
+    def truth_success(self) -> bool | None:
+        return self.event.truth_success
+
+    @property
+    def redraws(self) -> int:
+        return self.event.redraws
+
+
+def redraw_seed(seed: int, k: int) -> int:
+    """The placement seed of a trial's ``k``-th redraw (k = 0: the trial's own)."""
+    if k == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, k]).generate_state(1)[0] >> 1)
+
+
+@dataclass
+class _Found:
+    """A placement the plan can use: its ground truth (None: nobody knows), the cameras'
+    fix, the plan, the first move's goal aside of it, and the placed frames."""
+
+    start: CylinderPose | None
+    fix: CylinderFix
+    plan: GraspPlan | None
+    aside: tuple | None
+    frames: tuple
+    cause: str  # "" usable, else why not ("cylinder not found", "target unreachable")
+    why: str = ""  # the longer reason, for the person placing it
+
 
 @dataclass
 class DemoSession:
-    """`softarm grasp demo` on ``arm`` with ``workcell`` and trained ``nets`` (blocks)."""
+    """`softarm grasp demo` on ``arm`` with ``workcell`` and trained ``nets`` (blocks).
+    ``mishap(trial)`` gives the trial's deliberate mishap ("" none; ``MISHAPS``)."""
 
     arm: Arm
     workcell: Workcell
@@ -248,6 +296,7 @@ class DemoSession:
     sink: EventSink
     stop: Callable[[], bool] = lambda: False
     wall: Callable[[], float] = time.perf_counter
+    mishap: Callable[[int], str] = lambda trial: ""
     observer: Observer = field(init=False)
 
     def __post_init__(self) -> None:
@@ -257,12 +306,16 @@ class DemoSession:
                                 tolerance_floor_px=self.cfg.workcell.orientation_tolerance_px)
         self._reach_cfg = dataclasses.replace(self.cfg, grasp=g)
 
-    def _truth(self, trial: int, label: str) -> CylinderPose:
+    def _truth(self, trial: int, label: str) -> CylinderPose | None:
+        """The workcell's ground truth now, recorded (None, nothing recorded: it has none)."""
         pose = self.workcell.cylinder_pose()
+        if pose is None:
+            return None
         w = self.cfg.workcell
+        pads = self.workcell.pads_touching() or (False, False)
         self.observer.emit(CylinderTruth(trial, self.observer.move, pose.t_s, label,
                                          pose.centre_mm, pose.axis, w.cylinder_diameter_mm,
-                                         w.cylinder_length_mm, self.workcell.pads_touching()))
+                                         w.cylinder_length_mm, tuple(pads)))
         return pose
 
     def _gripper(self, trial: int, closed: bool) -> None:
@@ -314,78 +367,155 @@ class DemoSession:
         self.observer.send(self.cfg.arm.home_pressure_psi)
         self.observer.settle()
 
+    def _plan(self, fix: CylinderFix, beside: bool) -> tuple[GraspPlan | None, tuple | None, str]:
+        """The plan for the cylinder the cameras found (``beside``: shifted aside, the
+        "beside" mishap), the first move's goal aside of it, and why not ("" usable)."""
+        plan = plan_grasp(fix.centre_mm, fix.axis, self.cfg)
+        if plan is not None and beside:
+            shift = (self.cfg.workcell.cylinder_diameter_mm + BESIDE_MM) * plan.lights_line
+            plan = plan_grasp(np.add(fix.centre_mm, shift), fix.axis, self.cfg)
+        if plan is None:
+            return None, None, "a point of the grasp is beyond the links' reach"
+        if any(self._outside_map(g) for g in plan.goals.values()):
+            return None, None, (f"a point of the grasp is more than {OUTSIDE_MAP_PX:g} px from "
+                                "every neuron of the learned map")
+        aside = self._aside(plan)
+        if aside is None:
+            return None, None, "neither side of the pre-grasp point is inside the learned map"
+        return plan, aside, ""
+
+    def _place(self, trial: int, seed: int, reachable: bool, beside: bool
+               ) -> tuple[_Found, list[str]]:
+        """Place, look, plan; drawn again (at most workcell.max_redraws times, only for a
+        reachable placement) while the cameras cannot find it or the plan cannot use it.
+        The last placement and the causes of the redraws."""
+        causes: list[str] = []
+        again = ""
+        for k in range(1 + (self.cfg.workcell.max_redraws if reachable else 0)):
+            if k:
+                self.park(trial)
+            self.workcell.place(redraw_seed(seed, k), reachable, again)
+            start = self._truth(trial, "placed")
+            fix = self._detect(trial)
+            frames = tuple(self.observer.last_frames.images)
+            if not fix.ok:
+                found = _Found(start, fix, None, None, frames, "cylinder not found",
+                               f"the cameras did not find the cylinder ({fix.reason})")
+            else:
+                plan, aside, why = self._plan(fix, beside)
+                found = _Found(start, fix, plan, aside, frames,
+                               "" if plan is not None else "target unreachable", why)
+            if not found.cause:
+                return found, causes
+            causes.append(found.cause)
+            again = found.why
+            self.observer.note(f"trial {trial}: placement {k} not used: {found.why}")
+        return found, causes[:-1]
+
     def trial(self, trial: int, seed: int, reachable: bool = True) -> GraspTrialResult:
         """One trial (module docstring); emits its events and a GraspTrial (blocks)."""
         obs, w = self.observer, self.cfg.workcell
         obs.step = trial
         wall0 = self.wall()
+        mishap = self.mishap(trial)
         self.park(trial)
-        self.workcell.place(seed, reachable)
-        start = self._truth(trial, "placed")
-        fix = self._detect(trial)
-        state = {"cause": "", "lift": math.nan, "slip": math.nan, "moves": 0,
-                 "pos": math.nan, "ori": math.nan, "pads": (False, False)}
+        found, redrawn = self._place(trial, seed, reachable, mishap == "beside")
+        start, fix = found.start, found.fix
+        state = {"cause": found.cause, "moves": 0, "pos": math.nan, "ori": math.nan,
+                 "judged": None, "truth": (None, "", math.nan, math.nan), "pads": (False, False)}
         det_err = (float(np.linalg.norm(np.subtract(fix.centre_mm, start.centre_mm)))
-                   if fix.ok else math.nan)
-
-        def run() -> None:
-            if not fix.ok:
-                state["cause"] = "cylinder not found"
-                obs.note(f"trial {trial}: cylinder not found ({fix.reason})")
-                return
-            plan = plan_grasp(fix.centre_mm, fix.axis, self.cfg)
-            if plan is None or any(self._outside_map(g) for g in plan.goals.values()):
-                state["cause"] = "target unreachable"
-                return
-            # swing out beside the cylinder, not through it: from the parked posture the
-            # fingers rise from below and inside, where the cylinder stands
-            aside = self._aside(plan)
-            if aside is None:
-                state["cause"] = "target unreachable"
-                return
-            seen = self._reach(goal_from_world(*aside, self.cfg), state)
-            if seen is None:
-                return
-            seen = self._fine_path(aside, (plan.lights_mm["pregrasp"], plan.lights_line), seen,
-                                   state)
-            self._truth(trial, "pregrasp")
-            if seen is None:
-                return
-            seen = self._fine_path((plan.lights_mm["pregrasp"], plan.lights_line),
-                                   (plan.lights_mm["grasp"], plan.lights_line), seen, state)
-            if seen is None:
-                return
-            self._gripper(trial, True)
-            obs.rest(CLOSE_S)
-            self._truth(trial, "closed")
-            self._fine_path((plan.lights_mm["grasp"], plan.lights_line),
-                            (plan.lights_mm["lift"], plan.lights_line), seen, state, judge=False)
-            lifted = self._truth(trial, "lifted")
-            before = np.subtract(lifted.centre_mm, self.arm.ground_truth().gripper_mm) \
-                if self.arm.ground_truth() is not None else None
-            obs.rest(w.hold_s)
-            held = self._truth(trial, "held")
-            truth = self.arm.ground_truth()
-            if before is not None and truth is not None:
-                after = np.subtract(held.centre_mm, truth.gripper_mm)
-                state["slip"] = float(np.linalg.norm(after - before))
-            state["pads"] = self.workcell.pads_touching()
-            state["lift"] = float(held.centre_mm[2] - start.centre_mm[2])
-            if not all(state["pads"]):
-                state["cause"] = "grasp slipped"
-            elif state["lift"] < w.success_lift_mm:
-                state["cause"] = "not lifted"
-
-        run()
+                   if fix.ok and start is not None else math.nan)
+        if found.cause:
+            obs.note(f"trial {trial}: {found.cause} ({found.why})")
+        else:
+            closed = self._grasp(trial, found, mishap, state)
+            if closed:
+                self.workcell.remove()  # out of the closed gripper before it opens
+                self._truth(trial, "removed")
         self.park(trial)
-        if not state["cause"] and not all(state["pads"]):
-            state["cause"] = "grasp slipped"
+        j: GraspJudgement | None = state["judged"]
+        nan2 = (math.nan, math.nan)
+        if j is not None and not state["cause"]:
+            state["cause"] = j.cause
         ok = state["cause"] == ""
-        event = GraspTrial(trial, obs.move, self.arm.now(), seed, reachable, ok, state["cause"],
-                           state["lift"], state["slip"], tuple(state["pads"]), state["pos"],
-                           state["ori"], state["moves"], det_err, self.wall() - wall0)
+        t_ok, t_cause, t_lift, t_slip = state["truth"]
+        if t_ok is None and start is not None:
+            t_ok, t_cause = False, state["cause"]  # the truth never saw a grasp: not lifted
+        counted = {c: redrawn.count(c) for c in dict.fromkeys(redrawn)}
+        event = GraspTrial(
+            trial, obs.move, self.arm.now(), seed, reachable, ok, state["cause"],
+            j.rise_mm if j else math.nan, j.slip_mm if j else math.nan, tuple(state["pads"]),
+            state["pos"], state["ori"], state["moves"], det_err, self.wall() - wall0,
+            judged_by="cameras", mishap=mishap, redraws=len(redrawn),
+            redraw_causes=", ".join(f"{c} x{n}" for c, n in counted.items()),
+            rise_px=j.rise_px if j else nan2, rise_needed_px=j.rise_needed_px if j else nan2,
+            slip_px=j.slip_px if j else nan2, slip_bound_px=j.slip_bound_px if j else nan2,
+            table_clear=j.table_clear if j else (False, False), truth_success=t_ok,
+            truth_cause=t_cause, truth_lift_mm=t_lift, truth_slip_mm=t_slip)
         obs.emit(event)
-        return GraspTrialResult(trial, ok, state["cause"], state["lift"], state["slip"], event)
+        return GraspTrialResult(trial, ok, state["cause"], event.lift_mm, event.slip_mm, event)
+
+    def _grasp(self, trial: int, found: _Found, mishap: str, state: dict) -> bool:
+        """Reach, close, lift, hold and judge a placement the plan can use; the cause of a
+        failure before the judgement in ``state``, the judgement and the truth's beside it.
+        True when the gripper was closed (it may hold the cylinder)."""
+        obs, w, plan = self.observer, self.cfg.workcell, found.plan
+        if mishap == "knock":
+            self.workcell.disturb("knock")
+            self._truth(trial, "knocked")
+        # swing out beside the cylinder, not through it: from the parked posture the
+        # fingers rise from below and inside, where the cylinder stands
+        seen = self._reach(goal_from_world(*found.aside, self.cfg), state)
+        if seen is None:
+            return False
+        seen = self._fine_path(found.aside, (plan.lights_mm["pregrasp"], plan.lights_line), seen,
+                               state)
+        self._truth(trial, "pregrasp")
+        if seen is None:
+            return False
+        seen = self._fine_path((plan.lights_mm["pregrasp"], plan.lights_line),
+                               (plan.lights_mm["grasp"], plan.lights_line), seen, state)
+        if seen is None:
+            return False
+        self._gripper(trial, True)
+        obs.rest(CLOSE_S)
+        self._truth(trial, "closed")
+        lifted_seen = self._fine_path((plan.lights_mm["grasp"], plan.lights_line),
+                                      (plan.lights_mm["lift"], plan.lights_line), seen, state,
+                                      judge=False)
+        state["cause"] = ""  # the lift is judged by the cameras, not by its tolerance
+        lifted_frames = tuple(obs.last_frames.images)
+        lifted = self._truth(trial, "lifted")
+        truth0 = self.arm.ground_truth()
+        before = (np.subtract(lifted.centre_mm, truth0.gripper_mm)
+                  if lifted is not None and truth0 is not None else None)
+        if mishap == "drop":
+            obs.rest(0.5 * w.hold_s)
+            self._gripper(trial, False)
+            obs.rest(0.5 * w.hold_s)
+        else:
+            obs.rest(w.hold_s)
+        held_seen = obs.look("judge")
+        held_frames = tuple(obs.last_frames.images)
+        held = self._truth(trial, "held")
+        state["judged"] = judge_grasp(
+            found.frames, found.fix, lifted_frames,
+            None if lifted_seen is None else lifted_seen.u, held_frames,
+            held_seen.u if held_seen.ok else None, (self.cfg.camera1, self.cfg.camera2), w,
+            self.cfg.vision.threshold)
+        pads = self.workcell.pads_touching()
+        if held is not None and found.start is not None:
+            state["pads"] = pads or (False, False)
+            truth = self.arm.ground_truth()
+            slip = math.nan
+            if before is not None and truth is not None:
+                slip = float(np.linalg.norm(np.subtract(held.centre_mm, truth.gripper_mm)
+                                            - before))
+            lift = float(held.centre_mm[2] - found.start.centre_mm[2])
+            cause = ("grasp slipped" if not all(state["pads"])
+                     else "not lifted" if lift < w.success_lift_mm else "")
+            state["truth"] = (cause == "", cause, lift, slip)
+        return True
 
     def _reach(self, goal: GraspGoal, state: dict) -> Sighting | None:
         """A reach with a coarse move (``sessions/grasp.reach``); the last sighting, or None
@@ -437,11 +567,24 @@ class DemoSession:
         return seen
 
 
+def mishap_cycle(names) -> Callable[[int], str]:
+    """Trial t's mishap from a list taken in turn ("none" or "": none), e.g.
+    ("none", "knock", "drop", "beside"). Raises ValueError naming the allowed ones."""
+    names = tuple("" if n in ("", "none") else n for n in names)
+    bad = [n for n in names if n not in MISHAPS]
+    if bad:
+        raise ValueError(f"no mishap {bad[0]!r}; allowed: none, {', '.join(MISHAPS)}")
+    if not names:
+        return lambda trial: ""
+    return lambda trial: names[trial % len(names)]
+
+
 class DemoExperiment:
     """`softarm grasp demo` (the ``grasp-demo`` experiment): trial t places the cylinder
     with seed ``setup.seed * 1000 + t`` (``options["reachable"]`` False: out of the
     arm's reach, the failure path) and grasps it with the recorded networks
-    (``setup.restore``); a trial is never void. Needs the workcell."""
+    (``setup.restore``); a trial is never void. ``options["mishaps"]``: a list of
+    mishaps taken in turn (``mishap_cycle``). Needs the workcell."""
 
     section = "workcell"
     prefix = "demo"
@@ -453,8 +596,9 @@ class DemoExperiment:
         nets = GraspNetworks.from_arrays(setup.cfg, setup.restore)
         self.seed = setup.seed
         self.reachable = bool(setup.options.get("reachable", True))
+        mishaps = mishap_cycle(setup.options.get("mishaps", ()))
         self.session = DemoSession(setup.arm, setup.workcell, nets, setup.cfg, setup.sink,
-                                   stop=setup.stop)
+                                   stop=setup.stop, mishap=mishaps)
 
     def start(self) -> bool:
         return True

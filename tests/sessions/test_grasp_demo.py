@@ -26,16 +26,7 @@ from softarm_cli.viz.rrd import read_rrd
 from softarm_cli.viz.view import rerun_executable
 
 runner = CliRunner()
-TRIALS = 3
-NET_STEPS = 150  # a briefly trained network: ~1.5 min here
-
-
-@pytest.fixture(scope="module")
-def grasp_net(tmp_path_factory):
-    out = tmp_path_factory.mktemp("net") / "grasp.mcap"
-    res = runner.invoke(app, ["grasp", "train", "--steps", str(NET_STEPS), "--out", str(out)])
-    assert res.exit_code == 0, res.output + str(res.exception)
-    return out
+TRIALS = 3  # on the briefly trained network ``grasp_net`` (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
@@ -118,11 +109,53 @@ def test_a_briefly_trained_network_grasps_and_holds(demo_run):
         held = [e for e in events if isinstance(e, CylinderTruth) and e.step == t.step
                 and e.label == "held"][0]
         placed = [e for e in events if isinstance(e, CylinderTruth) and e.step == t.step
-                  and e.label == "placed"][0]
+                  and e.label == "placed"][-1]  # the placement used (after any redraw)
+        # the cameras judged it a success; the ground truth agrees
+        assert t.judged_by == "cameras" and t.truth_success is True
         assert held.pads_touching == (True, True)
         assert held.centre_mm[2] - placed.centre_mm[2] >= 50.0
-        assert t.lift_mm == pytest.approx(held.centre_mm[2] - placed.centre_mm[2])
-        assert 0.0 <= t.slip_mm < 2.0  # over the 2 s hold, relative to the gripper
+        assert t.truth_lift_mm == pytest.approx(held.centre_mm[2] - placed.centre_mm[2])
+        # the lift the cameras measured is the true one to a few mm (triangulation)
+        assert t.lift_mm == pytest.approx(t.truth_lift_mm, abs=5.0)
+        assert 0.0 <= t.truth_slip_mm < 2.0  # over the 2 s hold, relative to the gripper
+        assert all(s <= b for s, b in zip(t.slip_px, t.slip_bound_px))
+        assert t.table_clear == (True, True)
+
+
+@pytest.mark.slow
+def test_a_placement_the_plan_cannot_use_is_drawn_again_and_said(demo_run):
+    out, printed = demo_run
+    trials = list(open_recording(out).events(kinds=(GraspTrial,)))
+    max_redraws = load_config().workcell.max_redraws
+    for t in trials:
+        # a reachable trial fails for its placement only after every redraw was tried
+        if t.cause in ("target unreachable", "cylinder not found"):
+            assert t.redraws == max_redraws, t
+        assert t.redraws == sum(int(c.rpartition(" x")[2])
+                                for c in filter(None, t.redraw_causes.split(", ")))
+    total = sum(t.redraws for t in trials)
+    summary = [ln for ln in printed.splitlines() if ln.startswith("grasped ")][0]
+    assert (f"{total} placements redrawn" in summary if total
+            else "no placement redrawn" in summary), summary
+    placed = [e for e in open_recording(out).events(kinds=(CylinderTruth,))
+              if e.label == "placed"]
+    assert len(placed) == len(trials) + total
+
+
+@pytest.mark.slow
+def test_mishaps_fail_in_the_cameras_as_in_the_ground_truth(grasp_net, tmp_path):
+    out = tmp_path / "mishaps.mcap"
+    res = runner.invoke(app, ["grasp", "demo", "--net", str(grasp_net), "--trials", "3",
+                              "--seed", "2", "--out", str(out), "--mishaps", "knock,drop,beside"])
+    assert res.exit_code == 0, res.output + str(res.exception)
+    trials = list(open_recording(out).events(kinds=(GraspTrial,)))
+    assert [t.mishap for t in trials] == ["knock", "drop", "beside"]
+    for t in trials:
+        assert not t.success and t.truth_success is False, t
+    table = json.loads(runner.invoke(app, ["report", str(out), "--json"]).output)
+    a = table["agreement"]
+    assert a["trials"] == 3 and a["agree"] == 3 and a["cameras ok, truth failed"] == 0
+    assert set(a["by_mishap"]) == {"knock", "drop", "beside"}
 
 
 @pytest.mark.slow
@@ -176,14 +209,3 @@ def test_the_approach_matches_the_simulated_gripper_within_2_deg():
             mujoco.mj_forward(arm.model, arm.data)
             true = -arm.data.xmat[arm.model.body("gripper").id].reshape(3, 3)[:, 2]
             assert np.degrees(np.arccos(np.clip(g @ true, -1, 1))) < 2.0
-
-
-@pytest.mark.slow
-def test_a_real_arm_is_refused_in_one_line(grasp_net, tmp_path):
-    out = tmp_path / "serial.mcap"
-    res = runner.invoke(app, ["grasp", "demo", "--net", str(grasp_net), "--out", str(out),
-                              "--set", "arm.backend=serial"])
-    assert res.exit_code == 2, res.output
-    err = res.stderr.strip()
-    assert len(err.splitlines()) == 1 and "simulated workcell" in err, err
-    assert "Traceback" not in res.output and not out.exists()

@@ -163,10 +163,9 @@ def test_bad_grasp_inputs_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.slow
-def test_orientation_error_falls_over_a_short_run(tmp_path):
-    out = tmp_path / "learn.mcap"
-    _grasp_train(out, 150, "run.snapshot_every=50")
-    steps = [e for e in open_recording(out).events(kinds=(StepSummary,))]
+def test_orientation_error_falls_over_a_short_run(grasp_net):
+    # the shared 150-step run (tests/conftest.py)
+    steps = [e for e in open_recording(grasp_net).events(kinds=(StepSummary,))]
     early = [s for s in steps if s.step < 30]
     late = [s for s in steps if s.step >= 120]
     med = lambda ss, k: float(np.median([getattr(s, k) for s in ss]))  # noqa: E731

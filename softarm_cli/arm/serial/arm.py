@@ -24,11 +24,15 @@ The arm's clock is the units' own (the ms tick of each ``R`` reply), so the sett
 (``settle.velocity_deg_s`` for ``settle.hold_s``, at most ``settle.timeout_s``) runs on
 arm time, also against the time-scaled emulator. Calls block on the line (wall time).
 
-Safe state: ``safe_stop`` ramps every unit it can still reach to the home pressures and
-opens the gripper, trying every unit even when one fails; ``close`` then closes the
-ports and, after a fault, raises ArmError with the cause and one more line on the safe
-state: reached, or which units did not confirm it. Every unit is also told
-(``W``) to vent to the home pressures by itself after ``arm.watchdog_s`` of silence.
+Safe state: ``safe_stop`` ramps every unit it can still reach to the home pressures,
+trying every unit even when one fails, and leaves the gripper as it is: an open one is
+confirmed open, a closed one is confirmed closed (it may hold an object, which must not
+fall from the height of a reach; a person takes it and opens it, docs/real-arm.md);
+``close`` then closes the ports and, after a fault, raises ArmError with the cause and
+one more line on the safe state: reached, or which units did not confirm it. Every
+unit is also told (``W``) to vent to the home pressures by itself after
+``arm.watchdog_s`` of silence; a vent does not move the gripper's valves. Connecting
+does not switch the gripper either: it stays as the units report it.
 """
 
 from __future__ import annotations
@@ -148,7 +152,6 @@ class SerialArm:
             self._connect()
             self._cameras = CameraPair(cfg)
             self._ramp(self._home, tolerate=False)
-            self.set_gripper(False)
         except BaseException:
             self._abandon()
             raise
@@ -320,6 +323,8 @@ class SerialArm:
                 sample = (self._heard_wall[1] - 37 * self._byte_s,
                           (tick - self._tick0[1]) / 1000.0)
                 self._sync = (sample if self._sync is None else self._sync[0], sample)
+            if u == self._gripper_unit:
+                self._gripper_closed = bool(st.flags & sp.FLAG_GRIPPER_CLOSED)
             self._angles[u - 1] = st.angle_deg
             self._measured[u - 1] = sp.counts_to_psi(st.measured_counts[0],
                                                      self.pressure_max_psi, self._bits)
@@ -478,16 +483,17 @@ class SerialArm:
 
     # -------------------------------------------------------------- safety
     def safe_stop(self) -> None:
-        """Ramp every reachable unit to the home pressures and open the gripper, trying
-        every unit even if one fails (``units_failed_safe`` says which and why). Never
-        raises."""
+        """Ramp every reachable unit to the home pressures and confirm the gripper as it is
+        (open stays open, closed stays closed: it may hold an object), trying every unit
+        even if one fails (``units_failed_safe`` says which and why). Never raises."""
         if self._closed or not getattr(self, "_lines", None):
             return
         failed: dict[int, str] = {}
         try:
             failed.update(self._ramp(self._home.copy(), tolerate=True))
             if self._gripper_unit not in failed:
-                _, f = self._exchange([sp.SetGripper(self._gripper_unit, False)], tolerate=True)
+                _, f = self._exchange([sp.SetGripper(self._gripper_unit, self._gripper_closed)],
+                                      tolerate=True)
                 failed.update(f)
         except Exception as exc:  # noqa: BLE001 - a safe stop must not fail the caller
             for u in range(1, 6):
@@ -509,9 +515,10 @@ class SerialArm:
         the home pressures, gripper open), or which units confirmed it and which did not
         and why (a unit whose port is gone is said once, not with the port's error again)."""
         failed = self.units_failed_safe
+        grip = ("gripper kept closed (it may hold an object: support it, then open the "
+                "gripper)" if self._gripper_closed else "gripper open")
         if not failed:
-            return ("safe state: reached: all five units confirmed the home pressures, "
-                    "gripper open")
+            return f"safe state: reached: all five units confirmed the home pressures, {grip}"
         ok = [u for u in range(1, 6) if u not in failed]
         why: dict[str, list[int]] = {}
         for u, text in sorted(failed.items()):
@@ -520,7 +527,7 @@ class SerialArm:
                            []).append(u)
         causes = "; ".join(f"{_units(us)}: {text}" for text, us in why.items())
         if ok:
-            gripper = "" if self._gripper_unit in failed else ", gripper open"
+            gripper = "" if self._gripper_unit in failed else f", {grip}"
             head = f"{_units(ok)} confirmed the home pressures{gripper}; NOT confirmed by "
         else:
             head = "NOT confirmed by any unit: "

@@ -441,12 +441,13 @@ class SimArm:
     # ------------------------------------------------------------------ safety
 
     def safe_stop(self) -> None:
-        """Command the home pressures and open the gripper. Never raises."""
+        """Command the home pressures; the gripper stays as it is (a closed one may hold
+        the cylinder, which must not fall from height: the Arm protocol's rule). Never
+        raises."""
         if self._closed:
             return
         try:
             self._send(self._home.copy())
-            self.set_gripper(False)
         except Exception:  # noqa: BLE001 - a safe stop must not fail the caller
             pass
 

@@ -136,6 +136,33 @@ def test_a_nak_storm_stops_the_arm_and_the_others_still_get_the_safe_state(make_
     assert held[1] != pytest.approx(HOME[1], abs=0.5)  # unit 2 never heard it
 
 
+def test_a_closed_gripper_is_kept_closed_in_the_safe_state(make_emulator):
+    # it may hold the cylinder: a fault or an exit must not drop it from height
+    emu = make_emulator()
+    arm = make_arm(host_config(emu, *FAST))
+    arm.command([32.0, 44.0, 46.0, 33.0, 30.0])
+    arm.set_gripper(True)
+    assert emu.gripper_closed
+    emu.inject(Fault("silent", unit=3))
+    with pytest.raises(ArmError) as err:
+        arm.command([34.0, 45.0, 47.0, 34.0, 30.0])
+    with pytest.raises(ArmError):
+        arm.close()
+    (safe,) = err.value.__notes__
+    assert safe.startswith("safe state: units 1, 2, 4, 5 confirmed the home pressures, "
+                           "gripper kept closed"), safe
+    assert emu.gripper_closed  # confirmed closed, never opened
+    held = emu.commanded_psi()
+    assert held[[0, 1, 3, 4]] == pytest.approx(HOME[[0, 1, 3, 4]], abs=0.02)
+    # and a new connection leaves it as the units report it
+    emu.clear_faults()
+    again = make_arm(host_config(emu, *FAST))
+    assert emu.gripper_closed
+    again.set_gripper(False)
+    again.close()
+    assert not emu.gripper_closed
+
+
 def test_settle_watches_the_encoders_and_ground_truth_is_marked(make_emulator):
     emu = make_emulator()
     arm = make_arm(host_config(emu))
