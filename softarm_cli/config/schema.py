@@ -490,6 +490,10 @@ class WorkcellConfig:
     hold_s: float = _f(2.0, "hold after the lift, full physics", 0.1, 60.0)
     success_lift_mm: float = _f(50.0, "a grasp succeeds with the cylinder this far above its "
                                 "start after the hold", 1.0, 300.0)
+    judge_slip_mm: float = _f(10.0, "the cameras' judgement: the cylinder's silhouette may move "
+                              "this far relative to the lights' midpoint over the hold (converted "
+                              "to px at the cylinder's depth in each camera; ~3 px at 2 m)",
+                              1.0, 100.0)
 
 
 @dataclass(frozen=True)

@@ -129,7 +129,7 @@ def locate_cylinder(images, cameras: tuple[CameraConfig, ...], min_grey: int, ma
         origins.append(np.asarray(cam.position_mm, dtype=float))
         rays.append(d0)
         normals.append(np.cross(d0, d1))
-    centre, residual = _closest_point(origins[0], rays[0], origins[1], rays[1])
+    centre, residual = closest_point(origins[0], rays[0], origins[1], rays[1])
     axis = np.cross(normals[0], normals[1])
     n = np.linalg.norm(axis)
     if not n > 1e-9:
@@ -142,8 +142,9 @@ def locate_cylinder(images, cameras: tuple[CameraConfig, ...], min_grey: int, ma
                        tuple(float(v) for v in axis), residual)
 
 
-def _closest_point(p1, d1, p2, d2) -> tuple[np.ndarray, float]:
-    """Midpoint of the shortest segment between two rays (unit directions), and its length."""
+def closest_point(p1, d1, p2, d2) -> tuple[np.ndarray, float]:
+    """Midpoint of the shortest segment between two rays (origins p, unit directions d; mm),
+    and its length (mm): the stereo fix of a point seen by both cameras."""
     w = p1 - p2
     b = float(d1 @ d2)
     denom = 1.0 - b * b
