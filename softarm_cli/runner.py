@@ -527,17 +527,16 @@ def run_grasp_demo(net: Path, trials: int, seed: int, out: Path | None, view: st
     (sessions/demo.py MISHAPS, "none"); ``operator``: the person at a serial rig's
     workcell (see :func:`run_experiment`; None: nobody is asked, ``--yes``). Blocks
     until done or stopped."""
-    # the arm, cameras and networks as trained; the workcell is the demo's own
-    cfg, snap, _ = _recorded_snapshot(net, "final", warn, overrides, ("workcell",))
+    from softarm_cli.sessions.demo import mishap_cycle
     from softarm_cli.sessions.grasp import GraspNetworks
 
-    from softarm_cli.sessions.demo import mishap_cycle
-
-    GraspNetworks.from_arrays(cfg, snap.arrays)  # refuses a position run before anything
     try:
         mishap_cycle(mishaps)
     except ValueError as exc:
         raise UsageError(f"--mishaps: {exc}") from None
+    # the arm, cameras and networks as trained; the workcell is the demo's own
+    cfg, snap, _ = _recorded_snapshot(net, "final", warn, overrides, ("workcell",))
+    GraspNetworks.from_arrays(cfg, snap.arrays)  # refuses a position run before anything
     info = run_info("grasp-demo", argv, seed)
     info["network"] = str(net)
     return run_experiment(cfg, "grasp-demo", trials, out=out, view=view, info=info,

@@ -571,7 +571,7 @@ def mishap_cycle(names) -> Callable[[int], str]:
     """Trial t's mishap from a list taken in turn ("none" or "": none), e.g.
     ("none", "knock", "drop", "beside"). Raises ValueError naming the allowed ones."""
     names = tuple("" if n in ("", "none") else n for n in names)
-    bad = [n for n in names if n not in MISHAPS]
+    bad = [n for n in names if n and n not in MISHAPS]
     if bad:
         raise ValueError(f"no mishap {bad[0]!r}; allowed: none, {', '.join(MISHAPS)}")
     if not names:

@@ -209,7 +209,7 @@ class SimWorkcell:
         raise ArmError("no probe posture leans the fingers' travel within workcell.max_tilt_deg "
                        "in 100 draws; widen it or the grasp roll pressure range")
 
-    def place(self, seed: int, reachable: bool = True) -> Placement:
+    def place(self, seed: int, reachable: bool = True, again: str = "") -> Placement:
         """Put the cylinder on its pedestal for a new trial (the operator's move; blocks for
         a probe settle, ~0.1 s a draw). Returns where it was put, ground truth.
 
