@@ -5,35 +5,39 @@ whether the gripper lifted it. :func:`judge_grasp` takes the frames of three mom
 a `softarm grasp demo` trial: the parked arm's look at the placed cylinder ("placed",
 with its :class:`~softarm_cli.vision.cylinder.CylinderFix`), the arm back at the
 pre-grasp point with the gripper closed ("lifted", with the lights' midpoint u) and the
-same after ``workcell.hold_s`` ("held", with u again). A trial succeeds when, in BOTH
-cameras:
+same after ``workcell.hold_s`` ("held", with u again). A trial succeeds when the
+cylinder is seen in BOTH cameras in every frame and:
 
-1. **the silhouette rose with the gripper** by at least ``workcell.success_lift_mm``:
-   its bottom end (the mean of its pixels within ``BOTTOM_BAND_PX`` of its lowest one
-   along the image direction of world up) lies, held vs placed, at least the demanded
-   lift in px higher along that direction. The demanded px come from the camera model
-   (:func:`lift_px`: the placed centre and the centre raised by that many mm, projected
-   through the pinhole model; ~13 px for 50 mm at 2 m with the default cameras). The
-   bottom end, not the centroid: the closed fingers cut a held cylinder's silhouette
-   in two, and the wrist hides its top, which moves the centroid by 10 px and more
-   (~30 mm), while the cylinder's lower part hangs below the fingers, in view. The same
-   rise, lifted vs placed, tells "not lifted" (it never went up) from "grasp slipped"
-   (it went up, then left the fingers). ``rise_mm`` is the placed centre moved in each
-   camera as its bottom end moved, triangulated (reported, not judged: it is fooled by
-   a change of shape, e.g. a lying cylinder);
+1. **it rose with the gripper** by at least ``workcell.success_lift_mm``. In each
+   camera, the silhouette's bottom end (the mean of its pixels within
+   ``BOTTOM_BAND_PX`` of its lowest one along the image direction of world up) moved,
+   placed to held; the placed centre moved by as much in each camera and triangulated
+   through both cameras' models (``rise_mm``) must lie that much higher, and at most
+   ``SHIFT_MAX_LENGTHS`` of the cylinder's length aside (``shift_mm``), where it stood.
+   The bottom end, not the centroid: the closed fingers cut a held cylinder's silhouette
+   in two and the wrist hides its top, which moves the centroid by 10 px and more
+   (~30 mm), while the cylinder's lower part hangs below the fingers, in view.
+   Triangulated, not per camera: in the demo the grasp pushes the cylinder ~20 mm
+   aside and tilts it ~7 deg, which moves its bottom end towards one camera or the
+   other; seen along the image of world up alone (``rise_px``, reported beside the
+   demanded lift's px ``rise_needed_px`` from :func:`lift_px`, ~11-13 px for 50 mm)
+   a 77 mm lift read as 50 mm in one camera. The shift bound rejects a triangulation of
+   two bottom ends that are not one point moved (a lying cylinder's: 117 mm aside;
+   lifted upright ones: 19-30 mm). The same test lifted vs placed tells "not lifted"
+   (it never went up) from "grasp slipped" (it went up, then left the fingers);
 2. **it stayed between the fingers for the hold**: its centroid relative to the lights'
    midpoint (rigid on the gripper) moved by at most ``workcell.judge_slip_mm`` over the
-   hold, lifted vs held, converted to px at the held cylinder's depth in each camera
-   (:func:`px_at_depth`; ~3.4 px for 10 mm). The fingers cut the silhouette the same way
-   in both frames as long as the cylinder sits still in them, so the centroid is fair
-   here (on the simulator it reads the true slip within ~15 %);
+   hold, lifted vs held, in each camera, that bound converted to px at the held
+   cylinder's depth (:func:`px_at_depth`; ~3 px for 10 mm). The fingers cut the
+   silhouette the same way in both frames as long as the cylinder sits still in them,
+   so the centroid is fair here (on the simulator it reads the true slip within ~15 %);
 3. **the table is clear where it stood**: in the held frames, the part of the placed
-   silhouette that a cylinder raised by the demanded lift must have left (its pixels
-   less than the demanded px above its bottom end, grown by a pixel: "the vacated
-   part") holds less than ``TABLE_CLEAR_FRACTION`` cylinder-grey pixels. A piece lying
-   wholly there (``ON_TABLE_FRACTION`` of it) is left on the table and never counts as
-   the lifted cylinder, so something grey left behind fails this test rather than the
-   rise.
+   silhouette that a cylinder raised by the demanded lift has left (its pixels less
+   than ``VACATED_FRACTION`` of the demanded px above its bottom end, grown by a pixel:
+   "the vacated part") holds less than ``TABLE_CLEAR_FRACTION`` cylinder-grey pixels.
+   A piece lying wholly there (``ON_TABLE_FRACTION`` of it) is left on the table and
+   never counts as the lifted cylinder, so something grey left behind fails this test
+   rather than the rise.
 
 Silhouettes: pixels with ``workcell.detect_min_grey <= I < vision.threshold`` after a
 3x3 opening (the rule of ``vision/cylinder.py``: the lamps and their halos never count),
@@ -48,38 +52,32 @@ frame. No elongation test (a cut silhouette may look round). Fewer than
 ``detect_min_area_px`` pixels, or a piece cut by the frame's edge, is not seen.
 
 Causes, the first that applies (``JUDGE_CAUSES``): "cylinder not seen" (no placed fix);
-"not lifted" (seen in both lifted frames, risen less than demanded in one); "lights
-lost" (no u at the lift or after the hold: nothing to measure the slip against);
-"cylinder not seen" (in a lifted frame, neither by the fingers nor where it stood: e.g.
-knocked off its stand and out of view); "grasp slipped" (gone from a held frame, or
-slipped beyond the bound); "not lifted" (held rise below the demanded one); "table not
-clear".
+"not lifted" (seen in both lifted frames, not risen as demanded); "lights lost" (no u at
+the lift or after the hold: nothing to measure the slip against); "cylinder not seen"
+(in a lifted frame, neither by the fingers nor where it stood: e.g. knocked off its
+stand and out of view); "grasp slipped" (gone from a held frame, or slipped beyond the
+bound); "not lifted" (held, not risen as demanded); "table not clear".
 
 How it can be fooled. It sees grey silhouettes, not the cylinder. (a) Another grey
 object by the fingers that rises with them, or in the hand while the cylinder was taken
-away, passes for the cylinder; one left where the cylinder stood, or below the gripper,
-fails the trial (the union's bottom end stays low). Anything of cylinder grey on the
-arm would join the silhouette: the simulated arm is darker than ``detect_min_grey``, a
-real one must be too (or be masked). (b) The rise is measured along the image of world
-up, which assumes the lift is vertical, as the demo's is (back to the pre-grasp point,
-``descent_mm`` straight up): a lift or a push towards a camera reads as less rise in
-it, away from it as more. Requiring both cameras keeps an inward move from passing
-(on the simulator a cylinder carried 360 mm inwards and 140 mm down rose 27 px in one
-camera, 6 px in the other: "not lifted"); a cylinder that tilts in the grasp shifts its
-bottom end by up to half its diameter. (c) Knocked over, the cylinder falls off its
+away, passes for the cylinder; one left where the cylinder stood, or anywhere below the
+gripper within the window, fails the trial (the union's bottom end stays low). Anything
+of cylinder grey on the arm would join the silhouette: the simulated arm is darker than
+``detect_min_grey``, a real one must be too (or be masked). (b) The bottom end stands
+for the whole cylinder: one that tilts far in the grasp, or hangs by its end, moves its
+bottom end differently from its centre; a link in front of the lower end in a held
+frame makes it look higher (a false rise). (c) Knocked over, the cylinder falls off its
 small stand and out of view ("cylinder not seen"); lying where it stood it is "not
 lifted"; but a knocked cylinder that the fingers do pick up (lying or leaning) passes,
-rightly, by the rule: the simulator's ground truth, which wants both pads touching,
-may call a cylinder lifted and held by one pad and the palm a failure. (d) Dropped
+rightly, by the rule, while the simulator's ground truth, which wants both pads
+touching, may call one lifted and held by one pad and the palm a failure. (d) Dropped
 during the hold, it is gone from the held frames or far from the lights ("grasp
-slipped"); one that slides a little and is caught again is judged by its slip against
+slipped"); one that slides and is caught again is judged by its slip against
 ``judge_slip_mm`` (on the simulator: 25 mm true slip read as 29 mm). A drop after the
 held frames were taken, or a creep below the bound (a few px), passes. (e) A grasp
-beside it, on air, leaves it standing: no rise, table not clear. (f) Occlusion: a link
-in front of the cylinder's lower end in a held frame makes the bottom end look higher
-(a false rise) in that camera; the other camera must agree. (g) The camera model is the
-config's: a camera moved after calibration converts mm to px wrongly, and the demanded
-lift and the slip bound with it.
+beside it, on air, leaves it standing: no rise, table not clear. (f) The camera model
+is the config's: a camera moved after calibration triangulates wrongly and converts mm
+to px wrongly, and the lift and the slip bound with it.
 
 Pixel convention as ``vision.lights``. Pure: no I/O, no clock. Nothing here blocks.
 """
@@ -98,8 +96,12 @@ from softarm_cli.vision.cylinder import CylinderFix, closest_point
 
 JUDGE_CAUSES = ("cylinder not seen", "not lifted", "lights lost", "grasp slipped",
                 "table not clear")
+# a risen centre this far aside (x the cylinder's length) is not the standing cylinder lifted
+# (measured: 19-30 mm for lifted ones in the demo, 117 mm for a lying cylinder's bottom end)
+SHIFT_MAX_LENGTHS = 0.5
 BOTTOM_BAND_PX = 2.0  # the bottom end: mean of the pixels within this of the lowest one
 MIN_PIECE_PX = 6  # a piece of a cut silhouette counts from this many px (after the opening)
+VACATED_FRACTION = 0.5  # a cylinder lifted as demanded has left this much of that lift's px
 TABLE_CLEAR_FRACTION = 0.1  # the vacated part of the placed silhouette may hold this much grey
 ON_TABLE_FRACTION = 0.9  # a piece with this much of it in the vacated part is left on the table
 _OPEN = np.ones((3, 3), np.uint8)
@@ -113,13 +115,15 @@ class GraspJudgement:
     success: bool
     cause: str  # "" when success, else one of JUDGE_CAUSES
     rise_mm: float  # triangulated centre rise, held vs placed, mm (NaN when not seen)
-    rise_px: tuple[float, float]  # bottom end's rise, held vs placed, along image up, px
-    rise_needed_px: tuple[float, float]  # workcell.success_lift_mm in px at the placed centre
+    rise_px: tuple[float, float]  # bottom end's rise, held vs placed, along image up (shown)
+    rise_needed_px: tuple[float, float]  # success_lift_mm straight up, px, at the placed centre
     slip_px: tuple[float, float]  # centroid relative to the lights' midpoint, over the hold
     slip_bound_px: tuple[float, float]  # workcell.judge_slip_mm in px at the cylinder's depth
     slip_mm: float  # the larger camera's slip, mm at the cylinder's depth (NaN when unknown)
     table_clear: tuple[bool, bool]  # per camera, in the held frames
-    lifted_rise_px: tuple[float, float] = (math.nan, math.nan)  # as rise_px, lifted vs placed
+    shift_mm: float = math.nan  # horizontal move of the triangulated centre, held vs placed
+    lifted_rise_mm: float = math.nan  # as rise_mm, lifted vs placed
+    lifted_shift_mm: float = math.nan  # as shift_mm, lifted vs placed
 
 
 @dataclass(frozen=True)
@@ -230,7 +234,7 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
     nan2 = (math.nan, math.nan)
     out = dict(rise_mm=math.nan, rise_px=nan2, rise_needed_px=nan2, slip_px=nan2,
                slip_bound_px=nan2, slip_mm=math.nan, table_clear=(False, False),
-               lifted_rise_px=nan2)
+               shift_mm=math.nan, lifted_rise_mm=math.nan, lifted_shift_mm=math.nan)
 
     def verdict(cause: str) -> GraspJudgement:
         return GraspJudgement(success=cause == "", cause=cause, **out)
@@ -247,7 +251,8 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
     if any(p is None for p in placed):
         return verdict("cylinder not seen")
 
-    vacated = [_vacated(p, up, need) for p, up, (_, need) in zip(placed, ups, lifts)]
+    vacated = [_vacated(p, up, VACATED_FRACTION * need)
+               for p, up, (_, need) in zip(placed, ups, lifts)]
 
     def find(images, lights_u) -> list[_Silhouette | None]:
         """The cylinder by the fingers (around the lights' midpoint) or where it stood (but
@@ -262,9 +267,16 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
         return [_silhouette(img, *args, up, win, vac)
                 for img, up, win, vac in zip(images, ups, windows, vacated)]
 
-    def rises(sils) -> tuple[float, ...]:
-        """The bottom end's rise above the placed one along image up, px per camera."""
-        return tuple(float((s.bottom_px - p.bottom_px) @ up) for s, p, up in zip(sils, placed, ups))
+    def moved(sils) -> tuple[float, float, np.ndarray]:
+        """The placed centre moved in each camera as the bottom end did, triangulated: its
+        rise and its horizontal shift (mm), and where it is (mm)."""
+        est = [np.asarray(s.centre_px) + h.bottom_px - p.bottom_px
+               for s, h, p in zip(placed_fix.sightings, sils, placed)]
+        c, _ = _triangulate(est, cams)
+        return float(c[2] - c0[2]), float(np.hypot(*(c[:2] - c0[:2]))), c
+
+    def low(rise_mm: float, shift_mm: float) -> bool:
+        return rise_mm < w.success_lift_mm or shift_mm > SHIFT_MAX_LENGTHS * w.cylinder_length_mm
 
     lifted, held = find(lifted_images, lifted_lights_u), find(held_images, held_lights_u)
     # the table where it stood, in the held frames: the part a lifted cylinder has left
@@ -276,19 +288,12 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
     out["table_clear"] = tuple(clear)
     c1 = c0
     if all(h is not None for h in held):
-        out["rise_px"] = rises(held)
-        # the placed centre moved as the bottom end did, in each camera, triangulated
-        est = [np.asarray(s.centre_px) + h.bottom_px - p.bottom_px
-               for s, h, p in zip(placed_fix.sightings, held, placed)]
-        c1, _ = _triangulate(est, cams)
-        out["rise_mm"] = float(c1[2] - c0[2])
-
-    def low(r) -> bool:
-        return any(x < n for x, n in zip(r, out["rise_needed_px"]))
-
+        out["rise_px"] = tuple(float((h.bottom_px - p.bottom_px) @ up)
+                               for h, p, up in zip(held, placed, ups))
+        out["rise_mm"], out["shift_mm"], c1 = moved(held)
     if all(s is not None for s in lifted):
-        out["lifted_rise_px"] = rises(lifted)
-        if low(out["lifted_rise_px"]):
+        out["lifted_rise_mm"], out["lifted_shift_mm"], _ = moved(lifted)
+        if low(out["lifted_rise_mm"], out["lifted_shift_mm"]):
             return verdict("not lifted")  # seen, but never went up with the gripper
     if lifted_lights_u is None or held_lights_u is None:
         return verdict("lights lost")
@@ -306,7 +311,7 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
     out["slip_mm"] = max(sl / k for sl, k in zip(slips, scale))
     if any(sl > b for sl, b in zip(slips, out["slip_bound_px"])):
         return verdict("grasp slipped")
-    if low(out["rise_px"]):
+    if low(out["rise_mm"], out["shift_mm"]):
         return verdict("not lifted")
     if not all(clear):
         return verdict("table not clear")

@@ -158,13 +158,15 @@ def test_a_lifted_and_held_cylinder_is_a_success(cfg, trials):
     j = t.judgement
     assert t.truth_success and t.truth_lift_mm > 70.0 and t.truth_slip_mm < 2.0
     assert j.success and j.cause == "", j
-    # measured: rise 18.3 / 22.4 px of 12.9 / 13.2 demanded; slip 0.24 / 0.17 px of 3.3 / 3.5
+    # measured: rise 18.3 / 22.4 px (shown, not judged) of 12.9 / 13.2 for 50 mm straight up;
+    # slip 0.24 / 0.17 px of 3.3 / 3.5
     for rise, need in zip(j.rise_px, j.rise_needed_px):
         assert rise > need + 3.0
     for slip, bound in zip(j.slip_px, j.slip_bound_px):
         assert slip < 0.3 * bound
     assert j.table_clear == (True, True)
     assert j.rise_mm == pytest.approx(t.truth_lift_mm, abs=10.0)  # measured 84.5 vs 87.7
+    assert j.shift_mm < 0.6 * cfg.workcell.cylinder_diameter_mm  # measured 19 mm
     assert j.slip_mm == pytest.approx(t.truth_slip_mm, abs=3.0)
 
 
@@ -184,7 +186,7 @@ def test_a_cylinder_dropped_during_the_hold_slipped(cfg, trials):
     j = t.judgement
     assert not j.success and j.cause == "grasp slipped"
     # it was lifted with the gripper first: that is what tells a slip from no lift
-    assert all(r > n for r, n in zip(j.lifted_rise_px, j.rise_needed_px))
+    assert j.lifted_rise_mm > cfg.workcell.success_lift_mm
 
 
 @pytest.mark.slow
