@@ -68,9 +68,12 @@ for the whole cylinder: one that tilts far in the grasp, or hangs by its end, mo
 bottom end differently from its centre; a link in front of the lower end in a held
 frame makes it look higher (a false rise). (c) Knocked over, the cylinder falls off its
 small stand and out of view ("cylinder not seen"); lying where it stood it is "not
-lifted"; but a knocked cylinder that the fingers do pick up (lying or leaning) passes,
-rightly, by the rule, while the simulator's ground truth, which wants both pads
-touching, may call one lifted and held by one pad and the palm a failure. (d) Dropped
+lifted". One the fingers pick up lying is judged by a bottom end that does not move as
+an upright cylinder's: on the simulator one lifted 34 mm lying triangulated to 78 mm up
+but 117 mm aside ("not lifted" thanks to the shift bound only); one lifted lying by the
+full lift would be "not lifted" too, a false failure. One picked up leaning passes like
+an upright one, while the simulator's ground truth, which wants both pads touching, may
+call one lifted and held by one pad and the palm a failure. (d) Dropped
 during the hold, it is gone from the held frames or far from the lights ("grasp
 slipped"); one that slides and is caught again is judged by its slip against
 ``judge_slip_mm`` (on the simulator: 25 mm true slip read as 29 mm). A drop after the
