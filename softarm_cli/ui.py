@@ -259,7 +259,7 @@ def grasp_demo_summary(results: list, out) -> str:
             for part in filter(None, r.event.redraw_causes.split(", ")):
                 c, _, x = part.rpartition(" x")
                 causes[c] = causes.get(c, 0) + int(x)
-        line += (f"; {redrawn} placements redrawn ("
+        line += (f"; {redrawn} placement{'s' if redrawn > 1 else ''} redrawn ("
                  + ", ".join(f"{c} x{m}" for c, m in causes.items()) + ")")
     else:
         line += "; no placement redrawn"

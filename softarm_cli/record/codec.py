@@ -370,7 +370,8 @@ FIELD_DOC: dict[str, dict[str, str]] = {
         "slip_bound_px": "per camera, workcell.judge_slip_mm in px at the cylinder",
         "table_clear": "per camera, no cylinder left where it stood, after the hold",
         "truth_success": "the ground truth's judgement (both pads touch, lifted at least "
-                         "workcell.success_lift_mm); null where there is no ground truth",
+                         "workcell.success_lift_mm, slid at most workcell.judge_slip_mm); "
+                         "null where there is no ground truth",
         "truth_cause": "the ground truth's cause, empty on success",
         "truth_lift_mm": "ground truth: cylinder centre above its start after the hold, mm",
         "truth_slip_mm": "ground truth: displacement relative to the gripper over the hold, mm",

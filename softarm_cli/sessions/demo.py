@@ -44,7 +44,8 @@ One trial (:meth:`DemoSession.trial`):
    ``success_lift_mm``, stayed between the fingers over the hold (slip within
    ``judge_slip_mm``) and left its stand clear. Where the workcell knows the
    cylinder's pose, its own judgement (both pads touching, the cylinder at least
-   ``success_lift_mm`` above its start) is recorded beside it (``truth_*``), never used;
+   ``success_lift_mm`` above its start, slid at most ``judge_slip_mm`` relative to the
+   gripper over the hold) is recorded beside it (``truth_*``), never used;
 6. the workcell takes the cylinder out of the closed gripper (``Workcell.remove``: a
    person's hands, so it never falls from height), the gripper opens and the arm parks.
 
@@ -512,7 +513,9 @@ class DemoSession:
                 slip = float(np.linalg.norm(np.subtract(held.centre_mm, truth.gripper_mm)
                                             - before))
             lift = float(held.centre_mm[2] - found.start.centre_mm[2])
-            cause = ("grasp slipped" if not all(state["pads"])
+            # the truth's own rule: held by both pads, up by the demanded lift, and (as the
+            # cameras demand) not slid in the fingers beyond the slip bound over the hold
+            cause = ("grasp slipped" if not all(state["pads"]) or slip > w.judge_slip_mm
                      else "not lifted" if lift < w.success_lift_mm else "")
             state["truth"] = (cause == "", cause, lift, slip)
         return True

@@ -43,7 +43,8 @@ def test_every_trial_is_recorded_and_reads_back(demo_run):
     out, printed = demo_run
     lines = [ln for ln in printed.splitlines() if ln.startswith("trial")]
     assert len(lines) == TRIALS
-    assert "grasped " in printed and f"/{TRIALS} (" in printed and "%)" in printed
+    assert "grasped " in printed and f"/{TRIALS} (" in printed
+    assert "%, judged by the cameras)" in printed
     rec = open_recording(out)
     assert not rec.truncated and rec.run_info["kind"] == "grasp-demo"
     events = list(rec.events(kinds=(GraspTrial, CylinderDetection, CylinderTruth,
@@ -55,14 +56,19 @@ def test_every_trial_is_recorded_and_reads_back(demo_run):
         assert t.success or t.cause in demo.CAUSES
     seen = [e for e in events if isinstance(e, CylinderDetection)]
     placed = [e for e in events if isinstance(e, CylinderTruth) and e.label == "placed"]
-    assert len(seen) == TRIALS and len(placed) == TRIALS
+    placements = TRIALS + sum(t.redraws for t in trials)  # every placement is looked at
+    assert len(seen) == placements and len(placed) == placements
     for s, p in zip(seen, placed):
         # found from the images, through the config's cameras: within ~2 px of the truth
         assert s.ok and len(s.outline1_px) >= 3 and len(s.outline2_px) >= 3
         assert np.linalg.norm(np.subtract(s.centre_mm, p.centre_mm)) < 6.0
     # the cylinder was looked for in frames that are in the file
     looks = [e for e in events if isinstance(e, Observation) and e.purpose == "cylinder"]
-    assert len(looks) == TRIALS and all(f.shape == (350, 565) for f in looks[0].frames)
+    assert len(looks) == placements and all(f.shape == (350, 565) for f in looks[0].frames)
+    # the grasps were judged from frames in the file: one look after each hold
+    judged = [e for e in events if isinstance(e, Observation) and e.purpose == "judge"]
+    closes = [e for e in events if isinstance(e, GripperCommand) and e.closed]
+    assert len(judged) == len(closes) and all(t.judged_by == "cameras" for t in trials)
     assert any(isinstance(e, GripperCommand) and not e.closed for e in events)
     reached = [t for t in trials if t.cause not in ("cylinder not found", "target unreachable")]
     if reached:
@@ -135,7 +141,7 @@ def test_a_placement_the_plan_cannot_use_is_drawn_again_and_said(demo_run):
                                 for c in filter(None, t.redraw_causes.split(", ")))
     total = sum(t.redraws for t in trials)
     summary = [ln for ln in printed.splitlines() if ln.startswith("grasped ")][0]
-    assert (f"{total} placements redrawn" in summary if total
+    assert (f"{total} placement{'s' if total > 1 else ''} redrawn" in summary if total
             else "no placement redrawn" in summary), summary
     placed = [e for e in open_recording(out).events(kinds=(CylinderTruth,))
               if e.label == "placed"]
