@@ -215,3 +215,14 @@ def test_the_approach_matches_the_simulated_gripper_within_2_deg():
             mujoco.mj_forward(arm.model, arm.data)
             true = -arm.data.xmat[arm.model.body("gripper").id].reshape(3, 3)[:, 2]
             assert np.degrees(np.arccos(np.clip(g @ true, -1, 1))) < 2.0
+
+
+def test_an_unknown_mishap_is_one_line_before_anything_is_read(tmp_path):
+    net = tmp_path / "not-read.mcap"
+    net.write_bytes(b"not an mcap")  # refused before it is read
+    res = runner.invoke(app, ["grasp", "demo", "--net", str(net), "--mishaps", "none,trip",
+                              "--out", str(tmp_path / "d.mcap")])
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert err == ("error: --mishaps: no mishap 'trip'; allowed: none, knock, drop, beside"), err
+    assert not (tmp_path / "d.mcap").exists()
