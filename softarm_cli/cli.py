@@ -549,14 +549,24 @@ def arm_pose(pressures: str = typer.Option(..., "--pressures", "-p",
 # ----------------------------------------------------------------------------- serial
 @app.command()
 @friendly
-def emulate(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt) -> None:
+def emulate(config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
+            workcell: bool = typer.Option(False, "--workcell", help="host the grasp demo's "
+                                          "cylinder and pedestal, with the control channel "
+                                          "(sets emulator.workcell)")) -> None:
     """Serve the simulated arm on a pseudo-terminal (SDU protocol) and its cameras as MJPEG.
 
     Prints the device path (five joined by commas with emulator.lines = 5) and both
-    camera URLs, one per line; runs until Ctrl-C or SIGTERM."""
+    camera URLs, one per line, and with --workcell the workcell control channel's base
+    URL (docs/workcell-channel.md); runs until Ctrl-C or SIGTERM."""
     from softarm_cli.arm.factory import serve_emulator
 
-    serve_emulator(_cfg(config, set_), say=lambda line: print(line, flush=True))
+    cfg = _cfg(config, set_, ["emulator.workcell=true"] if workcell else [])
+    place = None
+    if cfg.emulator.workcell:
+        from softarm_cli.experiments import EXPERIMENTS
+
+        place = EXPERIMENTS.get("grasp-demo").place  # the postures the networks learnt
+    serve_emulator(cfg, say=lambda line: print(line, flush=True), place=place)
 
 
 @app.command()

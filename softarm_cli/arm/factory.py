@@ -49,22 +49,37 @@ def make_workcell(cfg: Config, arm: Arm, draw_pressures=None) -> Workcell:
                       "judge the grasp")
 
 
-def make_emulator(cfg: Config, seed: int | None = None):
+def make_emulator(cfg: Config, seed: int | None = None, place=None):
     """The simulated arm (seeded with ``seed``, default run.seed) behind pseudo-terminals
-    that speak the serial protocol, and its cameras as MJPEG on 127.0.0.1; not started."""
+    that speak the serial protocol, and its cameras as MJPEG on 127.0.0.1; not started.
+
+    With ``emulator.workcell`` the arm is built with the grasp workcell, and a
+    ``SimWorkcell`` around it answers the control channel; ``place(cfg, rng) ->
+    pressures`` (psi) is its rule for the postures it may put the cylinder at (the grasp
+    demo's, handed over by the caller: the arm does not know the networks' ranges).
+    Without a rule only placements at given coordinates work."""
     from softarm_cli.arm.serial.emulator import Emulator
     from softarm_cli.arm.sim import SimArm
 
     s = cfg.run.seed if seed is None else seed
-    return Emulator(cfg, make_plant=lambda: SimArm(cfg, seed=s))
+    hosted = bool(cfg.emulator.workcell)
+    make_cell = None
+    if hosted:
+        from softarm_cli.arm.sim.workcell import SimWorkcell
+
+        draw = None if place is None else (lambda rng: place(cfg, rng))
+        make_cell = lambda arm: SimWorkcell(arm, cfg, draw)  # noqa: E731
+    return Emulator(cfg, make_plant=lambda: SimArm(cfg, seed=s, workcell=hosted),
+                    make_workcell=make_cell)
 
 
-def serve_emulator(cfg: Config, say=print) -> None:
+def serve_emulator(cfg: Config, say=print, place=None) -> None:
     """`softarm emulate`: ``make_emulator`` served until Ctrl-C or SIGTERM (blocks); says
-    the device path(s) and both camera URLs, one per line."""
+    the device path(s), both camera URLs and, with ``emulator.workcell``, the control
+    channel's base URL, one per line."""
     from softarm_cli.arm.serial.emulator import run_emulator
 
-    run_emulator(make_emulator(cfg), say=say)
+    run_emulator(make_emulator(cfg, place=place), say=say)
 
 
 def serial_ports() -> list[dict]:

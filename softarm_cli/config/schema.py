@@ -435,6 +435,9 @@ class EmulatorConfig:
     http_port: int = _f(0, "port of the MJPEG camera server on 127.0.0.1 (0: any free port)",
                         0, 65535)
     jpeg_quality: int = _f(95, "JPEG quality of the camera streams", 10, 100)
+    workcell: bool = _f(False, "host the grasp demo's cylinder and pedestal in the simulated "
+                        "arm, with the control channel on the camera server "
+                        "(docs/workcell-channel.md)")
 
 
 @dataclass(frozen=True)

@@ -138,6 +138,12 @@ def test_a_knock_lays_the_standing_cylinder_down_and_it_comes_to_rest(scene):
         cell.disturb("knock")
     with pytest.raises(ArmError, match="mishap 'kick' is not known; allowed: knock"):
         cell.disturb("kick")
+    # wherever it stood, it ends lying (a plain topple lands it upright now and then)
+    for seed in range(10):
+        cell.place(seed)
+        arm.rest(0.1)
+        cell.disturb("knock")
+        assert _lean_deg(cell.cylinder_pose().axis) > 60.0, seed
 
 
 def test_remove_takes_the_cylinder_out_of_the_closed_gripper_and_out_of_view(scene):

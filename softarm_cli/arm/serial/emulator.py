@@ -13,7 +13,16 @@ Threads (all daemons, all stopped by ``Emulator.stop``):
   time at ``arm.baud``: a request counts as received only once its bytes could have
   arrived (10 bits a byte), and a reply leaves one byte time per byte;
 - the HTTP server: ``/camera1.mjpg`` and ``/camera2.mjpg`` (multipart/x-mixed-replace,
-  boundary ``FRAME``), ``/camera1.jpg`` and ``/camera2.jpg`` for one frame.
+  boundary ``FRAME``), ``/camera1.jpg`` and ``/camera2.jpg`` for one frame, and, with a
+  workcell hosted (``emulator.workcell``), its control channel under ``/workcell``
+  (``channel.py``, docs/workcell-channel.md).
+
+The workcell (a ``SimWorkcell`` that ``arm/factory.py`` builds around the plant) lives
+in the plant thread too: the HTTP handler queues a command and waits for its result
+(WORKCELL_TIMEOUT_S at most); the plant runs it between two advances, then publishes
+fresh frames before it answers, so a frame fetched after the reply shows the new scene.
+Simulated time stands still while a command runs, except the physics a command runs
+itself (a knocked cylinder coming to rest).
 
 The unit clock in every ``R`` reply is simulated time (ms), so the host's settle rule
 runs on the arm's own time. The watchdog counts wall time: it guards against a silent
@@ -27,8 +36,10 @@ from __future__ import annotations
 
 import collections
 import errno
+import json
 import os
 import pty
+import queue
 import random
 import select
 import socket
@@ -44,11 +55,16 @@ import numpy as np
 
 from softarm_cli import __version__
 from softarm_cli.arm.limits import clamp_pressures, pressure_limits
+from softarm_cli.arm.protocol import MISHAPS
+from softarm_cli.arm.serial import channel as ch
 from softarm_cli.arm.serial import protocol as sp
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError, ConfigError
 
 FAULT_KINDS = ("garbage", "truncate", "nak", "badsum", "silent", "vanish")
+WORKCELL_TIMEOUT_S = 60.0  # wall time a channel request waits for the plant's result
+NO_WORKCELL = ("this emulator hosts no workcell; start it with `softarm emulate --workcell` "
+               "(emulator.workcell = true)")
 
 
 @dataclass
@@ -102,14 +118,31 @@ class _FrameHub:
             return self.seq, list(self.jpeg)
 
 
+class _Job:
+    """A workcell command waiting for the plant thread, and its outcome."""
+
+    def __init__(self, command: ch.Command) -> None:
+        self.command = command
+        self.done = threading.Event()
+        self.cancelled = False  # the requester gave up: not to be run any more
+        self.reply: dict | None = None
+        self.error: ch.ChannelError | None = None
+
+
 class Emulator:
     """The simulated arm on pseudo-terminals plus MJPEG cameras. ``start()`` returns once
-    the arm is built and the first frames are served (blocks ~1-2 s)."""
+    the arm is built and the first frames are served (blocks ~1-2 s).
 
-    def __init__(self, cfg: Config, make_plant: Callable[[], object]) -> None:
+    ``make_workcell(arm)``: builds the workcell around the plant (in the plant thread);
+    None hosts none (the channel then answers 404)."""
+
+    def __init__(self, cfg: Config, make_plant: Callable[[], object],
+                 make_workcell: Callable[[object], object] | None = None) -> None:
         self.cfg = cfg
         # builds the simulated arm, in the plant thread (its GL context lives there)
         self._make_plant = make_plant
+        self._make_workcell = make_workcell
+        self._jobs: queue.Queue[_Job] = queue.Queue()
         self.seed = cfg.run.seed
         ec = cfg.emulator
         self.time_scale = float(ec.time_scale)
@@ -162,6 +195,44 @@ class Emulator:
         assert self._http is not None, "start() first"
         port = self._http.server_address[1]
         return (f"http://127.0.0.1:{port}/camera1.mjpg", f"http://127.0.0.1:{port}/camera2.mjpg")
+
+    @property
+    def hosts_workcell(self) -> bool:
+        return self._make_workcell is not None
+
+    @property
+    def workcell_url(self) -> str | None:
+        """Base URL of the workcell control channel (``http://127.0.0.1:PORT/workcell``),
+        None when no workcell is hosted."""
+        assert self._http is not None, "start() first"
+        if not self.hosts_workcell:
+            return None
+        return f"http://127.0.0.1:{self._http.server_address[1]}{ch.PREFIX}"
+
+    def workcell(self, command: ch.Command, timeout_s: float = WORKCELL_TIMEOUT_S) -> dict:
+        """Carry out a channel command in the plant thread and return its JSON reply
+        (blocks until done, ``timeout_s`` of wall time at most). ChannelError: no
+        workcell (404), the scene refuses (409), the plant stopped (503), too slow (504)."""
+        if not self.hosts_workcell:
+            raise ch.ChannelError(404, NO_WORKCELL)
+        if command.name == "help":
+            return ch.help_json()
+        job = _Job(command)
+        self._jobs.put(job)
+        deadline = time.monotonic() + timeout_s
+        while not job.done.wait(0.1):
+            if self._plant_error is not None or self._stop.is_set():
+                job.cancelled = True
+                why = f" ({self._plant_error})" if self._plant_error is not None else ""
+                raise ch.ChannelError(503, f"{command.label}: the emulated arm stopped{why}")
+            if time.monotonic() > deadline:
+                job.cancelled = True
+                raise ch.ChannelError(504, f"{command.label}: the emulated arm did not carry it "
+                                      f"out within {timeout_s:g} s")
+        if job.error is not None:
+            raise job.error
+        assert job.reply is not None
+        return job.reply
 
     def start(self, timeout_s: float = 60.0) -> "Emulator":
         """Build the plant, then serve the cameras and the lines (blocks until the plant
@@ -259,8 +330,11 @@ class Emulator:
         return c1, c2
 
     def _plant(self) -> None:
+        cell = None
         try:
             arm = self._make_plant()
+            if self._make_workcell is not None:
+                cell = self._make_workcell(arm)
             self._publish_frames(arm)
             self._snapshot(arm)
         except BaseException as exc:  # noqa: BLE001 - reported by start()
@@ -269,20 +343,74 @@ class Emulator:
             return
         self._ready.set()
         try:
-            self._run_plant(arm)
+            self._run_plant(arm, cell)
         except Exception as exc:  # noqa: BLE001 - the lines go silent; run_emulator reports it
             self._plant_error = exc
             self.vanish()
         finally:
+            if cell is not None:
+                cell.close()
             arm.close()
 
-    def _run_plant(self, arm) -> None:
+    def _run_jobs(self, arm, cell) -> bool:
+        """Carry out the queued workcell commands (in the plant thread); after any that
+        changes the scene, take a snapshot and publish frames before answering. Returns
+        whether any ran."""
+        ran = False
+        while True:
+            try:
+                job = self._jobs.get_nowait()
+            except queue.Empty:
+                break
+            if job.cancelled:
+                continue
+            ran = True
+            try:
+                job.reply = self._execute(cell, job.command)
+            except ArmError as exc:
+                # a centre or tilt place_at refuses is a bad argument; the rest is the
+                # scene refusing (nothing to knock over, no placement rule)
+                bad_arg = "centre_mm" in job.command.args
+                job.error = ch.ChannelError(400 if bad_arg else 409,
+                                            f"{job.command.label}: {exc}")
+            except Exception as exc:  # noqa: BLE001 - told to the requester, plant goes on
+                job.error = ch.ChannelError(500, f"{job.command.label}: "
+                                            f"{type(exc).__name__}: {exc}")
+            if job.command.name != "state":
+                self._snapshot(arm)
+                self._publish_frames(arm)
+            job.done.set()
+        return ran
+
+    @staticmethod
+    def _execute(cell, cmd: ch.Command) -> dict:
+        """One channel command on the workcell (plant thread; blocks for its physics)."""
+        if cmd.name == "place":
+            if "seed" in cmd.args:
+                placed = cell.place(cmd.args["seed"], cmd.args["reachable"])
+            else:
+                placed = cell.place_at(cmd.args["centre_mm"], cmd.args["tilt_deg"])
+            return ch.placement_json(placed)
+        if cmd.name == "remove":
+            cell.remove()
+        elif cmd.name in MISHAPS:
+            cell.disturb(cmd.name)
+        elif cmd.name != "state":
+            raise AssertionError(cmd)
+        return ch.state_json(cell.cylinder_pose(), cell.pads_touching())
+
+    def _run_plant(self, arm, cell=None) -> None:
         """The plant loop (blocks until stop): commands in, time on, frames out."""
         period = self.cfg.plant.control_period_s
         wall0, sim0 = time.monotonic(), arm.now()
         frame_dt = 1.0 / self.cfg.emulator.fps
         next_frame = wall0 + frame_dt
         while not self._stop.is_set():
+            if cell is not None and self._run_jobs(arm, cell):
+                # the arm's time stood still while the command ran (an operator's action
+                # is instantaneous for the plant): no catching up on that wall time
+                wall0, sim0 = time.monotonic(), arm.now()
+                next_frame = wall0 + frame_dt
             now = time.monotonic()
             self._watchdogs(now)
             with self._lock:
@@ -487,12 +615,49 @@ def _sleep_until(t: float) -> None:
 
 def _handler(emu: Emulator):
     class Handler(BaseHTTPRequestHandler):
-        """MJPEG streams and single frames of the two emulated cameras."""
+        """MJPEG streams and single frames of the two emulated cameras; the workcell's
+        control channel under /workcell."""
 
         def log_message(self, *args) -> None:  # quiet: the emulator prints only its paths
             pass
 
+        def do_POST(self) -> None:  # noqa: N802 - http.server's name
+            n = int(self.headers.get("Content-Length") or 0)
+            if n > 0:
+                self.rfile.read(min(n, 1 << 16))  # a body means nothing here: read, ignore
+            if not ch.is_channel_path(self.path):
+                self._json(404, ch.error_json(f"no POST {self.path} here; the workcell "
+                                              f"channel is under {ch.PREFIX}/"))
+                return
+            self._workcell("POST")
+
+        def _workcell(self, method: str) -> None:
+            allow = None
+            try:
+                if not emu.hosts_workcell:  # before parsing: the most useful message
+                    raise ch.ChannelError(404, NO_WORKCELL)
+                reply, status = emu.workcell(ch.parse_request(method, self.path)), 200
+            except ch.ChannelError as exc:
+                reply, status, allow = ch.error_json(exc.message), exc.status, exc.allow
+            self._json(status, reply, allow)
+
+        def _json(self, status: int, obj: dict, allow: str | None = None) -> None:
+            body = (json.dumps(obj) + "\n").encode()
+            self.send_response(status)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(body)))
+            if allow:
+                self.send_header("Allow", allow)
+            self.end_headers()
+            try:
+                self.wfile.write(body)
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # the requester gave up
+
         def do_GET(self) -> None:  # noqa: N802 - http.server's name
+            if ch.is_channel_path(self.path):
+                self._workcell("GET")
+                return
             routes = {"/camera1.mjpg": (0, True), "/camera2.mjpg": (1, True),
                       "/camera1.jpg": (0, False), "/camera2.jpg": (1, False)}
             if self.path not in routes:
@@ -534,8 +699,9 @@ def _handler(emu: Emulator):
 
 
 def run_emulator(emu: Emulator, say=print) -> None:
-    """Start ``emu`` and serve until interrupted (blocks): print the device path(s) and
-    both camera URLs, one per line. Ctrl-C or SIGTERM stop it."""
+    """Start ``emu`` and serve until interrupted (blocks): print the device path(s), both
+    camera URLs and, with a workcell, the control channel's base URL, one per line.
+    Ctrl-C or SIGTERM stop it."""
     import signal
 
     emu.start()
@@ -549,6 +715,8 @@ def run_emulator(emu: Emulator, say=print) -> None:
         say(emu.port_option)
         for url in emu.camera_urls:
             say(url)
+        if emu.workcell_url is not None:
+            say(emu.workcell_url)
         while not stopped.wait(0.2):
             if emu._plant_error is not None:
                 raise ArmError(f"the emulated arm stopped ({emu._plant_error}); its lines are "

@@ -62,7 +62,12 @@ OUT_OF_REACH_M = 0.5  # an unreachable placement: this much further out (and 0.3
 PARK_XY_M = (3.0, 3.0)  # where the cylinder and its pedestal wait, out of every camera's view
 TIP_MARGIN_DEG = 5.0  # place_at: a lean this far short of where the cylinder tips over
 PLACE_AT_MAX_RANGE_MM = 2000.0  # place_at: this far from the arm's base at most, and this high
-KNOCK_SPEED_M_S = 0.6  # the knock: the cylinder's top is pushed outwards this fast
+# the knock flicks the cylinder up off its plate and outwards, fast enough that it is past
+# the plate's edge when it comes back down to it: slower (0.3 m/s out, or 0.6 up) and its
+# lower end clips the plate, it tumbles and now and then lands upright (67 placements:
+# seeds 0-39 and 27 place_at, 0 ended standing at these speeds, 7-11 at the slower ones)
+KNOCK_UP_M_S = 1.0
+KNOCK_OUT_M_S = 1.0
 REST_SPEED_M_S = 0.005  # come to rest: slower than this (any point within its radius) ...
 REST_HOLD_S = 0.3  # ... for this long (arm time)
 REST_TIMEOUT_S = 5.0  # arm time a knocked cylinder may take to come to rest
@@ -294,13 +299,15 @@ class SimWorkcell:
         self._set_free([*PARK_XY_M, half], [1.0, 0.0, 0.0, 0.0])
 
     def disturb(self, mishap: str) -> None:
-        """A deliberate mishap (``MISHAPS``). "knock": the standing cylinder's top is
-        pushed outwards, away from the arm's base, at KNOCK_SPEED_M_S, so it topples
-        off its plate onto the floor (or onto the plate's edge). Blocks for the physics
-        until it rests (REST_SPEED_M_S for REST_HOLD_S, REST_TIMEOUT_S of arm time at
-        most); the arm's clock runs on meanwhile, at its present commands, as it would
-        while a person knocks the cylinder. ArmError for another mishap, or for a
-        cylinder that does not stand on its pedestal."""
+        """A deliberate mishap (``MISHAPS``). "knock": the standing cylinder is flicked
+        off its plate, up at KNOCK_UP_M_S and outwards (away from the arm's base) at
+        KNOCK_OUT_M_S, its top turning outwards a quarter turn over the time it takes to
+        fall, so it lands lying on the floor clear of the column (a topple alone sends
+        it tumbling down from the pedestal's height, to land on an end now and then).
+        Blocks for the physics until it rests (REST_SPEED_M_S for REST_HOLD_S,
+        REST_TIMEOUT_S of arm time at most); the arm's clock runs on meanwhile, at its
+        present commands, as it would while a person knocks the cylinder. ArmError for
+        another mishap, or for a cylinder that does not stand on its pedestal."""
         if mishap not in MISHAPS:
             raise ArmError(f"mishap {mishap!r} is not known; allowed: {', '.join(MISHAPS)}")
         if not self._standing():
@@ -312,12 +319,12 @@ class SimWorkcell:
         axis = rot[:, 2]
         r = centre[:2] - d.xpos[self._mount][:2]
         radial = np.r_[r / np.linalg.norm(r), 0.0]
-        half = 0.5e-3 * self.cfg.workcell.cylinder_length_mm
-        # a turn about its bottom's rim: the top moves outwards at KNOCK_SPEED_M_S
-        w = KNOCK_SPEED_M_S / (2.0 * half)
-        omega = w * np.cross([0.0, 0.0, 1.0], radial)
-        v = np.cross(omega, half * axis)
-        d.qvel[self._dadr:self._dadr + 3] = v
+        radius = 0.5e-3 * self.cfg.workcell.cylinder_diameter_mm
+        g = 9.81
+        fall_s = (KNOCK_UP_M_S + math.sqrt(KNOCK_UP_M_S ** 2
+                                           + 2.0 * g * max(centre[2] - radius, 0.0))) / g
+        omega = (0.5 * math.pi / fall_s) * np.cross([0.0, 0.0, 1.0], radial)  # top outwards
+        d.qvel[self._dadr:self._dadr + 3] = KNOCK_OUT_M_S * radial + [0.0, 0.0, KNOCK_UP_M_S]
         d.qvel[self._dadr + 3:self._dadr + 6] = rot.T @ omega  # a free joint's: body frame
         self.arm.mark_moved()
         self._come_to_rest()

@@ -18,19 +18,32 @@ def serial_sets(emu: Emulator) -> list[str]:
             f'camera1.source="{emu.camera_urls[0]}"', f'camera2.source="{emu.camera_urls[1]}"']
 
 
-@pytest.fixture
-def make_emulator():
-    """make_emulator(*sets) -> a started Emulator (stopped after the test)."""
+def _emulators():
     started = []
 
-    def make(*sets: str, seed: int = 0) -> Emulator:
-        emu = build_emulator(load_config(None, list(sets)), seed=seed).start()
+    def make(*sets: str, seed: int = 0, place=None) -> Emulator:
+        emu = build_emulator(load_config(None, list(sets)), seed=seed, place=place).start()
         started.append(emu)
         return emu
 
     yield make
     for emu in started:
         emu.stop()
+
+
+@pytest.fixture
+def make_emulator():
+    """make_emulator(*sets, seed=0, place=None) -> a started Emulator (stopped after the
+    test). ``place(cfg, rng) -> pressures``: the workcell's placement rule, with
+    ``"emulator.workcell=true"``."""
+    yield from _emulators()
+
+
+@pytest.fixture(scope="module")
+def make_module_emulator():
+    """As ``make_emulator``, but stopped after the test module (one emulator shared by
+    a module's tests)."""
+    yield from _emulators()
 
 
 def host_config(emu: Emulator, *sets: str):
