@@ -30,7 +30,8 @@ PREFIX = "/workcell"
 ENDPOINTS: dict[str, str] = {"place": "POST", "remove": "POST",
                              **{m: "POST" for m in MISHAPS}, "state": "GET"}
 USAGE = ("POST /workcell/place?seed=N[&reachable=0]",
-         "POST /workcell/place?x=..&y=..&z=..[&tilt_deg=..]", "POST /workcell/remove", *(f"POST /workcell/{m}" for m in MISHAPS), "GET /workcell/state")
+         "POST /workcell/place?x=..&y=..&z=..[&tilt_deg=..]", "POST /workcell/remove",
+         *(f"POST /workcell/{m}" for m in MISHAPS), "GET /workcell/state")
 _PLACE_HOW = ("seed=N [&reachable=0|1] (a random placement where the arm reaches), or "
               "x=..&y=..&z=.. (centre, mm, world frame) [&tilt_deg=..]")
 

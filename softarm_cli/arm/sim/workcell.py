@@ -15,11 +15,12 @@ Scene (world frame, metres in MuJoCo, mm in the API): the cylinder (``workcell.*
 diameter, length, mass) stands on a small tilted plate on top of a dark column. Both
 are mocap bodies (static in the physics, moved only by :meth:`SimWorkcell.place`), the
 cylinder is a free body. Until placed, and once removed, it stands on the floor at its
-parking spot ``PARK_XY_M``, far outside both cameras' view. Its axis leans ``max_tilt_deg`` at most from the vertical,
-sideways to the arm's reach (across the arm's vertical plane), so the gripper, which
-reaches out nearly horizontally in this workspace, matches it by a pure roll about
-bb' (paper IV: the cylinder's axis normal to the plane of aa' and bb'). The lean is
-the roll of a random trained posture, so it is one the orientation network knows.
+parking spot ``PARK_XY_M``, far outside both cameras' view. Its axis leans
+``max_tilt_deg`` at most from the vertical, sideways to the arm's reach (across the
+arm's vertical plane), so the gripper, which reaches out nearly horizontally in this
+workspace, matches it by a pure roll about bb' (paper IV: the cylinder's axis normal
+to the plane of aa' and bb'). The lean is the roll of a random trained posture, so it
+is one the orientation network knows.
 
 Why a standing cylinder and not one lying on a table, grasped from above: in the
 paper-scale workspace the gripper's axis is 45-87 deg from the vertical (it points

@@ -124,14 +124,16 @@ def test_a_knock_lays_it_down_and_remove_takes_it_out_of_view(emu):
 
 @pytest.mark.parametrize("method, path, status, error", [
     ("POST", "/workcell/fly", 404, "unknown command POST /workcell/fly; allowed: "
-     "POST /workcell/place?seed=N[&reachable=0], POST /workcell/place?x=..&y=..&z=..[&tilt_deg=..], "
+     "POST /workcell/place?seed=N[&reachable=0], "
+     "POST /workcell/place?x=..&y=..&z=..[&tilt_deg=..], "
      "POST /workcell/remove, POST /workcell/knock, GET /workcell/state"),
     ("GET", "/workcell/place?seed=1", 405, "/workcell/place takes POST, not GET"),
     ("POST", "/workcell/state", 405, "/workcell/state takes GET, not POST"),
     ("POST", "/workcell/place", 400, "POST /workcell/place needs seed=N [&reachable=0|1] (a "
      "random placement where the arm reaches), or x=..&y=..&z=.. (centre, mm, world frame) "
      "[&tilt_deg=..]"),
-    ("POST", "/workcell/place?seed=-2", 400, "POST /workcell/place: seed='-2': a whole number >= 0"),
+    ("POST", "/workcell/place?seed=-2", 400,
+     "POST /workcell/place: seed='-2': a whole number >= 0"),
     ("POST", "/workcell/place?seed=1&reachable=yes", 400,
      "POST /workcell/place: reachable='yes': 0 or 1"),
     ("POST", "/workcell/place?seed=1&x=3", 400, "POST /workcell/place: seed or x, y, z, not "
