@@ -194,6 +194,22 @@ def test_remote_workcell_is_the_protocol_over_the_channel(emu):
     cell.close()
 
 
+def test_a_fresh_emulator_places_as_the_simulated_demo_for_the_same_seeds(make_emulator):
+    """The same seeds in the same order give the same placements as a SimWorkcell of the
+    direct simulator (the serial demo's ground truth is the simulated demo's)."""
+    from softarm_cli.arm.sim import SimArm
+    from softarm_cli.arm.sim.workcell import SimWorkcell
+
+    seeds = [(4, True), (9, True), (2, False), (7, True)]
+    with SimArm(CFG, seed=5, workcell=True) as arm:
+        sim = SimWorkcell(arm, CFG, lambda rng: PLACE(CFG, rng))
+        direct = [sim.place(s, r) for s, r in seeds]
+        sim.close()
+    remote = RemoteWorkcell(make_emulator("emulator.workcell=true", place=PLACE).workcell_url,
+                            CFG)
+    assert [remote.place(s, r) for s, r in seeds] == direct
+
+
 def test_remote_workcell_names_the_url_when_nothing_answers():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
