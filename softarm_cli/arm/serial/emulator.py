@@ -201,6 +201,12 @@ class Emulator:
         return self._make_workcell is not None
 
     @property
+    def gripper_closed(self) -> bool:
+        """Whether the gripper's valves are in the closed position now."""
+        with self._lock:
+            return self._gripper_closed
+
+    @property
     def workcell_url(self) -> str | None:
         """Base URL of the workcell control channel (``http://127.0.0.1:PORT/workcell``),
         None when no workcell is hosted."""

@@ -47,9 +47,10 @@ class RemoteWorkcell:
         self.timeout_s = float(timeout_s)
 
     # ------------------------------------------------------------------ protocol
-    def place(self, seed: int, reachable: bool = True) -> Placement:
+    def place(self, seed: int, reachable: bool = True, again: str = "") -> Placement:
         """Put the cylinder at the emulator's random placement ``seed`` (reachable: where
-        the arm reaches; else deliberately out of reach). Blocks for the reply (~0.1 s)."""
+        the arm reaches; else deliberately out of reach); ``again`` (why the last one was
+        not used) changes nothing: the seed draws anew. Blocks for the reply (~0.1 s)."""
         reply = self._call("POST", "place", seed=int(seed), reachable=int(bool(reachable)))
         return self._read(reply, ch.placement_from_json, "place")
 
