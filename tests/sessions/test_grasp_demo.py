@@ -26,6 +26,8 @@ from softarm_cli.viz.rrd import read_rrd
 from softarm_cli.viz.view import rerun_executable
 
 runner = CliRunner()
+# with the other users of the shared grasp network (tests/conftest.py): one xdist worker
+pytestmark = pytest.mark.xdist_group("grasp_net")
 TRIALS = 3  # on the briefly trained network ``grasp_net`` (tests/conftest.py)
 
 

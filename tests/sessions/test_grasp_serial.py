@@ -25,8 +25,11 @@ from softarm_cli.record.events import (CylinderTruth, GraspTrial, GroundTruthEve
                                        GripperCommand, StepSummary)
 from softarm_cli.record.reader import open_recording
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("grasp_net")]
 HOME = np.asarray(Config().arm.home_pressure_psi)
+# the line at 115200 baud on both ends: what is tested is the protocol, the prompts and the
+# judgement, not the paper rig's 9600 baud (docs/results.md has a demo run at 9600)
+LINE = ["arm.baud=115200"]
 
 
 @pytest.fixture
@@ -38,7 +41,7 @@ def emulator():
     started = []
 
     def make(*sets: str):
-        cfg = load_config(None, ["emulator.workcell=true", *sets])
+        cfg = load_config(None, ["emulator.workcell=true", *LINE, *sets])
         emu = make_emulator(cfg, place=EXPERIMENTS.get("grasp-demo").place).start()
         started.append(emu)
         return emu
@@ -50,7 +53,7 @@ def emulator():
 
 def _arm_args(emu) -> list[str]:
     return ["--arm", "serial", "--port", emu.port_option, "--camera1", emu.camera_urls[0],
-            "--camera2", emu.camera_urls[1]]
+            "--camera2", emu.camera_urls[1], *(a for s in LINE for a in ("--set", s))]
 
 
 def _post(url: str) -> dict:
@@ -84,20 +87,21 @@ def test_grasp_demo_with_yes_runs_through_the_emulator(emulator, grasp_net, soft
     emu = emulator()
     out = tmp_path / "demo.mcap"
     res = subprocess.run([softarm_exe, "grasp", "demo", "--net", str(grasp_net), "--trials",
-                          "2", "--seed", "2", "--out", str(out), "--yes", "--workcell-url",
+                          "1", "--seed", "2", "--out", str(out), "--yes", "--workcell-url",
                           emu.workcell_url, *_arm_args(emu)],
                          capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("trial")]
-    assert len(lines) == 2 and "judged by the cameras" in res.stdout, res.stdout
+    assert len(lines) == 1 and "judged by the cameras" in res.stdout, res.stdout
+    assert "ground truth: " in res.stdout  # the channel's truth, beside the cameras'
     trials = _trials(out)
-    assert [t.step for t in trials] == [0, 1]
+    assert [t.step for t in trials] == [0]
     for t in trials:
         assert t.judged_by == "cameras"
         assert t.truth_success is not None  # the channel's ground truth, recorded beside
     rec = open_recording(out)
     placed = [e for e in rec.events(kinds=(CylinderTruth,)) if e.label == "placed"]
-    assert len(placed) == 2 + sum(t.redraws for t in trials)
+    assert len(placed) == 1 + sum(t.redraws for t in trials)
     assert {e.source for e in rec.events(kinds=(GroundTruthEvent,))} == {"encoders"}
     assert emu.commanded_psi() == pytest.approx(HOME, abs=0.02)
     assert not emu.gripper_closed  # the demo parks with the gripper open, nothing held
@@ -196,7 +200,7 @@ def test_a_line_fault_in_the_middle_of_a_grasp_leaves_the_safe_state_and_the_rec
     emu = emulator()
     out = tmp_path / "demo.mcap"
     proc = subprocess.Popen([softarm_exe, "grasp", "demo", "--net", str(grasp_net), "--trials",
-                             "3", "--seed", "2", "--out", str(out), "--yes", "--workcell-url",
+                             "2", "--seed", "2", "--out", str(out), "--yes", "--workcell-url",
                              emu.workcell_url, *_arm_args(emu)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -19,6 +19,8 @@ from softarm_cli.runner import load_grasp_trained, load_trained
 from softarm_cli.sessions.grasp import pitch_sum_psi
 
 runner = CliRunner()
+# with the other users of the shared grasp network (tests/conftest.py): one xdist worker
+pytestmark = pytest.mark.xdist_group("grasp_net")
 STEPS = 12
 CFG = load_config(None)
 LSB = pressure_step_psi(CFG)
