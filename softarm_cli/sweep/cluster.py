@@ -249,6 +249,9 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
             if client is None and todo:
                 client = start_client(scheduler, workers)
                 own = True
+                # a worker lost mid-trial is this sweep's to report (a failed trial, or the
+                # stop line); Dask's own "Couldn't gather keys, rescheduling" is not
+                logging.getLogger("distributed.client").setLevel(logging.ERROR)
                 say(f"dask dashboard: {client.dashboard_link}")
             if todo:
                 output.prepare_folder(folder / INCOMPLETE / "x.mcap", "the sweep's recordings")

@@ -109,11 +109,19 @@ FAULTS = [
 def test_a_line_fault_stops_the_run_cleanly(what, lines, fault, named, make_emulator,
                                             softarm_exe, tmp_path):
     emu = make_emulator(f"emulator.lines={lines}")
-    emu.inject(fault)
     out = tmp_path / "run.mcap"
-    res = _train(softarm_exe, serial_sets(emu), out)
-    assert res.returncode == 2, res.stdout[-2000:] + res.stderr
-    line, safe, _ = _fault_lines(res.stderr, out)
+    cmd = [softarm_exe, "train", "--steps", "40", "--seed", "3", "--out", str(out)]
+    for s in serial_sets(emu):
+        cmd += ["--set", s]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the fault comes once a step is recorded, however long the first one took on a busy
+    # machine: a fault before the first step leaves no recording to check
+    while not _has_a_step(out) and proc.poll() is None:
+        time.sleep(0.2)
+    emu.inject(fault)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 2, stdout[-2000:] + stderr
+    line, safe, _ = _fault_lines(stderr, out)
     assert named in line, line
     unit = fault.unit
     assert f"unit {unit}" in line, line
