@@ -20,14 +20,16 @@ import numpy as np
 
 from softarm_cli.control.broyden import BroydenController
 from softarm_cli.control.controller import Controller, ControllerKind
+from softarm_cli.control.mlp import MLPController
 from softarm_cli.control.neural import MapController, PlusMapController
 from softarm_cli.control.table import TableController
 from softarm_cli.registry import Registry
 
 CONTROLLERS: Registry[ControllerKind] = Registry("controller", "softarm.controllers")
-for _kind in (MapController, PlusMapController, BroydenController, TableController):
+for _kind in (MapController, PlusMapController, BroydenController, TableController,
+              MLPController):
     CONTROLLERS.register(_kind.kind)(_kind)
-BUILTIN = ("neural-map", "neural-map+", "broyden", "table")
+BUILTIN = ("neural-map", "neural-map+", "broyden", "table", "mlp")
 
 
 def kind_of(cfg) -> ControllerKind:

@@ -17,7 +17,9 @@ PACKAGE = REPO / "softarm_cli"
 # Modules a pure layer (no I/O, no clock, no simulator, recorder or viewer) may use.
 PURE_STDLIB = {"__future__", "abc", "collections", "dataclasses", "enum", "functools",
                "heapq", "itertools", "math", "typing"}
-PURE_THIRD_PARTY = {"numpy"}
+# scikit-learn: the mlp kind's MLPRegressor (computation only; `softarm check controller
+# mlp` watches its learning for I/O and clocks)
+PURE_THIRD_PARTY = {"numpy", "sklearn"}
 # The outside world: simulator, recorder, viewer, devices, images, plots.
 OUTSIDE = ("mujoco", "mcap", "mcap_protobuf", "foxglove_schemas_protobuf", "google.protobuf",
            "rerun", "rerun_cli", "serial", "cv2", "matplotlib", "zstandard", "pyarrow", "av")

@@ -28,7 +28,8 @@ from softarm_cli.sessions.position import PositionSession, train
 
 #: what each kind learns (the arrays a frozen session must leave alone)
 LEARNT = {"neural-map": ("w", "P", "A"), "neural-map+": ("w", "P", "A"),
-          "broyden": ("J",), "table": ("mem_u", "mem_P")}
+          "broyden": ("J",), "table": ("mem_u", "mem_P"),
+          "mlp": ("coef_0", "intercept_1", "adam_m_0", "mem_P")}
 # short runs: fine moves from the first step, a small babble for neural-map+
 SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "network.init_targets=20",
          "fine.max_moves=10"]
@@ -81,8 +82,10 @@ def test_every_kind_keeps_the_controller_contract(kind):
         controller_from_arrays(load_config(None, [f"controller.kind={other}"]), after)
 
 
+# mlp's learning test is its own, shorter one (tests/control/test_mlp.py): 140 steps of
+# this test at its 2-3 steps/s would cost a minute of the suite's budget
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", CONTROLLER_KINDS)
+@pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k != "mlp"])
 def test_every_kind_cuts_the_fine_moves_by_learning(kind):
     # 100 learning steps, then the same targets of steps 60-99 (targets are drawn per
     # step) reached by the same fresh controller with learning off: what learning bought
