@@ -1,5 +1,8 @@
-"""Direct inverse modelling by a multilayer perceptron (Kuperstein 1988; Cooperstock and
-Milios 1993; the paper's section III-C), the "mlp" controller: the paper's own comparison.
+"""Direct inverse modelling by a multilayer perceptron (Kuperstein and Rubinstein 1989,
+Kuperstein 1991; Cooperstock and Milios 1992: the paper's refs. 19-21, compared in its
+section III-C), the "mlp" controller: the paper's own comparison. Those works learnt
+from the target's joint angles; this kind keeps the paper's rule instead and learns
+only from the pressures it sent itself.
 
 A small perceptron (scikit-learn's ``MLPRegressor``, Adam, ``partial_fit``) maps the
 lights u (4 px, normalised to [-1, 1] over each camera image) to the pressures P of
@@ -57,9 +60,10 @@ class MLPSettings:
                              "beyond this", 1, 1_000_000)
     replay: int = field_spec(64, "pairs in each update's batch: the newest half, the rest "
                              "drawn from the memory", 1, 200)
-    updates: int = field_spec(2, "Adam steps (partial_fit calls) after each new pair", 1, 100)
-    gain: float = field_spec(1.0, "a fine move is gain * J(v) (u - v), J the network's own "
-                             "derivative at the lights seen", 0.0, 2.0)
+    updates: int = field_spec(8, "Adam steps (partial_fit calls) after each new pair", 1, 100)
+    gain: float = field_spec(1.5, "a fine move is gain * J(v) (u - v), J the network's own "
+                             "derivative at the lights seen (which underestimates the "
+                             "plant's slope: a fitted inverse model is flatter)", 0.0, 2.0)
     max_step_psi: float = field_spec(5.0, "a fine move changes no pressure by more than this "
                                      "(the trust region broyden and table use too)", 0.1, 100.0)
 

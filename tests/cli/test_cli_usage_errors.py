@@ -74,7 +74,7 @@ def test_a_path_that_is_not_utf8_is_refused_and_nothing_written(softarm_exe, tmp
 @pytest.mark.parametrize("args, says", [
     (["run", "nope"], "no such experiment; installed: characterize, evaluate, grasp-demo"),
     (["check", "controller", "nope"],
-     "no such controller; installed: broyden, neural-map, neural-map+, table"),
+     "no such controller; installed: broyden, mlp, neural-map, neural-map+, table"),
     (["train", "--steps", "1", "--set", "controller.kind=nope"], "no such controller"),
     (["train", "--steps", "1", "--set", "controller.settings.foo=1"],
      "unknown key 'controller.settings.foo'; allowed: none (this table has no keys)"),

@@ -55,7 +55,8 @@ def test_the_fine_move_jacobian_is_the_networks_own_derivative(activation):
     reach.started(reach.pressures_psi, v, learn=False)
     step = reach.correction(v)
     expected = within_box(cfg, reach.pressures_psi,
-                          limit_step(ctrl.predict(v)[1] @ (u - v), ctrl.max_step))
+                          limit_step(ctrl.gain * ctrl.predict(v)[1] @ (u - v),
+                                     ctrl.max_step))
     np.testing.assert_allclose(step, expected, rtol=1e-12, atol=1e-12)
     assert np.any(step != 0)
 
@@ -154,16 +155,27 @@ def test_the_network_is_never_trained_on_a_targets_pressures(session_cls):
 
 @pytest.mark.slow
 def test_mlp_learns_the_coarse_move_on_the_simulated_arm():
-    # the paper's tolerance schedule (few fine moves early), 60 steps: the coarse error
-    # of steps 40-59 against steps 0-19 of the same run
+    # the paper's tolerance schedule (no fine moves this early), 50 learning steps, then
+    # the same targets of steps 30-49 (targets are drawn per step) reached by the same
+    # fresh controller with learning off: the coarse error learning bought
     cfg = _cfg()
-    rng = np.random.default_rng(4)
-    arm = SimArm(cfg, seed=4)
-    try:
-        out = train(PositionSession(arm, new_controller(cfg, rng), cfg, ListSink(), rng), 0, 60)
-    finally:
-        arm.close()
-    err = {s.step: s.coarse_error_px for s in out.summaries}
-    early = np.median([err[t] for t in range(0, 20) if t in err])
-    late = np.median([err[t] for t in range(40, 60) if t in err])
-    assert late < 0.5 * early, (early, late)
+
+    def coarse_errors(learn: bool, steps: range) -> list[float]:
+        rng = np.random.default_rng(4)
+        arm = SimArm(cfg, seed=4)
+        try:
+            session = PositionSession(arm, new_controller(cfg, rng), cfg, ListSink(), rng,
+                                      learn=learn)
+            if learn:
+                done = train(session, 0, steps.stop).summaries
+            else:
+                done = [s for s in (session.step(t) for t in steps) if s is not None]
+        finally:
+            arm.close()
+        return [s.coarse_error_px for s in done if s.step in steps]
+
+    learnt = coarse_errors(True, range(30, 50))
+    never = coarse_errors(False, range(30, 50))
+    assert len(learnt) >= 18 and len(never) >= 18  # a reach that lost the lights has none
+    # measured at seed 4: 11.6 px against 79.5 px
+    assert np.median(learnt) < 0.5 * np.median(never), (np.median(learnt), np.median(never))
