@@ -66,7 +66,7 @@ def test_without_the_plugin_the_kind_is_refused_with_the_installed_ones(tmp_path
                           capture_output=True, text=True)
     assert done.returncode == 2
     line = done.stderr.strip()
-    assert "controller.kind = 'cauchy-map': no such controller; installed: broyden, " \
+    assert "controller.kind = 'cauchy-map': no such controller; installed: broyden, mlp, " \
            "neural-map, neural-map+, table" in line and "\n" not in line
     assert not (tmp_path / "x.mcap").exists()
 
