@@ -36,27 +36,12 @@ import numpy as np
 
 from softarm_cli.arm.protocol import Arm, CylinderPose, Placement, Workcell
 from softarm_cli.config import Config
-from softarm_cli.geometry import camera_axes, pixel_ray, project_pinhole
+from softarm_cli.geometry import camera_axes, project_pinhole
 from softarm_cli.sessions.experiment import Stopped
+from softarm_cli.vision.cylinder import triangulate
 
 CELL_PX = (10, 20)  # one character of the picture: this many px wide and high
 Ask = Callable[[str], str]  # shows a prompt, returns the line the person typed
-
-
-def _triangulate(u: np.ndarray, cfg: Config) -> np.ndarray:
-    """The world point (mm) nearest both cameras' rays through u = (x1, y1, x2, y2) px."""
-    origins, rays = [], []
-    for k, cam in enumerate((cfg.camera1, cfg.camera2)):
-        axes = camera_axes(cam.position_mm, cam.look_at_mm)
-        rays.append(pixel_ray(u[2 * k:2 * k + 2], axes, cam.fovy_deg, cam.width_px,
-                              cam.height_px))
-        origins.append(np.asarray(cam.position_mm, dtype=float))
-    (p1, p2), (d1, d2) = origins, rays
-    w, b = p1 - p2, float(d1 @ d2)
-    den = max(1.0 - b * b, 1e-12)
-    t1 = (b * float(d2 @ w) - float(d1 @ w)) / den
-    t2 = (float(d2 @ w) - b * float(d1 @ w)) / den
-    return 0.5 * (p1 + t1 * d1 + p2 + t2 * d2)
 
 
 def workspace_px(cfg: Config, neurons_px: np.ndarray) -> list[np.ndarray]:
@@ -70,7 +55,8 @@ def workspace_px(cfg: Config, neurons_px: np.ndarray) -> list[np.ndarray]:
     lever = cfg.lights.offset_mm + w.grasp_depth_mm
     centres = []
     for u in np.asarray(neurons_px, dtype=float):
-        grasp = _triangulate(u, cfg) - w.descent_mm * up
+        lights, _ = triangulate((u[:2], u[2:]), (cfg.camera1, cfg.camera2))
+        grasp = lights - w.descent_mm * up
         g = approach_direction(grasp, cfg)
         if g is None:
             continue

@@ -638,9 +638,8 @@ def demo_report(rec) -> dict:
     held = [t for t in trials if t.success]
     redraws: dict[str, int] = {}
     for t in trials:
-        for part in filter(None, t.redraw_causes.split(", ")):
-            c, _, x = part.rpartition(" x")
-            redraws[c] = redraws.get(c, 0) + int(x)
+        for c, m in t.redrawn_by_cause.items():
+            redraws[c] = redraws.get(c, 0) + m
     return {"recording": str(rec.path), "truncated": rec.truncated, "trials": n,
             "successes": k, "success_rate": k / n if n else None, "failures": causes,
             "judged_by": sorted({t.judged_by for t in trials}),

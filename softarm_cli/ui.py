@@ -256,9 +256,8 @@ def grasp_demo_summary(results: list, out) -> str:
     if redrawn:
         causes: dict[str, int] = {}
         for r in results:
-            for part in filter(None, r.event.redraw_causes.split(", ")):
-                c, _, x = part.rpartition(" x")
-                causes[c] = causes.get(c, 0) + int(x)
+            for c, m in r.event.redrawn_by_cause.items():
+                causes[c] = causes.get(c, 0) + m
         line += (f"; {redrawn} placement{'s' if redrawn > 1 else ''} redrawn ("
                  + ", ".join(f"{c} x{m}" for c, m in causes.items()) + ")")
     else:

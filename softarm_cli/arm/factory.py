@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from softarm_cli.arm.protocol import Arm, Workcell
+from softarm_cli.arm.protocol import Arm, Placement, Workcell
 from softarm_cli.config import Config
 from softarm_cli.errors import ArmError, ConfigError
 
@@ -66,9 +66,7 @@ class UnattendedWorkcell:
     but what the cameras see, and nothing takes it out of the gripper (it falls when the
     gripper opens at the park)."""
 
-    def place(self, seed: int, reachable: bool = True, again: str = ""):
-        from softarm_cli.arm.protocol import Placement
-
+    def place(self, seed: int, reachable: bool = True, again: str = "") -> Placement:
         if again:
             raise ArmError(f"the cylinder cannot be used where it stands ({again}) and "
                            "nobody is asked to move it (--yes without workcell.control_url)")

@@ -24,8 +24,9 @@ import numpy as np
 
 from softarm_cli.config.fields import field_spec
 from softarm_cli.config.schema import Config
-from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
-                                            require_arrays, secant_update, within_box)
+from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, limit_step, pressure_box,
+                                            random_jacobian, require_arrays, secant_update,
+                                            within_box)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("J", "p_last", "v_last", "updates")
@@ -80,8 +81,7 @@ class BroydenController:
 
     kind = "broyden"
     Settings = BroydenSettings
-    grasp_refusal = ("it has no orientation network; `softarm grasp train` learns with the "
-                     "paper's maps (controller.kind = \"neural-map\")")
+    grasp_refusal = NO_ORIENTATION_NETWORK
     approach_psi = 0.0  # direct moves
     approach_s = 0.0
 

@@ -35,6 +35,11 @@ from softarm_cli.config.schema import Config
 from softarm_cli.errors import ControllerError
 
 
+# the grasp refusal of a position-only kind (``ControllerKind.grasp_refusal``)
+NO_ORIENTATION_NETWORK = ("it has no orientation network; `softarm grasp train` learns with "
+                          "the paper's maps (controller.kind = \"neural-map\")")
+
+
 class Reach(Protocol):
     """One target's reach, made by :meth:`Controller.coarse` (mutable, used once)."""
 

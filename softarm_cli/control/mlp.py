@@ -37,7 +37,8 @@ import numpy as np
 
 from softarm_cli.config.fields import field_spec
 from softarm_cli.config.schema import Config
-from softarm_cli.control.controller import limit_step, pressure_box, require_arrays, within_box
+from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, limit_step, pressure_box,
+                                            require_arrays, within_box)
 from softarm_cli.errors import ControllerError
 
 _ACTIVATIONS = ("tanh", "relu", "logistic")
@@ -128,8 +129,7 @@ class MLPController:
 
     kind = "mlp"
     Settings = MLPSettings
-    grasp_refusal = ("it has no orientation network; `softarm grasp train` learns with the "
-                     "paper's maps (controller.kind = \"neural-map\")")
+    grasp_refusal = NO_ORIENTATION_NETWORK
     approach_psi = 0.0  # direct moves
     approach_s = 0.0
 

@@ -29,8 +29,8 @@ import numpy as np
 
 from softarm_cli.config.fields import field_spec
 from softarm_cli.config.schema import Config
-from softarm_cli.control.controller import (limit_step, pressure_box, random_jacobian,
-                                            require_arrays, within_box)
+from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, limit_step, pressure_box,
+                                            random_jacobian, require_arrays, within_box)
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
@@ -81,8 +81,7 @@ class TableController:
 
     kind = "table"
     Settings = TableSettings
-    grasp_refusal = ("it has no orientation network; `softarm grasp train` learns with the "
-                     "paper's maps (controller.kind = \"neural-map\")")
+    grasp_refusal = NO_ORIENTATION_NETWORK
     approach_psi = 0.0  # direct moves
     approach_s = 0.0
 

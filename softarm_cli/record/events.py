@@ -263,6 +263,15 @@ class GraspTrial:
     truth_lift_mm: float = math.nan
     truth_slip_mm: float = math.nan
 
+    @property
+    def redrawn_by_cause(self) -> dict[str, int]:
+        """``redraw_causes`` read back: cause -> how many placements it redrew."""
+        out: dict[str, int] = {}
+        for part in filter(None, self.redraw_causes.split(", ")):
+            cause, _, n = part.rpartition(" x")
+            out[cause] = out.get(cause, 0) + int(n)
+        return out
+
 
 # ------------------------------------------------------------------ characterisation
 @dataclass(frozen=True)

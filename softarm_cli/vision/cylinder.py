@@ -155,3 +155,15 @@ def closest_point(p1, d1, p2, d2) -> tuple[np.ndarray, float]:
         t2 = (float(d2 @ w) - b * float(d1 @ w)) / denom
     q1, q2 = p1 + t1 * d1, p2 + t2 * d2
     return 0.5 * (q1 + q2), float(np.linalg.norm(q1 - q2))
+
+
+def triangulate(points_px, cameras) -> tuple[np.ndarray, float]:
+    """The world point (mm) nearest both cameras' rays through ``points_px`` (one (x, y)
+    px per camera, through the config's cameras), and the rays' shortest distance (mm)."""
+    origins, rays = [], []
+    for p, cam in zip(points_px, cameras):
+        axes = camera_axes(cam.position_mm, cam.look_at_mm)
+        rays.append(pixel_ray(np.asarray(p, dtype=float), axes, cam.fovy_deg, cam.width_px,
+                              cam.height_px))
+        origins.append(np.asarray(cam.position_mm, dtype=float))
+    return closest_point(origins[0], rays[0], origins[1], rays[1])

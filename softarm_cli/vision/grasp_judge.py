@@ -94,8 +94,8 @@ import cv2
 import numpy as np
 
 from softarm_cli.config import CameraConfig
-from softarm_cli.geometry import camera_axes, pixel_ray, project_pinhole
-from softarm_cli.vision.cylinder import CylinderFix, closest_point
+from softarm_cli.geometry import camera_axes, project_pinhole
+from softarm_cli.vision.cylinder import CylinderFix, triangulate
 
 JUDGE_CAUSES = ("cylinder not seen", "not lifted", "lights lost", "grasp slipped",
                 "table not clear")
@@ -160,17 +160,6 @@ def lift_px(cam: CameraConfig, centre_mm, lift_mm: float) -> tuple[np.ndarray, f
     d = b - a
     n = float(np.linalg.norm(d))
     return d / n, n
-
-
-def _triangulate(points_px, cameras) -> tuple[np.ndarray, float]:
-    """The world point (mm) nearest both cameras' rays through ``points_px`` (one per camera),
-    and the rays' shortest distance (mm)."""
-    origins, rays = [], []
-    for p, cam in zip(points_px, cameras):
-        axes = camera_axes(cam.position_mm, cam.look_at_mm)
-        rays.append(pixel_ray(p, axes, cam.fovy_deg, cam.width_px, cam.height_px))
-        origins.append(np.asarray(cam.position_mm, dtype=float))
-    return closest_point(origins[0], rays[0], origins[1], rays[1])
 
 
 # ----------------------------------------------------------------------------- silhouettes
@@ -263,7 +252,7 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
         windows = [[win] for win in stood]
         if lights_u is not None:
             u = np.asarray(lights_u, dtype=float).reshape(2, 2)
-            at, _ = _triangulate(u, cams)
+            at, _ = triangulate(u, cams)
             reach = w.grasp_depth_mm + w.cylinder_length_mm + w.cylinder_diameter_mm
             for i, cam in enumerate(cams):
                 windows[i].append((u[i], px_at_depth(cam, at, reach)))
@@ -275,7 +264,7 @@ def judge_grasp(placed_images, placed_fix: CylinderFix, lifted_images, lifted_li
         rise and its horizontal shift (mm), and where it is (mm)."""
         est = [np.asarray(s.centre_px) + h.bottom_px - p.bottom_px
                for s, h, p in zip(placed_fix.sightings, sils, placed)]
-        c, _ = _triangulate(est, cams)
+        c, _ = triangulate(est, cams)
         return float(c[2] - c0[2]), float(np.hypot(*(c[:2] - c0[:2]))), c
 
     def low(rise_mm: float, shift_mm: float) -> bool:
