@@ -643,23 +643,29 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
           as_json: bool = typer.Option(False, "--json", help="report: print one JSON object"),
           plot: Optional[Path] = typer.Option(None, "--plot", help="report: the figure of fine "
                                               "moves per step over seeds (.png)"),
-          table: Optional[str] = typer.Option(None, "--table", metavar="learning|evaluate|pause",
-                                              help="report: print one Markdown table (the "
-                                              "docs' tables)")) -> None:
+          coarse_plot: Optional[Path] = typer.Option(
+              None, "--coarse-plot", help="report: the figure of the coarse-error "
+              "distribution per variant, t > 250, pooled over seeds (.png)"),
+          table: Optional[str] = typer.Option(
+              None, "--table", metavar="controllers|learning|evaluate|pause",
+              help="report: print one Markdown table (the docs' tables; controllers: "
+              "training, evaluate and pause in one)")) -> None:
     """Run every trial (variant x seed) of SPEC.toml on Dask, or, as `sweep report DIR`,
     give per variant the mean ± sd over seeds read back from DIR's recordings."""
     if what == "report":
         if folder is None:
             raise UsageError("sweep report: give the sweep's folder, DIR")
         if out is not None or scheduler is not None or workers is not None:
-            raise UsageError("sweep report DIR takes --json, --table and --plot only")
+            raise UsageError("sweep report DIR takes --json, --table, --plot and "
+                             "--coarse-plot only")
         if as_json and table is not None:
             raise UsageError("sweep report: --json or --table, not both")
-        _sweep_report(folder, as_json, plot, table)
+        _sweep_report(folder, as_json, plot, table, coarse_plot)
         return
-    if folder is not None or as_json or plot is not None or table is not None:
-        raise UsageError(f"sweep {what}: DIR, --json, --table and --plot belong to "
-                         "`sweep report DIR`; "
+    if (folder is not None or as_json or plot is not None or table is not None
+            or coarse_plot is not None):
+        raise UsageError(f"sweep {what}: DIR, --json, --table, --plot and --coarse-plot "
+                         "belong to `sweep report DIR`; "
                          "a spec takes --out, --scheduler and --workers")
     if scheduler is not None and workers is not None:
         raise UsageError("--workers sizes the LocalCluster; with --scheduler the cluster "
@@ -684,33 +690,35 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
 
 
 def _sweep_report(folder: Path, as_json: bool, plot: Optional[Path],
-                  table: Optional[str] = None) -> None:
+                  table: Optional[str] = None, coarse_plot: Optional[Path] = None) -> None:
     from softarm_cli import ui
     from softarm_cli.sweep import aggregate
 
     if table is not None and table not in aggregate.TABLES:
         raise UsageError(f"--table {table!r}: allowed {', '.join(aggregate.TABLES)}")
+    if plot is not None and coarse_plot is not None and plot.resolve() == coarse_plot.resolve():
+        raise UsageError(f"--plot and --coarse-plot both name {plot}; give two files")
     result = aggregate.sweep_report(folder)
-    if table is not None:
-        text = aggregate.markdown_table(result, table)
-        if plot is not None:
-            aggregate.draw_fine_moves(result, plot)
-        for w in result["warnings"]:
-            _warn(w)
-        typer.echo(text)
-        if plot is not None:
-            typer.echo(f"wrote {plot}", err=True)
-        return
+    text = aggregate.markdown_table(result, table) if table is not None else None
+    wrote = []
     if plot is not None:
         result["figure"] = str(aggregate.draw_fine_moves(result, plot))
+        wrote.append(plot)
+    if coarse_plot is not None:
+        result["coarse_figure"] = str(aggregate.draw_coarse_errors(result, coarse_plot))
+        wrote.append(coarse_plot)
     for w in result["warnings"]:
         _warn(w)
-    if as_json:
+    if text is not None:
+        typer.echo(text)
+        for p in wrote:  # stdout is the table alone, to paste into the docs
+            typer.echo(f"wrote {p}", err=True)
+    elif as_json:
         typer.echo(json.dumps(result))
     else:
         ui.out(ui.sweep_table(result))
-        if plot is not None:
-            ui.out(f"wrote {plot}")
+        for p in wrote:
+            ui.out(f"wrote {p}")
 
 
 # ----------------------------------------------------------------------------- check, run

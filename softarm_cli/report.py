@@ -31,6 +31,7 @@ WINDOW = 50
 # steps of the mature network), inclusive. (Evaluation's tolerance is another thing:
 # tol(t) at sessions/position.EVALUATION_TOLERANCE_STEP, i.e. eq. 13's floor.)
 MATURE_FROM, MATURE_TO = 485, 1484
+UNDER_PX = 1.0  # under_from_step: the final error a positioning run should stay under, px
 ACTIVE_WINDOW = 500  # active_neurons: neurons that won in the last this many steps
 COMPARE_STEPS = 100  # compare_runs: the steps right after the resume point
 _LOST_COLUMNS = tuple(f"targets_lost_{c}" for c in LOSS_CAUSES) + (
@@ -149,15 +150,35 @@ def _window_lost(table: dict[str, np.ndarray], m: np.ndarray) -> dict:
     return {"lost_targets": targets, "lost_moves": moves}
 
 
+def under_from_step(table: dict[str, np.ndarray], limit_px: float = UNDER_PX,
+                    size: int = WINDOW) -> int | None:
+    """The first step of the ``size``-step window (``windows``) from which the median
+    final error of every window to the run's end is under ``limit_px`` (px, max-norm):
+    how soon the run learnt to position (issue 21: "from which step its median final
+    error stays under 1 px"; the paper: about step 200). None: its last window's is not."""
+    start = None
+    for w in windows(table, size):
+        if w["median_final_error_px"] < limit_px:
+            start = w["start"] if start is None else start
+        else:
+            start = None  # it went back over: "stays under" starts again later
+    return start
+
+
 def headline(table: dict[str, np.ndarray]) -> dict:
-    """The paper's comparison numbers, where the run is long enough to have them."""
+    """The paper's comparison numbers, where the run is long enough to have them. Over
+    t > 250 also the fraction of the targets the coarse move alone reached (no fine move)
+    and the coarse error's 90th percentile; over the run, ``under_from_step``."""
     steps, fine, err = table["step"], table["fine_moves"], table["final_error_px"]
-    out: dict = {"steps": int(steps.size)}
+    out: dict = {"steps": int(steps.size),
+                 "final_error_under_1px_from_step": under_from_step(table)}
     late = steps > 250
     if late.any():
         out["after_250"] = {
             "steps": int(late.sum()),
             "mean_fine_moves": float(fine[late].mean()),
+            "coarse_only_fraction": float(np.mean(fine[late] == 0)),
+            "p90_coarse_error_px": float(np.percentile(table["coarse_error_px"][late], 90)),
             "max_final_error_px": float(err[late].max()),
             "median_final_error_px": float(np.median(err[late])),
             "median_coarse_error_px": float(np.median(table["coarse_error_px"][late])),
@@ -471,6 +492,9 @@ def evaluation_stats(summaries: Sequence[StepSummary]) -> dict:
                            "max": float(max(final)) if final else float("nan")},
         "fine_moves": {"mean": float(np.mean(fine)) if fine else float("nan"),
                        "p90": _pct(fine, 90), "max": int(max(fine)) if fine else 0},
+        # the targets the coarse move alone brought within tolerance (no fine move)
+        "coarse_only_fraction": (float(np.mean(np.asarray(fine) == 0)) if fine
+                                 else float("nan")),
         "final_error_mm": {"median": _pct(mm, 50) if mm else None},
         "failures": int(sum(1 for s in summaries if s.capped)),
         "lost_lights": lost_lights(table),

@@ -17,6 +17,7 @@ mm. Every call blocks on reading.
 from __future__ import annotations
 
 import functools
+import inspect
 import math
 from pathlib import Path
 
@@ -42,10 +43,13 @@ MEASURES = (
     "mean_fine_moves_after_250", "max_fine_moves_485_1484",
     "median_final_error_px_after_250", "median_final_error_mm_after_250",
     "median_coarse_error_px_after_250",
+    "coarse_only_fraction_after_250", "p90_coarse_error_px_after_250",
+    "final_error_under_1px_from_step",
     "last_window_mean_fine_moves", "last_window_median_final_error_px",
     "last_window_median_coarse_error_px",
     "lost_targets_fraction", "lost_moves_fraction",
-    "eval_targets", "eval_mean_fine_moves", "eval_median_final_error_px",
+    "eval_targets", "eval_mean_fine_moves", "eval_coarse_only_fraction",
+    "eval_median_final_error_px",
     "eval_median_coarse_error_px", "eval_final_error_mm_median", "eval_failures",
     "pause_before_mean_fine_moves", "pause_after_mean_fine_moves", "pause_ratio",
     "no_pause_after_mean_fine_moves", "pause_late_ratio", "pause_recovery_steps",
@@ -81,6 +85,9 @@ def _train_measures(summaries: list[StepSummary]) -> dict:
         "median_final_error_px_after_250": late.get("median_final_error_px"),
         "median_final_error_mm_after_250": late.get("median_final_error_mm"),
         "median_coarse_error_px_after_250": late.get("median_coarse_error_px"),
+        "coarse_only_fraction_after_250": late.get("coarse_only_fraction"),
+        "p90_coarse_error_px_after_250": late.get("p90_coarse_error_px"),
+        "final_error_under_1px_from_step": head["final_error_under_1px_from_step"],
         "last_window_mean_fine_moves": last.get("mean_fine_moves"),
         "last_window_median_final_error_px": last.get("median_final_error_px"),
         "last_window_median_coarse_error_px": last.get("median_coarse_error_px"),
@@ -94,6 +101,7 @@ def _evaluate_measures(summaries: list[StepSummary], warm_up: int) -> dict:
     stats = report.evaluation_stats(measured)
     return {"eval_targets": stats["targets"],
             "eval_mean_fine_moves": stats["fine_moves"]["mean"],
+            "eval_coarse_only_fraction": stats["coarse_only_fraction"],
             "eval_median_final_error_px": stats["final_error_px"]["median"],
             "eval_median_coarse_error_px": stats["coarse_error_px"]["median"],
             "eval_final_error_mm_median": stats["final_error_mm"]["median"],
@@ -140,6 +148,35 @@ def trial_measures(recordings: dict[str, Path], session=None) -> dict:
         paused, info = _summaries(recordings["pause"])
         out.update(_pause_measures(train, paused, int(info["resumed_at_step"])))
     return out
+
+
+def setup_of(config_toml: str) -> dict:
+    """What a trial ran, from its training recording's config (TOML text): the
+    controller ``kind`` and ``approach_below_psi``, how far below its pressures every
+    move comes up from (psi; 0: the paper's direct moves). None each for a config this
+    version does not read."""
+    from softarm_cli.config import config_from_toml
+
+    try:
+        cfg = config_from_toml(config_toml)
+    except SoftarmError:
+        return {"kind": None, "approach_below_psi": None}
+    return {"kind": cfg.controller.kind, "approach_below_psi": _approach_psi(cfg)}
+
+
+def _approach_psi(cfg) -> float:
+    approach = getattr(cfg, "approach", None)
+    if approach is not None:
+        return float(approach.below_psi)
+    # before the approach was a section of its own it was neural-map+'s setting
+    return float(getattr(cfg.controller.settings, "approach_psi", 0.0))
+
+
+def trial_setup(path: Path) -> dict:
+    """``setup_of`` the recording at ``path`` (blocks on reading its header)."""
+    from softarm_cli.record.reader import open_recording
+
+    return setup_of(open_recording(path).config_toml)
 
 
 def _mean_sd(values: list) -> dict:
@@ -194,7 +231,7 @@ def sweep_report(folder: Path) -> dict:
             continue
         trials.append({"variant": variant, "seed": seed,
                        "recordings": {k: str(v) for k, v in stages.items()},
-                       "measures": measures})
+                       "setup": trial_setup(stages["train"]), "measures": measures})
     if not trials:
         raise UsageError(f"{folder}: holds no recording of a sweep trial (softarm sweep "
                          "SPEC --out DIR writes them)")
@@ -203,15 +240,25 @@ def sweep_report(folder: Path) -> dict:
 
 def aggregate(folder: Path, trials: list[dict], warnings: list[str]) -> dict:
     """``sweep_report``'s result from the trials' measures ({"variant", "seed",
-    "recordings", "measures"} each): per variant the mean ± sd over its seeds. Pure."""
+    "recordings", "measures"} each, and "setup", ``setup_of``, where known): per variant
+    the mean ± sd over its seeds, and its setup ("mixed" where its seeds' differ). Pure."""
     variants: dict = {}
     for t in trials:  # in name order; first seen first
         variants.setdefault(t["variant"], []).append(t)
     return {"folder": str(folder), "warnings": warnings, "trials": trials,
             "variants": {name: {"seeds": [t["seed"] for t in ts],
+                                "setup": _shared_setup(ts),
                                 "measures": {m: _mean_sd([t["measures"][m] for t in ts])
                                              for m in MEASURES}}
                          for name, ts in variants.items()}}
+
+
+def _shared_setup(trials: list[dict]) -> dict:
+    out = {}
+    for key in ("kind", "approach_below_psi"):
+        seen = {t.get("setup", {}).get(key) for t in trials}
+        out[key] = seen.pop() if len(seen) == 1 else "mixed"
+    return out
 
 
 def _read_table(path: Path) -> tuple[dict, dict]:
@@ -335,6 +382,115 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     return report.save_figure(fig, path)
 
 
+# ------------------------------------------------------------- coarse-error distribution
+COARSE_GOAL_PX = 1.5  # issue 21 item 5: a median coarse error over t > 250 of at most this
+LATE_FROM = 250  # report.headline's "after_250": the steps t > 250
+
+
+def coarse_errors(result: dict, read=_read_table) -> dict:
+    """The coarse errors (px, max-norm) of every variant's training steps t > 250,
+    pooled over its seeds, in the controller table's row order. When some trial has no
+    step after 250 (a short sweep), every trial's last WINDOW steps instead, so that all
+    variants are seen over the same part of their runs. Returns {"steps": which steps
+    ("t > 250" or "the last 50 steps"), "variants": {name: {"coarse_px", "fine_moves"
+    (the same steps'), "seeds"}}, "tolerance_px": the median tolerance of those steps
+    over all trials}. ``read``: a recording's (step table, run info). Blocks on reading."""
+    tables = {id(t): read(Path(t["recordings"]["train"]))[0] for t in result["trials"]}
+    late = all((tab["step"] > LATE_FROM).any() for tab in tables.values())
+
+    def pick(tab: dict) -> np.ndarray:
+        if late:
+            return tab["step"] > LATE_FROM
+        m = np.zeros(tab["step"].size, dtype=bool)
+        m[-report.WINDOW:] = True
+        return m
+
+    out, tolerance = {}, []
+    for name in ordered_variants(result, "controllers"):
+        ts = [t for t in result["trials"] if t["variant"] == name]
+        coarse, fine = [], []
+        for t in ts:
+            tab = tables[id(t)]
+            m = pick(tab)
+            coarse.append(tab["coarse_error_px"][m])
+            fine.append(tab["fine_moves"][m])
+            tolerance.append(tab["tolerance_px"][m])
+        out[name] = {"coarse_px": np.concatenate(coarse), "fine_moves": np.concatenate(fine),
+                     "seeds": len(ts)}
+    tol = np.concatenate(tolerance) if tolerance else np.array([])
+    return {"steps": f"t > {LATE_FROM}" if late else f"the last {report.WINDOW} steps",
+            "variants": out, "tolerance_px": float(np.median(tol)) if tol.size else None}
+
+
+def draw_coarse_errors(result: dict, path: Path, read=_read_table) -> Path:
+    """The coarse-error distribution per variant (``coarse_errors``), one horizontal box
+    per variant in the controller table's order: the box from the 25th to the 75th
+    percentile, the median, whiskers from the 5th to the 95th; a log px axis with the
+    tolerance of those steps (the paper's floor, 1.51 px, for t > 250) and issue 21's
+    goal of a median coarse error of 1.5 px marked; beside each box its median and the
+    targets the coarse move alone reached. Writes the PNG (blocks)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.transforms
+
+    from softarm_cli import output
+
+    output.prepare_folder(path, "the sweep figure")
+    dist = coarse_errors(result, read)
+    names = [n for n, v in dist["variants"].items() if v["coarse_px"].size]
+    if not names:
+        raise UsageError(f"{result['folder']}: no training step to draw the coarse errors of")
+    fig, ax = plt.subplots(figsize=(9, 1.7 + 0.42 * len(names)))
+    data = [np.maximum(dist["variants"][n]["coarse_px"], 1e-3) for n in names]  # log axis
+    y = np.arange(len(names))[::-1]  # the table's first row at the top
+    setups = [result["variants"][n].get("setup", {}) for n in names]
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colour = {k: palette[i % len(palette)]
+              for i, k in enumerate(dict.fromkeys(s.get("kind") for s in setups))}
+    # matplotlib 3.10 named it orientation; pyproject allows 3.8, which has vert only
+    flat = ({"orientation": "horizontal"} if "orientation" in
+            inspect.signature(ax.boxplot).parameters else {"vert": False})
+    boxes = ax.boxplot(data, positions=y, whis=(5, 95), showfliers=False, widths=0.6,
+                       patch_artist=True, medianprops={"color": "k"}, **flat)
+    for box, setup in zip(boxes["boxes"], setups):
+        psi = setup.get("approach_below_psi")
+        box.set(facecolor=colour[setup.get("kind")], alpha=0.55,
+                hatch="//" if isinstance(psi, (int, float)) and psi > 0 else None)
+    ax.set_xscale("log")
+    hi = max(float(np.percentile(d, 95)) for d in data)
+    lo = min(float(np.percentile(d, 5)) for d in data)
+    ax.set_xlim(min(0.1, lo / 1.5), max(10.0, hi * 1.5))
+    left, right = ax.get_xlim()
+    ticks = [t for t in (m * 10.0 ** e for e in range(-3, 5) for m in (1, 2, 5))
+             if left <= t <= right]
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([f"{t:g}" for t in ticks])
+    # each variant's numbers right of the panel, where no box can reach them
+    beside = matplotlib.transforms.blended_transform_factory(ax.transAxes, ax.transData)
+    for yi, n, d in zip(y, names, data):
+        alone = float(np.mean(dist["variants"][n]["fine_moves"] == 0))
+        ax.text(1.01, yi, f"median {np.median(d):.2f} px\n{100 * alone:.0f} % coarse alone",
+                va="center", fontsize=7.5, transform=beside)
+    # the two lines are told apart in the title, not in a legend that would cover boxes
+    tol = dist["tolerance_px"]
+    if tol is not None:  # wide and pale: the goal's dashes stay seen on it
+        ax.axvline(tol, color="tab:red", linewidth=3, alpha=0.45)
+    ax.axvline(COARSE_GOAL_PX, color="tab:green", linestyle="--", linewidth=1.2)
+    ax.set_yticks(y)
+    ax.set_yticklabels([f"{n} ({dist['variants'][n]['seeds']})" for n in names], fontsize=8)
+    ax.set_xlabel(f"coarse error [px, max-norm], steps {dist['steps']}, pooled over seeds "
+                  "(log)")
+    lines = ("" if tol is None else f"pale red: the tolerance of these steps, {tol:.2f} px "
+             "(median); ") + f"green dashes: the goal, a median of {COARSE_GOAL_PX} px"
+    ax.set_title("coarse-error distribution per variant: box 25-75 %, whiskers 5-95 %, "
+                 f"hatched: approach from below\n{lines}\n({Path(result['folder']).name}; "
+                 "in brackets: seeds)", fontsize=9)
+    ax.grid(alpha=0.3, axis="x", which="major")
+    fig.tight_layout()
+    return report.save_figure(fig, path)
+
+
 # ----------------------------------------------------------------------------- tables
 # `softarm sweep report DIR --table NAME`: the docs' Markdown tables. Per table, its
 # columns: (header, measure, format, scale). Every cell is the mean ± sd over the
@@ -363,23 +519,64 @@ TABLES = {
         ("steps to within 1.5 x", "pause_recovery_steps", "{:.1f}", 1),
         ("1000-1049 without the rest", "no_pause_after_mean_fine_moves", "{:.2f}", 1),
     ),
+    # the controller table (issue 21): training, evaluate and pause in one row per
+    # variant, after the "approach" column (markdown_table); docs/controllers.md
+    "controllers": (
+        ("fine moves, t > 250", "mean_fine_moves_after_250", "{:.2f}", 1),
+        ("coarse alone %, t > 250", "coarse_only_fraction_after_250", "{:.0f}", 100),
+        ("coarse px, t > 250", "median_coarse_error_px_after_250", "{:.2f}", 1),
+        ("final px, t > 250", "median_final_error_px_after_250", "{:.2f}", 1),
+        ("final < 1 px from step", "final_error_under_1px_from_step", "{:.0f}", 1),
+        ("evaluate: fine moves", "eval_mean_fine_moves", "{:.2f}", 1),
+        ("evaluate: coarse px", "eval_median_coarse_error_px", "{:.2f}", 1),
+        ("evaluate: final px", "eval_median_final_error_px", "{:.2f}", 1),
+        ("pause: ratio", "pause_ratio", "{:.2f}", 1),
+        ("pause: steps to within 1.5 x", "pause_recovery_steps", "{:.1f}", 1),
+    ),
 }
 WHAT = {"learning": "training (session.steps)", "evaluate": "an evaluate stage "
-        "(session.evaluate_targets)", "pause": "a pause stage (session.pause_at_step)"}
+        "(session.evaluate_targets)", "pause": "a pause stage (session.pause_at_step)",
+        "controllers": "any of the controller table's measures"}
+# The controller table's rows: kinds in this order (then any other, by name).
+KIND_ORDER = ("neural-map", "neural-map+", "broyden", "table", "mlp")
 
 
-def _cell(m: dict, fmt: str, scale: float) -> str:
+def _cell(m: dict, fmt: str, scale: float, seeds: int = 0) -> str:
+    """mean ± sd; "(n of N)" after it when fewer than the row's ``seeds`` had the
+    measure (e.g. a seed whose final error never stayed under 1 px), so a mean over
+    the seeds that got there is not read as one over all."""
     if m["mean"] is None:
         return "-"
     text = fmt.format(m["mean"] * scale)
     if m["sd"] is not None and m["n"] > 1:
         text += " ± " + fmt.format(m["sd"] * scale)
+    if m["n"] < seeds:
+        text += f" ({m['n']} of {seeds})"
     return text
 
 
 def _row_order(name: str) -> tuple:
     """The paper's map first, then the variants named after it, then the rest; by name."""
     return (0 if name == "neural-map" else 1 if name.startswith("neural-map") else 2, name)
+
+
+def _kind_order(name: str, setup: dict) -> tuple:
+    """The controller table's order: by kind (KIND_ORDER), in a kind the variant named
+    after it first, then direct moves before the approach from below, then by name;
+    variants of unknown kind last, in ``_row_order``."""
+    kind, psi = setup.get("kind"), setup.get("approach_below_psi")
+    if kind not in KIND_ORDER:
+        return (len(KIND_ORDER), str(kind)) + _row_order(name)
+    return (KIND_ORDER.index(kind), "", name != kind,
+            psi != 0 if isinstance(psi, (int, float)) else True, name)
+
+
+def _approach_cell(psi) -> str:
+    if psi is None:
+        return "?"
+    if psi == "mixed":
+        return "mixed"  # its seeds ran different approaches: a wrong spec, shown as such
+    return "direct" if psi == 0 else f"{psi:g} psi below"
 
 
 def _headers(result: dict, which: str) -> list[str]:
@@ -393,23 +590,39 @@ def _headers(result: dict, which: str) -> list[str]:
     return heads
 
 
+def ordered_variants(result: dict, which: str = "learning") -> list[str]:
+    """The variants in a table's row order: the controller table's by kind
+    (``_kind_order``), the others the paper's map first (``_row_order``)."""
+    variants = result["variants"]
+    if which == "controllers":
+        return sorted(variants, key=lambda n: _kind_order(n, variants[n].get("setup", {})))
+    return sorted(variants, key=_row_order)
+
+
 def markdown_table(result: dict, which: str) -> str:
     """``sweep_report``'s result as one Markdown table (TABLES[which]): a row per variant
     that has any of its measures, the paper's map first, columns "variant", "seeds" (the
-    most seeds any cell has) and the table's. UsageError when no variant has any (e.g.
+    most seeds any cell has; a cell with fewer says "(n of N)") and the table's; the
+    controller table has an "approach" column (from the recordings' configs) after the
+    variant and its rows in ``_kind_order``. UsageError when no variant has any (e.g.
     ``evaluate`` for a sweep without an evaluate stage). Pure text work."""
     if which not in TABLES:
         raise UsageError(f"--table {which!r}: allowed {', '.join(TABLES)}")
     columns = TABLES[which]
-    lines = ["| variant | seeds | " + " | ".join(_headers(result, which)) + " |",
-             "|---" * (len(columns) + 2) + "|"]
-    for name in sorted(result["variants"], key=_row_order):
-        measures = result["variants"][name]["measures"]
-        cells = [_cell(measures[key], fmt, scale) for _, key, fmt, scale in columns]
+    approach = which == "controllers"
+    lines = ["| variant | " + ("approach | " if approach else "") + "seeds | "
+             + " | ".join(_headers(result, which)) + " |",
+             "|---" * (len(columns) + 2 + approach) + "|"]
+    for name in ordered_variants(result, which):
+        variant = result["variants"][name]
+        measures = variant["measures"]
+        seeds = max(measures[key]["n"] for _, key, _, _ in columns)
+        cells = [_cell(measures[key], fmt, scale, seeds) for _, key, fmt, scale in columns]
         if all(c == "-" for c in cells):
             continue  # e.g. a variant without the pause stage, in the pause table
-        seeds = max(measures[key]["n"] for _, key, _, _ in columns)
-        lines.append(f"| {name} | {seeds} | " + " | ".join(cells) + " |")
+        how = (_approach_cell(variant.get("setup", {}).get("approach_below_psi")) + " | "
+               if approach else "")
+        lines.append(f"| {name} | {how}{seeds} | " + " | ".join(cells) + " |")
     if len(lines) == 2:
         raise UsageError(f"{result['folder']}: no trial has {WHAT[which]}; nothing for "
                          f"--table {which}")
