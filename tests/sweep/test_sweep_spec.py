@@ -69,24 +69,48 @@ def test_shipped_smoke_spec_loads():
         assert tolerance_px(spec.session.steps - 50, cfg.tolerance) < 1.05 * cfg.tolerance.floor_px
 
 
-def test_shipped_controllers_spec_loads():
+def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
+    """configs/sweep-controllers.toml, the controller table's one spec (issue 21): every
+    kind direct and coming up from 16 psi below (its KIND-approach variant; neural-map+'s
+    own row has the approach and its direct one is neural-map+-no-approach), and
+    neural-map+'s ablations, five seeds, with the evaluation and the pause."""
     spec = load_spec(REPO / "configs" / "sweep-controllers.toml")
-    kinds = {config_from_toml(t.config_toml).controller.kind for t in spec.trials()}
-    assert kinds == {"neural-map", "neural-map+", "broyden", "table"}
-    assert len(spec.seeds) >= 5
-    assert spec.session.steps == 1500 and spec.session.evaluate_targets > 0
+    cfgs = {t.variant: config_from_toml(t.config_toml) for t in spec.trials()
+            if t.seed == spec.seeds[0]}
+    setup = {v: (c.controller.kind, c.approach.below_psi, c.approach.hold_s)
+             for v, c in cfgs.items()}
+    assert setup == {
+        "neural-map": ("neural-map", 0.0, 0.25),
+        "neural-map-approach": ("neural-map", 16.0, 0.25),
+        "neural-map+": ("neural-map+", 16.0, 0.25),
+        "neural-map+-no-approach": ("neural-map+", 0.0, 0.25),
+        "neural-map+-no-jacobian-rate": ("neural-map+", 16.0, 0.25),
+        "neural-map+-no-rate-floor": ("neural-map+", 16.0, 0.25),
+        "neural-map+-no-anneal": ("neural-map+", 16.0, 0.25),
+        "broyden": ("broyden", 0.0, 0.25), "broyden-approach": ("broyden", 16.0, 0.25),
+        "table": ("table", 0.0, 0.25), "table-approach": ("table", 16.0, 0.25),
+        "mlp": ("mlp", 0.0, 0.25), "mlp-approach": ("mlp", 16.0, 0.25)}
+    # a kind's two rows differ in the approach alone
+    for kind in ("neural-map", "broyden", "table", "mlp"):
+        direct, below = cfgs[kind], cfgs[f"{kind}-approach"]
+        assert dataclasses.replace(below, approach=direct.approach) == direct, kind
+    assert dataclasses.replace(cfgs["neural-map+"], approach=cfgs[
+        "neural-map+-no-approach"].approach) == cfgs["neural-map+-no-approach"]
+    assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 65
+    assert spec.session.steps == 1500 and spec.session.evaluate_targets == 200
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
 
 
-def test_shipped_parts_of_the_controller_table_add_up_to_it():
+def test_shipped_parts_of_the_earlier_controller_table_are_in_it():
+    """The earlier table's three parts (docs/controllers.md) are trials of today's
+    controller table with the same configs."""
     whole = load_spec(REPO / "configs" / "sweep-controllers.toml")
     parts = [load_spec(REPO / "configs" / n)
              for n in ("sweep-maps.toml", "sweep-ablations.toml", "sweep-baselines.toml")]
-    # every variant of the whole table, with the same config, in exactly one part
     want = {(t.variant, t.seed): t.config_toml for t in whole.trials()}
     got = [(t.variant, t.seed, t.config_toml) for p in parts for t in p.trials()]
-    assert sorted((v, s) for v, s, _ in got) == sorted(want)
-    assert all(want[v, s] == c for v, s, c in got)
+    assert len(got) == len({(v, s) for v, s, _ in got}) == 40  # each in one part only
+    assert all(want.get((v, s)) == c for v, s, c in got)
 
 
 def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
@@ -110,16 +134,19 @@ def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
                                   "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
     spec = load_spec(REPO / "configs" / name)
-    def components(cfg):  # neural-map+'s settings and eq. (11)'s epsilon (0.1: the paper's)
+    def components(cfg):  # neural-map+'s settings, eq. (11)'s epsilon (0.1: the paper's)
+        # and the approach from below
         return {**dataclasses.asdict(cfg.controller.settings),
-                "jacobian_rate": cfg.network.epsilon - 0.1}
+                "jacobian_rate": cfg.network.epsilon - 0.1,
+                "approach": cfg.approach.below_psi}
 
     configs = {t.variant: components(config_from_toml(t.config_toml))
                for t in spec.trials() if t.seed == spec.seeds[0]}
     # the spec's own neural-map+ row, or (sweep-ablations) the defaults' neural-map+ at
     # the specs' epsilon
     plus = configs.get("neural-map+", components(load_config(
-        None, ["controller.kind=neural-map+", "network.epsilon=0.3"])))
+        None, ["controller.kind=neural-map+", "network.epsilon=0.3",
+               "approach.below_psi=16"])))
     ablations = {v: c for v, c in configs.items() if v.startswith("neural-map+-no-")}
     assert ablations and (name == "sweep-ablations.toml" or {
         "neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations))
