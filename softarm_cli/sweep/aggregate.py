@@ -9,9 +9,13 @@ are defined here. ``sweep_report`` finds the recordings of a folder by their run
 information (``sweep_variant``, ``sweep_seed``, ``sweep_stage``, written by the
 trial), measures every trial and gives per variant the mean and the sample standard
 deviation over its seeds of each measure (None where no trial has it, sd None for one
-seed); ``draw_fine_moves`` is the figure and ``markdown_table`` the docs' tables
-(``--table learning|evaluate|pause``). Errors are image pixels (max-norm), distances
-mm. Every call blocks on reading.
+seed), and what each variant ran (``setup_of``: its kind and approach, from its
+recordings' config); ``draw_fine_moves`` (``--plot``) and ``draw_coarse_errors``
+(``--coarse-plot``, the coarse-error distribution per variant) are the figures and
+``markdown_table`` the docs' tables (``--table controllers|learning|evaluate|pause``;
+``controllers`` is the controller table of docs/controllers.md, training, evaluate and
+pause in one row per variant). Errors are image pixels (max-norm), distances mm. Every
+call blocks on reading but ``aggregate`` and ``markdown_table``, which are pure.
 """
 
 from __future__ import annotations
@@ -392,7 +396,7 @@ def coarse_errors(result: dict, read=_read_table) -> dict:
     pooled over its seeds, in the controller table's row order. When some trial has no
     step after 250 (a short sweep), every trial's last WINDOW steps instead, so that all
     variants are seen over the same part of their runs. Returns {"steps": which steps
-    ("t > 250" or "the last 50 steps"), "variants": {name: {"coarse_px", "fine_moves"
+    ("steps t > 250" or "each run's last 50 steps"), "variants": {name: {"coarse_px", "fine_moves"
     (the same steps'), "seeds"}}, "tolerance_px": the median tolerance of those steps
     over all trials}. ``read``: a recording's (step table, run info). Blocks on reading."""
     tables = {id(t): read(Path(t["recordings"]["train"]))[0] for t in result["trials"]}
@@ -418,7 +422,8 @@ def coarse_errors(result: dict, read=_read_table) -> dict:
         out[name] = {"coarse_px": np.concatenate(coarse), "fine_moves": np.concatenate(fine),
                      "seeds": len(ts)}
     tol = np.concatenate(tolerance) if tolerance else np.array([])
-    return {"steps": f"t > {LATE_FROM}" if late else f"the last {report.WINDOW} steps",
+    return {"steps": (f"steps t > {LATE_FROM}" if late
+                      else f"each run's last {report.WINDOW} steps"),
             "variants": out, "tolerance_px": float(np.median(tol)) if tol.size else None}
 
 
@@ -460,7 +465,7 @@ def draw_coarse_errors(result: dict, path: Path, read=_read_table) -> Path:
     ax.set_xscale("log")
     hi = max(float(np.percentile(d, 95)) for d in data)
     lo = min(float(np.percentile(d, 5)) for d in data)
-    ax.set_xlim(min(0.1, lo / 1.5), max(10.0, hi * 1.5))
+    ax.set_xlim(min(1.0, lo / 1.5), max(10.0, hi * 1.5))  # the goal and floor always in
     left, right = ax.get_xlim()
     ticks = [t for t in (m * 10.0 ** e for e in range(-3, 5) for m in (1, 2, 5))
              if left <= t <= right]
@@ -479,8 +484,7 @@ def draw_coarse_errors(result: dict, path: Path, read=_read_table) -> Path:
     ax.axvline(COARSE_GOAL_PX, color="tab:green", linestyle="--", linewidth=1.2)
     ax.set_yticks(y)
     ax.set_yticklabels([f"{n} ({dist['variants'][n]['seeds']})" for n in names], fontsize=8)
-    ax.set_xlabel(f"coarse error [px, max-norm], steps {dist['steps']}, pooled over seeds "
-                  "(log)")
+    ax.set_xlabel(f"coarse error [px, max-norm], {dist['steps']}, pooled over seeds (log)")
     lines = ("" if tol is None else f"pale red: the tolerance of these steps, {tol:.2f} px "
              "(median); ") + f"green dashes: the goal, a median of {COARSE_GOAL_PX} px"
     ax.set_title("coarse-error distribution per variant: box 25-75 %, whiskers 5-95 %, "

@@ -163,7 +163,7 @@ def test_the_coarse_errors_are_pooled_over_seeds_after_250(result, tmp_path):
             "broyden-1": _steps(0, [2] * 300, 10.0, 0.5, tolerance=[100.0] * 251 + [1.51] * 49),
             "broyden-2": _steps(0, [2] * 300, 10.0, 3.0), "table-1": _steps(0, [0] * 300, 0.7, 0.5)}
     dist = coarse_errors(result, _reader(runs))
-    assert dist["steps"] == "t > 250" and dist["tolerance_px"] == pytest.approx(1.51)
+    assert dist["steps"] == "steps t > 250" and dist["tolerance_px"] == pytest.approx(1.51)
     assert list(dist["variants"]) == ["neural-map", "neural-map-approach", "broyden", "table"]
     nm = dist["variants"]["neural-map"]
     assert nm["seeds"] == 2 and sorted(set(nm["coarse_px"])) == [1.0, 3.0]
@@ -172,7 +172,7 @@ def test_the_coarse_errors_are_pooled_over_seeds_after_250(result, tmp_path):
     # one short trial: every trial's last 50 steps instead
     short = dict(runs, **{"table-1": _steps(0, [0] * 60, 0.7, 0.5, tolerance=30.0)})
     dist = coarse_errors(result, _reader(short))
-    assert dist["steps"] == "the last 50 steps"
+    assert dist["steps"] == "each run's last 50 steps"
     assert dist["variants"]["neural-map"]["coarse_px"].size == 100
     assert dist["variants"]["table"]["coarse_px"].size == 50
 

@@ -143,6 +143,34 @@ def test_report_numbers_are_report_py_on_the_recordings(swept, tmp_path):
     assert got["variants"]["paper"]["measures"]["last_window_median_final_error_px"]["sd"] > 0
 
 
+def test_the_controller_table_and_the_coarse_errors_of_a_real_sweep(swept, tmp_path):
+    """`sweep report DIR --table controllers --plot F --coarse-plot G`: the table on
+    stdout alone, its cells report.py's numbers on the recordings, both figures written."""
+    from matplotlib.image import imread
+
+    _spec, folder, _ = swept
+    fine, coarse = tmp_path / "fine.png", tmp_path / "coarse.png"
+    res = runner.invoke(app, ["sweep", "report", str(folder), "--table", "controllers",
+                              "--plot", str(fine), "--coarse-plot", str(coarse)])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("| variant | approach | seeds | fine moves, t > 250 |")
+    assert [ln.split(" | ")[:3] for ln in lines[2:]] == [["| paper", "direct", "2"],
+                                                        ["| small", "direct", "2"]]
+    for variant, line in zip(("paper", "small"), lines[2:]):
+        ev = [report.evaluation_stats(_summaries(folder / f"{variant}-seed{s}-evaluate.mcap"))
+              for s in (1, 2)]
+        fm = [e["fine_moves"]["mean"] for e in ev]
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        # a 6-step run has no t > 250; its evaluation does, and no pause was made
+        assert cells[3:7] == ["-"] * 4 and cells[-2:] == ["-", "-"]
+        assert cells[8] == f"{np.mean(fm):.2f} ± {np.std(fm, ddof=1):.2f}"
+    assert f"wrote {coarse}" in res.stderr and f"wrote {fine}" in res.stderr
+    assert coarse.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    h, w = imread(coarse).shape[:2]
+    assert w > h > 200  # one panel, two rows
+
+
 def test_finished_trials_are_skipped_and_a_missing_stage_is_redone(swept, client):
     spec, folder, first = swept
     stamp = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in folder.glob("*.mcap")}
