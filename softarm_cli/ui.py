@@ -328,7 +328,10 @@ def trials_table(results: list, folder) -> Tabular:
 SWEEP_NOTE = (
     "each cell: mean ± sd over the variant's seeds (in brackets: how many). "
     "mean_fine_moves: fine moves a target needed to come within the tolerance (fewer = "
-    "learned more); median_final_error_px: after the last move, px; last_window_*: over "
+    "learned more); coarse_only_fraction: of the targets, those the coarse move alone "
+    "brought within tolerance; median_final_error_px: after the last move, px; "
+    "final_error_under_1px_from_step: from this step on, every 50 steps' median final "
+    "error is under 1 px; last_window_*: over "
     "the last 50 learning steps; eval_*: fresh targets, learning frozen, at the final "
     "tolerance (eval_failures: targets that hit fine.max_moves); pause_*: after the rest "
     "against before it.")
