@@ -31,6 +31,7 @@ from softarm_cli.config.schema import (  # noqa: F401
     ControllerConfig,
     ToleranceConfig,
     FineMoveConfig,
+    ApproachConfig,
     TargetsConfig,
     GraspConfig,
     ViewConfig,

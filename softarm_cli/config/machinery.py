@@ -212,8 +212,8 @@ _MOVED_CONTROLLER_KEYS: dict[str, dict[str, str]] = {
     "plus_anneal_from": {"neural-map+": _SETTINGS + "anneal_from"},
     "plus_sigma_end": {"neural-map+": _SETTINGS + "sigma_end"},
     "plus_secant": {"neural-map+": _SETTINGS + "secant"},
-    "plus_approach_psi": {"neural-map+": _SETTINGS + "approach_psi"},
-    "plus_approach_s": {"neural-map+": _SETTINGS + "approach_s"},
+    "plus_approach_psi": {"neural-map+": "approach.below_psi"},
+    "plus_approach_s": {"neural-map+": "approach.hold_s"},
     "max_step_psi": {"broyden": _SETTINGS + "max_step_psi", "table": _SETTINGS + "max_step_psi"},
     "broyden_rate": {"broyden": _SETTINGS + "rate"},
     "table_memory": {"table": _SETTINGS + "memory"},
@@ -221,6 +221,10 @@ _MOVED_CONTROLLER_KEYS: dict[str, dict[str, str]] = {
     "table_ridge": {"table": _SETTINGS + "ridge"},
 }
 _RENAMED_KEYS = {"grasp.gamma": "grasp.rate_time_scale"}
+# Settings that left a kind's [controller.settings] for a section of every kind:
+# (kind, setting) -> where it lives now. Of another kind they did not exist.
+_MOVED_SETTINGS = {("neural-map+", "approach_psi"): "approach.below_psi",
+                   ("neural-map+", "approach_s"): "approach.hold_s"}
 
 
 def migrate(data: dict) -> list[str]:
@@ -228,7 +232,8 @@ def migrate(data: dict) -> list[str]:
     overrides) into today's form, in place: neural-map+'s, broyden's and table's
     ``controller.*`` keys into ``[controller.settings]`` (babbling into
     ``network.init_targets``, eq. 11's epsilon into ``network.epsilon``), those of a
-    kind the config does not use dropped, ``grasp.gamma`` to ``grasp.rate_time_scale``.
+    kind the config does not use dropped, neural-map+'s approach from below into
+    ``[approach]`` (every kind's now), ``grasp.gamma`` to ``grasp.rate_time_scale``.
     Returns one line per old key (what it became), for a deprecation note. Pure."""
     notes: list[str] = []
     for old, new in _RENAMED_KEYS.items():
@@ -243,6 +248,16 @@ def migrate(data: dict) -> list[str]:
     if not isinstance(c, dict):
         return notes
     kind = c.get("kind", "neural-map")
+    settings = c.get("settings")
+    for (owner, old), new in _MOVED_SETTINGS.items():
+        if kind != owner or not isinstance(settings, dict) or old not in settings:
+            continue
+        value = settings.pop(old)
+        if _get_key(data, new.split(".")) is not None:
+            notes.append(f"controller.settings.{old} is dropped ({new} is given)")
+            continue
+        set_key(data, new.split("."), value, f"controller.settings.{old}")
+        notes.append(f"controller.settings.{old} is now {new}")
     for old in [k for k in c if k in _MOVED_CONTROLLER_KEYS]:
         value = c.pop(old)
         new = _MOVED_CONTROLLER_KEYS[old].get(kind)
@@ -256,7 +271,8 @@ def migrate(data: dict) -> list[str]:
             continue
         # a setting given in the new form wins; [network]'s keys do not: a config of
         # before always has them, and neural-map+ read its own key instead
-        if new.startswith(_SETTINGS) and _get_key(data, new.split(".")) is not None:
+        if (new.startswith(_SETTINGS) or new.startswith("approach.")) \
+                and _get_key(data, new.split(".")) is not None:
             notes.append(f"controller.{old} is dropped ({new} is given)")
             continue
         set_key(data, new.split("."), value, f"controller.{old}")

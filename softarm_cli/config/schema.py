@@ -322,6 +322,22 @@ class FineMoveConfig:
 
 
 @dataclass(frozen=True)
+class ApproachConfig:
+    """The approach from below, a choice of the move for every controller kind: the
+    coarse move takes every joint, a fine move every joint whose pressure falls, first
+    ``below_psi`` under its new pressure, holds ``hold_s`` there, then goes up to it, so
+    that the tubes' hysteresis is on its rising branch whatever came before
+    (sessions/observe.py, ``Observer.approach``). 0 psi: the paper's direct moves."""
+
+    below_psi: float = _f(0.0, "every move reaches its pressures from this far below (psi; "
+                          "0: the paper's direct moves; neural-map+ is measured at 16)",
+                          0.0, 100.0)
+    hold_s: float = _f(0.25, "how long (s) the pressures below are held before the move goes "
+                       "up to its own (long enough for the valves to get there, not for the "
+                       "arm to settle)", 0.0, 10.0)
+
+
+@dataclass(frozen=True)
 class TargetsConfig:
     pressure_min_psi: list = _f([13.0, 22.0, 46.0], "lowest target pressure of joints 1-3 "
                                 "(elbow bent >= ~20 deg: never straight)", 0.0, 100.0, length=3)
@@ -530,6 +546,7 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
     fine: FineMoveConfig = field(default_factory=FineMoveConfig)
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
     targets: TargetsConfig = field(default_factory=TargetsConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
     view: ViewConfig = field(default_factory=ViewConfig)

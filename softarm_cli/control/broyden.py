@@ -82,8 +82,6 @@ class BroydenController:
     kind = "broyden"
     Settings = BroydenSettings
     grasp_refusal = NO_ORIENTATION_NETWORK
-    approach_psi = 0.0  # direct moves
-    approach_s = 0.0
 
     def __init__(self, cfg: Config, J: np.ndarray, p_last: np.ndarray, v_last: np.ndarray,
                  updates: int = 0) -> None:

@@ -65,11 +65,8 @@ class Controller(Protocol):
     """A position controller: target lights u (px) -> pressures of joints 1-3 (psi)."""
 
     kind: str  # its name in the registry (softarm_cli/controllers.py)
-    # Moves reach their pressures from approach_psi (psi) below, held approach_s (s)
-    # there: on the coarse move every joint, on a fine move the joints whose pressure
-    # falls (sessions/observe.py, Observer.approach). 0: direct moves, the paper's.
-    approach_psi: float
-    approach_s: float
+    # How a move reaches its pressures (directly or from below) is not the
+    # controller's: it is the move's, [approach] in the config, for every kind.
 
     def coarse(self, u: np.ndarray) -> Reach:
         """The coarse move for target ``u`` (4,) px."""

@@ -130,8 +130,6 @@ class MLPController:
     kind = "mlp"
     Settings = MLPSettings
     grasp_refusal = NO_ORIENTATION_NETWORK
-    approach_psi = 0.0  # direct moves
-    approach_s = 0.0
 
     def __init__(self, cfg: Config, arrays: dict[str, np.ndarray]) -> None:
         from sklearn.neural_network import MLPRegressor

@@ -20,18 +20,13 @@ off value; the babbling start (``network.init_targets``) and eq. (11)'s epsilon
 - ``secant``: second-order fine moves: within a reach the averaged Jacobian of eq. (8)
   is corrected by Broyden's rule after every move (the secant through what the move
   did), so a second fine move uses what the first one showed;
-- ``approach_psi``, ``approach_s``: every move reaches its pressures from below (the
-  unidirectional approach of machine tools with backlash). The tubes' hysteresis
-  makes the posture at a pressure depend on the way there: over the paper-scale
-  target range the same pressures, reached from 5 random postures, put the lights
-  8.2 px (max-norm, mean over 12 targets) from where they arrive on average, against
-  0.4 px when each joint comes up from 16 psi below (`softarm characterize
-  repeatability`): the play elements of the Prandtl-Ishlinskii operator, 2 x 8 psi
-  wide at most, then all sit on their rising edge. So the map learns one branch of
-  the hysteresis instead of a blur of both, and a fine move changes the posture by
-  what its Jacobian learnt. (With eq. 11's epsilon at 0.3 instead of the paper's
-  0.1, in 600-step pilots, the first fine move's residual fell from about 22 % of
-  the coarse error to 16 %: ``network.epsilon = 0.3``.)
+- the approach from below, first measured here, is no longer neural-map+'s: it is
+  the move's, ``[approach]`` of the config (config/schema.py, ``ApproachConfig``),
+  for every kind; neural-map+ is measured with ``approach.below_psi = 16``
+  (configs/neural-map-plus.toml). Why it helps: docs/controllers.md. (With eq. 11's
+  epsilon at 0.3 instead of the paper's 0.1, in 600-step pilots, the first fine
+  move's residual fell from about 22 % of the coarse error to 16 %:
+  ``network.epsilon = 0.3``.)
 
 Pure numpy, no I/O, no clock; nothing blocks.
 """
@@ -76,15 +71,6 @@ class PlusSettings:
                                   0.01, 1000.0)
     secant: bool = field_spec(False, "within a reach, Broyden's rule corrects the reach's "
                               "Jacobian after every fine move (false: eq. 8 alone)")
-    approach_psi: float = field_spec(16.0, "every move reaches its pressures from below: on the "
-                                     "coarse move every joint, on a fine move every joint whose "
-                                     "pressure falls, first goes this far below its new pressure "
-                                     "and back up, so the tubes' hysteresis is on its rising "
-                                     "branch whatever came before (0: the paper's direct moves)",
-                                     0.0, 100.0)
-    approach_s: float = field_spec(0.25, "how long (s) the pressures below are held before the "
-                                   "move goes up to its own (long enough for the valves to get "
-                                   "there, not for the arm to settle)", 0.0, 10.0)
 
 
 class PlusMap(NeuralMap):
@@ -182,8 +168,6 @@ class MapController:
     def __init__(self, cfg: Config, net: NeuralMap) -> None:
         self.net = net
         self.secant = False
-        self.approach_psi = 0.0
-        self.approach_s = 0.0
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
@@ -232,7 +216,7 @@ class PlusMapController(MapController):
     kind = "neural-map+"
     Settings = PlusSettings
     map_class = PlusMap
-    grasp_refusal = ("its approach from below, secant moves and annealing are written for "
+    grasp_refusal = ("its secant moves and annealing are written for "
                      "position control; `softarm grasp train` learns with the paper's maps "
                      "(controller.kind = \"neural-map\")")
 
@@ -240,8 +224,6 @@ class PlusMapController(MapController):
         super().__init__(cfg, net)
         c: PlusSettings = cfg.controller.settings
         self.secant = c.secant
-        self.approach_psi = c.approach_psi
-        self.approach_s = c.approach_s
         net.rate_floor = c.rate_floor
         net.anneal_steps, net.sigma_end = c.anneal_steps, c.sigma_end
         net.anneal_from = c.anneal_from

@@ -82,8 +82,6 @@ class TableController:
     kind = "table"
     Settings = TableSettings
     grasp_refusal = NO_ORIENTATION_NETWORK
-    approach_psi = 0.0  # direct moves
-    approach_s = 0.0
 
     def __init__(self, cfg: Config, mem_u: np.ndarray, mem_P: np.ndarray, next_slot: int,
                  prior_jacobian: np.ndarray) -> None:

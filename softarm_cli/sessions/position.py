@@ -16,8 +16,8 @@ their neurons (NeuralMapEvent).
 A step is its phases, one method each: draw the target, the coarse move, the fine
 loop (``sessions/fine.py``, which the grasp session shares) and learning; ``train``
 and ``evaluate`` share the bookkeeping around the steps (lost lights, the stop flag).
-A controller whose ``approach_psi`` is not 0 (neural-map+) has its coarse and fine
-moves come up from below (``Observer.approach``); the paper's map moves directly.
+With ``approach.below_psi`` not 0 the coarse and fine moves of every kind come up
+from below (``Observer.approach``); at 0 they move directly, as the paper's map does.
 Sessions get the arm (the protocol only, through an ``Observer``), the network, the
 random generator, a wall clock, a stage timer and an event sink injected; they block
 until done or until ``stop()`` is true, which they check after every move.
@@ -119,7 +119,7 @@ class PositionTarget:
     tolerance_px: float
     learn_jacobians: bool
     joints: tuple[int, ...] = POSITION_JOINTS
-    approach_psi: float = 0.0  # fine moves come up from this far below (the controller's)
+    approach_psi: float = 0.0  # fine moves come up from this far below ([approach])
     approach_s: float = 0.0
 
     def errors(self, seen: Sighting) -> tuple[float, float]:
@@ -231,9 +231,9 @@ class PositionSession:
         with self.timer("learning"):
             reach = self.controller.coarse(u)
         before = obs.commanded_joints(POSITION_JOINTS)  # the target's or the random posture's
-        ctrl = self.controller
-        sent = obs.approach(POSITION_JOINTS, reach.pressures_psi, ctrl.approach_psi,
-                            ctrl.approach_s, every_joint=True)
+        way = self.cfg.approach
+        sent = obs.approach(POSITION_JOINTS, reach.pressures_psi, way.below_psi, way.hold_s,
+                            every_joint=True)
         seen = obs.look("coarse")
         self._check_stop()
         if not seen.ok:
@@ -271,8 +271,8 @@ class PositionSession:
         if coarse is None:
             return None
         reach = PositionTarget(coarse.reach, target.u, tol, self.learn,
-                               approach_psi=self.controller.approach_psi,
-                               approach_s=self.controller.approach_s)
+                               approach_psi=cfg.approach.below_psi,
+                               approach_s=cfg.approach.hold_s)
         fine = fine_loop(obs, cfg.fine, reach, coarse.seen, self._check_stop)
         if fine.lost:
             self._abandoned_fine += fine.moves

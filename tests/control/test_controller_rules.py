@@ -16,6 +16,7 @@ from softarm_cli.control.controller import secant_update
 from softarm_cli.controllers import new_controller
 from softarm_cli.control.neural import MapController, PlusMap
 from softarm_cli.control.table import MIN_PAIRS, TableController
+from softarm_cli.errors import ConfigError
 
 
 def _cfg(*sets: str):
@@ -245,12 +246,26 @@ def test_eq_11s_epsilon_is_one_key_for_both_maps_and_the_old_one_is_migrated():
                        ("neural-map", "old 0.3"): 0.1}
 
 
-@pytest.mark.parametrize("kind", ["neural-map", "neural-map+", "broyden", "table"])
-def test_only_neural_map_plus_approaches_from_below(kind):
-    # the approach is neural-map+'s own setting: another kind has no such key
-    sets = (["controller.settings.approach_psi=12", "controller.settings.approach_s=0.3"]
-            if kind == "neural-map+" else [])
-    cfg = _cfg(f"controller.kind={kind}", *sets)
-    ctrl = new_controller(cfg, np.random.default_rng(0))
-    want = (12.0, 0.3) if kind == "neural-map+" else (0.0, 0.0)
-    assert (ctrl.approach_psi, ctrl.approach_s) == want
+def test_neural_map_plus_old_approach_keys_become_the_moves():
+    # the approach was neural-map+'s own setting; it is [approach] now, for every kind
+    from softarm_cli.config import migrate
+
+    data = {"controller": {"kind": "neural-map+",
+                           "settings": {"approach_psi": 12.0, "approach_s": 0.3,
+                                        "rate_floor": 0.1}}}
+    notes = migrate(data)
+    assert data == {"controller": {"kind": "neural-map+", "settings": {"rate_floor": 0.1}},
+                    "approach": {"below_psi": 12.0, "hold_s": 0.3}}
+    assert notes == ["controller.settings.approach_psi is now approach.below_psi",
+                     "controller.settings.approach_s is now approach.hold_s"]
+    cfg = _cfg("controller.kind=neural-map+", "controller.settings.approach_psi=12")
+    assert cfg.approach.below_psi == 12.0 and cfg.approach.hold_s == 0.25
+    # the new form, given too, wins
+    both = {"controller": {"kind": "neural-map+", "settings": {"approach_psi": 12.0}},
+            "approach": {"below_psi": 4.0}}
+    assert migrate(both) == ["controller.settings.approach_psi is dropped "
+                             "(approach.below_psi is given)"]
+    assert both["approach"] == {"below_psi": 4.0}
+    # another kind never had the key: it stays an unknown setting
+    with pytest.raises(ConfigError, match="approach_psi"):
+        _cfg("controller.kind=table", "controller.settings.approach_psi=12")

@@ -41,8 +41,10 @@ def test_the_old_keys_are_read_into_the_new_form():
     cfg = config_from_toml(rec.config_toml)
     assert cfg.controller.kind == "neural-map+"
     s = cfg.controller.settings
-    assert (s.rate_floor, s.anneal_steps, s.anneal_from, s.sigma_end, s.secant,
-            s.approach_psi, s.approach_s) == (0.05, 500, 300, 2.0, False, 16.0, 0.25)
+    assert (s.rate_floor, s.anneal_steps, s.anneal_from, s.sigma_end, s.secant) == \
+        (0.05, 500, 300, 2.0, False)
+    # its approach from below is the move's now ([approach]), as it was recorded
+    assert (cfg.approach.below_psi, cfg.approach.hold_s) == (16.0, 0.25)
     # babbling and eq. (11)'s epsilon are the map's own keys now
     assert cfg.network.init_targets == 10 and cfg.network.epsilon == 0.25
     table = config_from_toml(open_recording(TABLE).config_toml)

@@ -1,11 +1,12 @@
-"""neural-map+'s approach from below (Observer.approach, controller.settings.approach_*) on
-the real simulated arm: what it commands, and what it is for: the tubes' hysteresis
-makes the posture at given pressures depend on the way there, and coming up from
-below every time takes most of that away."""
+"""The approach from below (Observer.approach, ``[approach]``: the move's, for every
+controller kind) on the real simulated arm: what it commands, and what it is for: the
+tubes' hysteresis makes the posture at given pressures depend on the way there, and
+coming up from below every time takes most of that away."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from softarm_cli.arm.limits import clamp_pressures
 from softarm_cli.arm.sim import SimArm
@@ -24,9 +25,9 @@ def _commands_by_move(events) -> dict[int, list[PressureCommandEvent]]:
     return out
 
 
-def _train(kind: str, steps: int = 4):
+def _train(kind: str, steps: int = 4, *sets: str):
     # the floor tolerance from step 0, so that the reaches make fine moves
-    cfg = load_config(None, [f"controller.kind={kind}", "tolerance.amplitude_px=0"])
+    cfg = load_config(None, [f"controller.kind={kind}", "tolerance.amplitude_px=0", *sets])
     rng = np.random.default_rng(3)
     sink = ListSink()
     arm = SimArm(cfg, seed=3)
@@ -37,9 +38,12 @@ def _train(kind: str, steps: int = 4):
     return cfg, sink.events
 
 
-def test_neural_map_plus_comes_up_from_below_on_every_move():
-    cfg, events = _train("neural-map+")
-    below, hold = cfg.controller.settings.approach_psi, cfg.controller.settings.approach_s
+@pytest.mark.parametrize("kind", ["neural-map", "table"])
+def test_any_kind_comes_up_from_below_on_every_move(kind):
+    # the approach is the move's: the paper's map and a baseline take it alike
+    cfg, events = _train(kind, 4, "approach.below_psi=12", "approach.hold_s=0.3")
+    below, hold = cfg.approach.below_psi, cfg.approach.hold_s
+    assert (below, hold) == (12.0, 0.3)
     lsb = pressure_step_psi(cfg)
     commands = _commands_by_move(events)
     moves = [e for e in events if isinstance(e, Move)]
@@ -65,8 +69,10 @@ def test_neural_map_plus_comes_up_from_below_on_every_move():
     assert dipped_fine > 0
 
 
-def test_the_papers_map_moves_directly():
-    _, events = _train("neural-map", steps=2)
+@pytest.mark.parametrize("kind", ["neural-map", "neural-map+"])
+def test_moves_are_direct_by_default_as_the_papers(kind):
+    # approach.below_psi = 0 by default, for neural-map+ too (it was its own default)
+    _, events = _train(kind, 2)
     commands = _commands_by_move(events)
     assert all(len(commands[m.move]) == 1 for m in events if isinstance(m, Move))
 

@@ -110,16 +110,17 @@ def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
                                   "sweep-ablations.toml"])
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
     spec = load_spec(REPO / "configs" / name)
-    def components(cfg):  # neural-map+'s settings and eq. (11)'s epsilon (0.1: the paper's)
-        return {**dataclasses.asdict(cfg.controller.settings),
-                "jacobian_rate": cfg.network.epsilon - 0.1}
+    def components(cfg):  # neural-map+'s settings, eq. (11)'s epsilon (0.1: the paper's)
+        return {**dataclasses.asdict(cfg.controller.settings),  # and the approach
+                "jacobian_rate": cfg.network.epsilon - 0.1, "approach": cfg.approach.below_psi}
 
     configs = {t.variant: components(config_from_toml(t.config_toml))
                for t in spec.trials() if t.seed == spec.seeds[0]}
     # the spec's own neural-map+ row, or (sweep-ablations) the defaults' neural-map+ at
     # the specs' epsilon
     plus = configs.get("neural-map+", components(load_config(
-        None, ["controller.kind=neural-map+", "network.epsilon=0.3"])))
+        None, ["controller.kind=neural-map+", "network.epsilon=0.3",
+               "approach.below_psi=16"])))
     ablations = {v: c for v, c in configs.items() if v.startswith("neural-map+-no-")}
     assert ablations and (name == "sweep-ablations.toml" or {
         "neural-map+-no-approach", "neural-map+-no-jacobian-rate"} <= set(ablations))
@@ -241,4 +242,5 @@ def test_the_shipped_neural_map_plus_config_is_the_measured_one():
     row = next(config_from_toml(t.config_toml) for t in spec.trials()
                if t.variant == "neural-map+")
     assert mine.controller == row.controller and mine.network == row.network
+    assert mine.approach == row.approach and mine.approach.below_psi == 16.0
     assert mine.network.epsilon == 0.3 and mine.controller.kind == "neural-map+"

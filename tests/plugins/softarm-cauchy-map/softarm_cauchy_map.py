@@ -60,8 +60,6 @@ class CauchyMapController:
     Settings = Settings
     grasp_refusal = "an example kind: position control only"
     kind = "cauchy-map"
-    approach_psi = 0.0
-    approach_s = 0.0
 
     def __init__(self, net: NeuralMap) -> None:
         self.net = net
