@@ -165,15 +165,9 @@ def setup_of(config_toml: str) -> dict:
         cfg = config_from_toml(config_toml)
     except SoftarmError:
         return {"kind": None, "approach_below_psi": None}
-    return {"kind": cfg.controller.kind, "approach_below_psi": _approach_psi(cfg)}
-
-
-def _approach_psi(cfg) -> float:
-    approach = getattr(cfg, "approach", None)
-    if approach is not None:
-        return float(approach.below_psi)
-    # before the approach was a section of its own it was neural-map+'s setting
-    return float(getattr(cfg.controller.settings, "approach_psi", 0.0))
+    # a recording made when the approach was neural-map+'s own setting reads it into
+    # [approach] (config.migrate), so its value is the one it ran with
+    return {"kind": cfg.controller.kind, "approach_below_psi": float(cfg.approach.below_psi)}
 
 
 def trial_setup(path: Path) -> dict:

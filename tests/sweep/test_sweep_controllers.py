@@ -186,3 +186,16 @@ def test_the_coarse_errors_are_pooled_over_seeds_after_250(result, tmp_path):
     # one panel, a row per variant: four rows are taller than one by three rows
     assert h4 > h1 + 3 * 40  # 0.42 in (50 px at 120 dpi) a row
     assert COARSE_GOAL_PX == 1.5
+
+
+def test_the_two_figures_may_not_be_one_file(tmp_path):
+    from typer.testing import CliRunner
+
+    from softarm_cli.cli import app
+
+    fig = str(tmp_path / "f.png")
+    res = CliRunner().invoke(app, ["sweep", "report", str(tmp_path), "--plot", fig,
+                                   "--coarse-plot", fig])
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"error: --plot and --coarse-plot both name {fig}; give two files"
+    assert not (tmp_path / "f.png").exists()

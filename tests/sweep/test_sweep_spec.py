@@ -135,10 +135,8 @@ def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
 def test_each_ablation_row_switches_off_one_component_of_neural_map_plus(name):
     spec = load_spec(REPO / "configs" / name)
     def components(cfg):  # neural-map+'s settings, eq. (11)'s epsilon (0.1: the paper's)
-        # and the approach from below
-        return {**dataclasses.asdict(cfg.controller.settings),
-                "jacobian_rate": cfg.network.epsilon - 0.1,
-                "approach": cfg.approach.below_psi}
+        return {**dataclasses.asdict(cfg.controller.settings),  # and the approach
+                "jacobian_rate": cfg.network.epsilon - 0.1, "approach": cfg.approach.below_psi}
 
     configs = {t.variant: components(config_from_toml(t.config_toml))
                for t in spec.trials() if t.seed == spec.seeds[0]}
@@ -205,8 +203,10 @@ def test_bad_base_config_names_the_base(tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (["sweep", "{missing}"], "no such sweep spec"),
     (["sweep", "report"], "give the sweep's folder"),
-    (["sweep", "report", "{tmp}", "--workers", "2"], "takes --json, --table and --plot only"),
+    (["sweep", "report", "{tmp}", "--workers", "2"],
+     "takes --json, --table, --plot and --coarse-plot only"),
     (["sweep", "{spec}", "--json"], "belong to `sweep report DIR`"),
+    (["sweep", "{spec}", "--coarse-plot", "c.png"], "belong to `sweep report DIR`"),
     (["sweep", "{spec}", "--table", "learning"], "belong to `sweep report DIR`"),
     (["sweep", "report", "{tmp}", "--json", "--table", "pause"], "--json or --table, not both"),
     (["sweep", "report", "{tmp}", "--table", "fig9"],
@@ -268,4 +268,5 @@ def test_the_shipped_neural_map_plus_config_is_the_measured_one():
     row = next(config_from_toml(t.config_toml) for t in spec.trials()
                if t.variant == "neural-map+")
     assert mine.controller == row.controller and mine.network == row.network
+    assert mine.approach == row.approach and mine.approach.below_psi == 16.0
     assert mine.network.epsilon == 0.3 and mine.controller.kind == "neural-map+"
