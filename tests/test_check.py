@@ -63,12 +63,15 @@ class _Forgetful(BroydenController):
 
     def to_arrays(self):
         arrays = super().to_arrays()
-        return {k: (np.zeros_like(v) if v.ndim == 2 else v) for k, v in arrays.items()}
+        return {k: (np.zeros_like(v) if k == "M" else v) for k, v in arrays.items()}
 
 
 def test_each_pure_check_fails_for_a_controller_that_breaks_it():
     cfg = _cfg("broyden")
-    assert not check.check_determinism(_Unseeded, cfg).ok
+    # broyden's random start is the one without exploratory probes
+    unexplored = load_config(None, SHORT + ['controller.kind="broyden"',
+                                            "controller.settings.explore=false"])
+    assert not check.check_determinism(_Unseeded, unexplored).ok
     assert check.check_determinism(_Clocked, cfg).ok  # a clock alone is not randomness
     line = check.check_no_io(_Clocked, cfg)
     assert not line.ok and "monotonic" in line.detail, line.detail

@@ -85,7 +85,7 @@ def test_bench_train_records_as_the_config_says(tmp_path):
     assert res["recording_mb"] < 0.5  # two steps of frames would be ~2 MB
 
 
-@pytest.mark.parametrize("kind, learnt", [("table", "mem_u"), ("broyden", "J")])
+@pytest.mark.parametrize("kind, learnt", [("table", "mem_u"), ("broyden", "M")])
 def test_bench_train_times_the_controller_train_builds(tmp_path, kind, learnt):
     """The benchmark runs what `softarm train` runs (the same assembly): with
     controller.kind = table it times the table, not the paper's map. Its recording and

@@ -1,6 +1,6 @@
 """The learning rules of the controllers behind controller.kind, on small hand-computed
-cases: Broyden's rule, the broyden controller's coarse move from its last posture, the
-table's locally weighted fit and its capped memory, and neural-map+'s learning-rate
+cases: Broyden's rule, the broyden controller's first coarse move (the rest of broyden's
+rules: test_broyden.py), the table's locally weighted fit and its capped memory, and neural-map+'s learning-rate
 floor, annealed neighbourhood and secant fine moves."""
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from softarm_cli.config import load_config
-from softarm_cli.control.broyden import BroydenController
 from softarm_cli.control.controller import secant_update
 from softarm_cli.controllers import new_controller
 from softarm_cli.control.neural import MapController, PlusMap
@@ -49,43 +48,7 @@ def test_broyden_rule_rate_and_skips():
     np.testing.assert_array_equal(J, before)
 
 
-def test_broyden_controller_starts_from_its_last_posture_and_learns_every_fine_move():
-    cfg = _cfg("controller.kind=broyden")
-    J = np.zeros((3, 4))
-    J[0, 0] = 0.1
-    ctrl = BroydenController(cfg, J, p_last=[30.0, 40.0, 50.0], v_last=[100.0, 100, 200, 200])
-    u = np.array([110.0, 100, 200, 200])
-    reach = ctrl.coarse(u)
-    # one Jacobian step from the last posture: 30 + 0.1 * 10
-    np.testing.assert_allclose(reach.pressures_psi, [31.0, 40.0, 50.0])
-    # a step beyond controller.settings.max_step_psi (5) is shortened, its direction kept
-    far = ctrl.coarse(np.array([200.0, 100, 200, 200]))  # 0.1 * 100 = 10 psi asked
-    np.testing.assert_allclose(far.pressures_psi, [35.0, 40.0, 50.0])
-    # the coarse move (from the target's posture) is not learnt from; it is the new start
-    reach.started(np.array([32.0, 40.0, 50.0]), np.array([105.0, 100, 202, 200]), learn=True)
-    np.testing.assert_array_equal(ctrl.J, J)
-    np.testing.assert_allclose(ctrl.p_last, [32.0, 40.0, 50.0])
-    # fine move: J (u - v)
-    v = np.array([105.0, 100, 202, 200])
-    np.testing.assert_allclose(reach.correction(v), J @ (u - v))
-    # a fine move of dP = (2, 0, 0) psi moved the lights by dv = (5, 0, 2, 0) px:
-    # Broyden's rule, after which J maps dv onto dP
-    dP, dv = np.array([2.0, 0, 0]), np.array([5.0, 0, 2, 0])
-    assert reach.moved(dP, v, v + dv, learn=True)
-    expected = J + np.outer(dP - J @ dv, dv) / (dv @ dv)
-    np.testing.assert_allclose(ctrl.J, expected)
-    np.testing.assert_allclose(ctrl.J @ dv, dP)
-    assert ctrl.updates == 1
-    # the posture follows the pressures sent
-    np.testing.assert_allclose(ctrl.p_last, [34.0, 40.0, 50.0])
-    np.testing.assert_allclose(ctrl.v_last, v + dv)
-    # frozen: the Jacobian stays, the posture still follows
-    frozen = ctrl.J.copy()
-    assert not reach.moved(np.array([1.0, 1, 0]), v + dv, v + dv + 3.0, learn=False)
-    np.testing.assert_array_equal(ctrl.J, frozen)
-    np.testing.assert_allclose(ctrl.p_last, [35.0, 41.0, 50.0])
-
-
+# broyden's own rules (probes, trust region, reset, regions): tests/control/test_broyden.py
 def test_a_fresh_broyden_controller_first_sends_the_middle_of_the_target_range():
     cfg = _cfg("controller.kind=broyden")
     ctrl = new_controller(cfg, np.random.default_rng(0))

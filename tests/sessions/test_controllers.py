@@ -28,7 +28,7 @@ from softarm_cli.sessions.position import PositionSession, train
 
 #: what each kind learns (the arrays a frozen session must leave alone)
 LEARNT = {"neural-map": ("w", "P", "A"), "neural-map+": ("w", "P", "A"),
-          "broyden": ("J",), "table": ("mem_u", "mem_P"),
+          "broyden": ("M",), "table": ("mem_u", "mem_P"),
           "mlp": ("coef_0", "intercept_1", "adam_m_0", "mem_P")}
 # short runs: fine moves from the first step, a small babble for neural-map+
 SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "network.init_targets=20",

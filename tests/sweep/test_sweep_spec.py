@@ -242,3 +242,14 @@ def test_the_shipped_neural_map_plus_config_is_the_measured_one():
                if t.variant == "neural-map+")
     assert mine.controller == row.controller and mine.network == row.network
     assert mine.network.epsilon == 0.3 and mine.controller.kind == "neural-map+"
+
+
+def test_shipped_broyden_spec_loads_with_three_values_of_each_main_parameter():
+    spec = load_spec(REPO / "configs" / "sweep-broyden.toml")
+    cfgs = [config_from_toml(t.config_toml) for t in spec.trials() if t.seed == 1]
+    assert len(spec.seeds) >= 5 and spec.session.steps == 1500
+    assert all(c.controller.kind == "broyden" and c.record.frames == "none" for c in cfgs)
+    values = {k: {getattr(c.controller.settings, k) for c in cfgs}
+              for k in ("explore_psi", "trust_psi", "reset_after", "regions", "rate")}
+    assert all(len(v) >= 3 for v in values.values()), values
+    assert {c.controller.settings.explore for c in cfgs} == {True, False}  # the ablation
