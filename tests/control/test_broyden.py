@@ -268,3 +268,13 @@ def test_the_coarse_move_is_not_learnt_from_but_is_the_next_start():
     np.testing.assert_array_equal(ctrl.M, M)  # from the target's posture: not learnt
     np.testing.assert_array_equal(ctrl.p_last[0], sent)
     np.testing.assert_array_equal(ctrl.v_last[0], seen)
+
+
+@pytest.mark.slow
+def test_the_region_variant_passes_every_check_on_the_simulated_arm():
+    # the default (one region) is checked with the other built-in kinds (tests/test_check.py)
+    cfg = load_config(None, ["controller.kind=broyden", "controller.settings.regions=3",
+                             "tolerance.amplitude_px=0", "tolerance.floor_px=3.0",
+                             "fine.max_moves=10", "record.frames=none"])
+    lines = check.check_controller("broyden", cfg, steps=24)
+    assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]
