@@ -296,7 +296,8 @@ class ControllerConfig:
 
     kind: str = _f("neural-map", "position controller, an installed kind: neural-map (the "
                    "paper's map), neural-map+ (the map with the components of "
-                   "[controller.settings]), broyden (one global Jacobian, Broyden's rule), "
+                   "[controller.settings]), broyden (uncalibrated visual servoing: "
+                   "exploratory probes, Broyden's rule, a trust region), "
                    "table (locally weighted regression over a memory), or a plug-in's; "
                    "`softarm check controller NAME` checks one")
     settings: Any = _f(None, "the kind's own settings (its Settings dataclass)",

@@ -1,8 +1,8 @@
 """The controllers: the neural map of section III-B (neural gas + local linear maps),
 its schedules (tolerance, learning rates, the extra-move rule) and the orientation
 network of section IV; and behind one interface (controller.py; the kinds are found
-by ``controller.kind`` in softarm_cli/controllers.py) the paper's map, neural-map+ (neural.py), a global Broyden
-Jacobian (broyden.py) and locally weighted regression over a memory (table.py).
+by ``controller.kind`` in softarm_cli/controllers.py) the paper's map, neural-map+ (neural.py),
+uncalibrated visual servoing with Broyden-estimated Jacobians (broyden.py) and locally weighted regression over a memory (table.py).
 Pure numpy, no I/O, no clock.
 """
 
