@@ -203,8 +203,6 @@ class BroydenController:
     kind = "broyden"
     Settings = BroydenSettings
     grasp_refusal = NO_ORIENTATION_NETWORK
-    approach_psi = 0.0  # direct moves
-    approach_s = 0.0
 
     def __init__(self, cfg: Config, arrays: dict[str, np.ndarray]) -> None:
         self.cfg = cfg
