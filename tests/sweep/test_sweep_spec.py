@@ -89,14 +89,19 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
         "neural-map+-no-anneal": ("neural-map+", 16.0, 0.25),
         "broyden": ("broyden", 0.0, 0.25), "broyden-approach": ("broyden", 16.0, 0.25),
         "table": ("table", 0.0, 0.25), "table-approach": ("table", 16.0, 0.25),
-        "mlp": ("mlp", 0.0, 0.25), "mlp-approach": ("mlp", 16.0, 0.25)}
+        "mlp": ("mlp", 0.0, 0.25), "mlp-approach": ("mlp", 16.0, 0.25),
+        "broyden-region": ("broyden", 0.0, 0.25),
+        "broyden-region-approach": ("broyden", 16.0, 0.25)}
     # a kind's two rows differ in the approach alone
-    for kind in ("neural-map", "broyden", "table", "mlp"):
+    for kind in ("neural-map", "broyden", "table", "mlp", "broyden-region"):
         direct, below = cfgs[kind], cfgs[f"{kind}-approach"]
         assert dataclasses.replace(below, approach=direct.approach) == direct, kind
     assert dataclasses.replace(cfgs["neural-map+"], approach=cfgs[
         "neural-map+-no-approach"].approach) == cfgs["neural-map+-no-approach"]
-    assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 65
+    # broyden's second variant: the Jacobian kept per region (3 cells per joint)
+    assert cfgs["broyden-region"].controller.settings.regions == 3
+    assert cfgs["broyden"].controller.settings.regions == 1
+    assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 75
     assert spec.session.steps == 1500 and spec.session.evaluate_targets == 200
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
 
