@@ -640,6 +640,10 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
                                                   "storage); default: a LocalCluster here"),
           workers: Optional[int] = typer.Option(None, "--workers", min=1, help="LocalCluster "
                                                 "worker processes (default: one per core)"),
+          changes: Optional[list[str]] = typer.Option(
+              None, "--set", metavar="KEY=VALUE", help="a pilot of the spec: replace its "
+              "seeds, retries, out_dir or a session.KEY (seeds=[1], session.steps=400); "
+              "repeatable"),
           as_json: bool = typer.Option(False, "--json", help="report: print one JSON object"),
           plot: Optional[Path] = typer.Option(None, "--plot", help="report: the figure of fine "
                                               "moves per step over seeds (.png)"),
@@ -655,7 +659,7 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
     if what == "report":
         if folder is None:
             raise UsageError("sweep report: give the sweep's folder, DIR")
-        if out is not None or scheduler is not None or workers is not None:
+        if out is not None or scheduler is not None or workers is not None or changes:
             raise UsageError("sweep report DIR takes --json, --table, --plot and "
                              "--coarse-plot only")
         if as_json and table is not None:
@@ -666,7 +670,7 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
             or coarse_plot is not None):
         raise UsageError(f"sweep {what}: DIR, --json, --table, --plot and --coarse-plot "
                          "belong to `sweep report DIR`; "
-                         "a spec takes --out, --scheduler and --workers")
+                         "a spec takes --out, --scheduler, --workers and --set")
     if scheduler is not None and workers is not None:
         raise UsageError("--workers sizes the LocalCluster; with --scheduler the cluster "
                          "has its own workers")
@@ -674,7 +678,7 @@ def sweep(what: str = typer.Argument(..., metavar="SPEC.toml | report",
     from softarm_cli.sweep import cluster
     from softarm_cli.sweep.spec import load_spec
 
-    spec = load_spec(_existing(Path(what), "sweep spec"))
+    spec = load_spec(_existing(Path(what), "sweep spec"), changes or ())
     folder = out if out is not None else spec.out_dir
     with ui.TrialProgress(ui.say) as bar:
         results = cluster.run_sweep(spec, folder, scheduler, workers, say=ui.say,

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import re
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -156,13 +157,23 @@ def _flatten(table: dict, where: str, prefix: str = "") -> list[tuple[str, Any]]
     return out
 
 
-def load_spec(path: str | Path) -> SweepSpec:
-    """Read and check a sweep spec, and every trial's config (blocks on reading). Raises
+# What `softarm sweep SPEC --set KEY=VALUE` may change: a pilot of a spec (fewer seeds,
+# fewer steps), never its variants, which are what the spec compares.
+_SETTABLE = ("seeds", "retries", "out_dir", "session.")
+
+
+def load_spec(path: str | Path, changes: tuple[str, ...] | list[str] = ()) -> SweepSpec:
+    """Read and check a sweep spec, and every trial's config (blocks on reading).
+    ``changes``: ``KEY=VALUE`` (TOML values) replacing the spec's ``seeds``,
+    ``retries``, ``out_dir`` or a ``session.KEY``, checked like the spec's own: a
+    pilot of the same variants, e.g. ``seeds=[1]``, ``session.steps=400``. Raises
     ConfigError with one line naming the spec and what is wrong."""
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{path}: is a folder; give a sweep spec (.toml)")
     data = read_toml(path, "sweep spec")
+    for item in changes:
+        _change(data, item)
     for key in data:
         if key not in _TOP_KEYS:
             raise ConfigError(f"{path}: unknown key {key!r}; allowed: {', '.join(_TOP_KEYS)}")
@@ -205,3 +216,23 @@ def load_spec(path: str | Path) -> SweepSpec:
                      Path(out_dir), retries)
     spec.trials()  # every trial's config is checked before anything runs
     return spec
+
+
+def _change(data: dict, item: str) -> None:
+    """One ``--set KEY=VALUE`` of the spec itself, in place (see ``_SETTABLE``)."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not (key in _SETTABLE or (key.startswith("session.") and len(key) > 8)):
+        raise ConfigError(f"--set {item!r}: a spec takes KEY=VALUE with KEY seeds, retries, "
+                          "out_dir or session.KEY (e.g. seeds=[1], session.steps=400); a "
+                          "trial's config keys belong in the spec's [overrides]")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string: out_dir=pilots
+    if key.startswith("session."):
+        session = data.setdefault("session", {})
+        if isinstance(session, dict):
+            session[key.split(".", 1)[1]] = value
+        return
+    data[key] = value

@@ -286,3 +286,23 @@ def test_shipped_broyden_spec_loads_with_three_values_of_each_main_parameter():
               for k in ("explore_psi", "trust_psi", "reset_after", "regions", "rate")}
     assert all(len(v) >= 3 for v in values.values()), values
     assert {c.controller.settings.explore for c in cfgs} == {True, False}  # the ablation
+
+
+def test_a_pilot_of_a_spec_changes_its_seeds_and_session_only():
+    """`softarm sweep SPEC --set seeds=[1] --set session.steps=400`: the same variants,
+    fewer seeds and steps, checked as the spec's own keys are."""
+    path = REPO / "configs" / "sweep-controllers.toml"
+    full = load_spec(path)
+    pilot = load_spec(path, ["seeds=[1]", "session.steps=400", "session.pause_at_step=0",
+                             "out_dir=pilots/controllers"])
+    assert pilot.seeds == (1,) and pilot.session.steps == 400
+    assert pilot.out_dir == Path("pilots/controllers")
+    assert [v.name for v in pilot.variants] == [v.name for v in full.variants]
+    assert len(pilot.trials()) == len(full.variants)
+    for t in pilot.trials():
+        assert config_from_toml(t.config_toml).run.steps == 400
+    with pytest.raises(ConfigError, match="seeds"):
+        load_spec(path, ["seeds=[]"])
+    for bad in ("controller.kind=table", "variants.x=1", "steps=3"):
+        with pytest.raises(ConfigError, match="session.KEY"):
+            load_spec(path, [bad])
