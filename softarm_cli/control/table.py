@@ -7,18 +7,43 @@ and extra move's; never a target's, which the controller did not command). For a
 target u* the ``neighbours`` nearest stored u are fitted with a weighted
 linear model P(u) = a + B (u - u*), Gaussian weights e^{-d^2 / 2h^2} with h the
 distance of the farthest of them, and a ridge of ``ridge`` pairs' weight that
-pulls B towards a prior Jacobian (a random one of the map's initial magnitude) so a
-fit over few or collinear pairs stays defined. The coarse move is a, the fine-move
-Jacobian is B (psi/px) of the fit made once the coarse move's pair is stored (refits
-after every fine move were tried: the reach's own pairs lie along one line and made
-B worse); a fine move changes no pressure by more than ``max_step_psi``
-(the trust region broyden uses too) and none leaves the target pressure range.
+pulls the slope towards a prior Jacobian so a fit over few or collinear pairs stays
+defined. The coarse move is a. A fine move changes no pressure by more than
+``max_step_psi`` (the trust region broyden uses too) and none leaves the target
+pressure range.
+
+The fine-move Jacobian B (psi/px) has switchable parts, each a key of
+:class:`TableSettings` (docs/controllers.md has their ablation):
+
+- ``jacobian``: "inverse", the slope of the fit P(u) above; or "forward", the
+  pseudo-inverse of the slope A (px/psi) of the fit u(P) = c + A (P - P0) over the same
+  pairs. The lights u are the noisy side of a pair (the tubes' hysteresis scatters them
+  by several px for one P; P is what was sent, exactly), so regressing P on u flattens
+  the slope (errors in the regressor), and u lies on a 3-D surface of the 4-D image
+  space, so P(u)'s slope across that surface is whatever the ridge says; A^+ maps the
+  across-surface part of an error to no move at all.
+- ``prior``: what the ridge pulls towards: "random", the random Jacobian of the map's
+  initial magnitude drawn at the start (as before); or "data", the pseudo-inverse of
+  one linear fit u(P) over the whole memory (the fit's own data, no draw).
+- ``jacobian_neighbours``: the nearest pairs of B's fit (0: ``neighbours``, the
+  coarse move's); a wider neighbourhood averages more scatter away, at the cost of
+  curvature.
+- ``refit``: when B is fitted within a reach: "none" (once, at the target, before the
+  coarse move's pair is stored), "coarse" (once the coarse move's pair is stored, as
+  before), "every" (again after every fine move: the reach's own pairs lie along one
+  line near u*, the nearest and heaviest of the fit).
+- ``secant``: within the reach, Broyden's rule corrects B after every move by what it
+  did (B += secant (dP - B dv) dv^T / |dv|^2; moves of |dv| < 1 px are skipped); 0: off.
+  Like neural-map+'s secant it acts also when learning is frozen (it is the reach's
+  estimate, not the memory).
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
-``memory`` pairs (the keys of :class:`TableSettings`) (the oldest overwritten first), O(memory) per fit; a k-d tree
-would pay off only for memories far beyond the ~4000 pairs of a 1500-step run.
-Before 6 pairs are stored the coarse move is the middle of the target pressure range.
-Pure numpy, no I/O, no clock; nothing blocks.
+``memory`` pairs (the oldest overwritten first), O(memory) per fit (the data prior is
+one more O(memory) fit); a k-d tree would pay off only for memories far beyond the
+~4000 pairs of a 1500-step run. Before 6 pairs are stored the coarse move is the middle
+of the target pressure range and B the random prior. Pure numpy, no I/O, no clock;
+nothing blocks. The snapshot is the memory and the random prior: the data prior and
+B's fits are computed from the memory, and the secant lives within one reach.
 """
 
 from __future__ import annotations
@@ -30,11 +55,16 @@ import numpy as np
 from softarm_cli.config.fields import field_spec
 from softarm_cli.config.schema import Config
 from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, limit_step, pressure_box,
-                                            random_jacobian, require_arrays, within_box)
+                                            random_jacobian, require_arrays, secant_update,
+                                            within_box)
+from softarm_cli.control.neural import SECANT_MIN_DV_PX
 from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
 _KEYS = ("mem_u", "mem_P", "next_slot", "prior_jacobian")
+JACOBIANS = ("inverse", "forward")
+PRIORS = ("random", "data")
+REFITS = ("none", "coarse", "every")
 
 
 @dataclass(frozen=True)
@@ -48,10 +78,24 @@ class TableSettings:
                               "that a fit over few or collinear pairs stays defined", 0.0, 1e6)
     max_step_psi: float = field_spec(5.0, "a fine move changes no pressure by more than this "
                                      "(the trust region broyden uses too)", 0.1, 100.0)
+    jacobian: str = field_spec("inverse", "the fine-move Jacobian: the slope of the fit P(u) "
+                               "(inverse) or the pseudo-inverse of the fit u(P)'s (forward)",
+                               choices=JACOBIANS)
+    prior: str = field_spec("random", "what the ridge pulls the slope towards: the random "
+                            "Jacobian drawn at the start, or the pseudo-inverse of one linear "
+                            "fit u(P) over the whole memory (data)", choices=PRIORS)
+    jacobian_neighbours: int = field_spec(0, "nearest pairs in the fine-move Jacobian's fit "
+                                          "(0: neighbours; at least 6)", 0, 10_000)
+    refit: str = field_spec("coarse", "when the fine-move Jacobian is fitted in a reach: at "
+                            "the target only (none), once the coarse move's pair is stored "
+                            "(coarse), after every move (every)", choices=REFITS)
+    secant: float = field_spec(0.0, "within a reach, Broyden's rule at this rate corrects the "
+                               "fine-move Jacobian after every move (0: off)", 0.0, 1.0)
 
 
 class TableReach:
-    """A reach through the memory: the fit around the target, refitted after moves."""
+    """A reach through the memory: the fit around the target, refitted or corrected by
+    the secant after moves (the keys ``refit`` and ``secant``)."""
 
     def __init__(self, ctrl: "TableController", u: np.ndarray) -> None:
         self.ctrl = ctrl
@@ -63,7 +107,8 @@ class TableReach:
         self._p = np.asarray(sent_psi, dtype=float)
         if learn:
             self.ctrl.store(v, self._p)
-            _, self.jacobian = self.ctrl.fit(self.u)
+            if self.ctrl.refit != "none":
+                _, self.jacobian = self.ctrl.fit(self.u)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
         step = limit_step(self.jacobian @ (self.u - np.asarray(v, dtype=float)),
@@ -72,8 +117,15 @@ class TableReach:
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:
-        self._p = self._p + np.asarray(dP, dtype=float)
-        return learn and self.ctrl.store(v_after, self._p)
+        dP = np.asarray(dP, dtype=float)
+        self._p = self._p + dP
+        stored = learn and self.ctrl.store(v_after, self._p)
+        if stored and self.ctrl.refit == "every":
+            _, self.jacobian = self.ctrl.fit(self.u)
+        if self.ctrl.secant > 0.0:  # the reach's own estimate, also when frozen
+            dv = np.asarray(v_after, dtype=float) - np.asarray(v_before, dtype=float)
+            secant_update(self.jacobian, dP, dv, self.ctrl.secant, SECANT_MIN_DV_PX)
+        return stored
 
 
 class TableController:
@@ -91,8 +143,13 @@ class TableController:
         self.cfg = cfg
         self.capacity = c.memory
         self.k = c.neighbours
+        self.k_jacobian = max(c.jacobian_neighbours, MIN_PAIRS) if c.jacobian_neighbours else 0
         self.ridge = c.ridge
         self.max_step = c.max_step_psi
+        self.jacobian_rule = c.jacobian
+        self.prior_rule = c.prior
+        self.refit = c.refit
+        self.secant = c.secant
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
         if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
@@ -111,7 +168,8 @@ class TableController:
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
                 seen_px: np.ndarray | None = None) -> "TableController":
-        """An empty memory and a random prior Jacobian (controller.random_jacobian)."""
+        """An empty memory and a random prior Jacobian (controller.random_jacobian; drawn
+        whatever ``prior`` says, so every setting draws the same from the session's rng)."""
         return cls(cfg, np.zeros((0, 4)), np.zeros((0, 3)), 0, random_jacobian(cfg, rng))
 
     @classmethod
@@ -136,32 +194,106 @@ class TableController:
         self.size = min(self.size + 1, self.capacity)
         return True
 
-    def fit(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(a (3,) psi, B (3, 4) psi/px): the locally weighted linear fit at ``u`` px."""
+    def data_prior(self) -> np.ndarray | None:
+        """A (4, 3) px/psi: the slope of one unweighted linear fit u(P) over the whole
+        memory; None when the stored pressures do not span 3 directions."""
         if self.size < MIN_PAIRS:
-            return self._middle.copy(), self.prior.copy()
+            return None
         mu, mp = self.mem_u[: self.size], self.mem_P[: self.size]
-        diff = mu - u
+        dp = mp - mp.mean(axis=0)
+        gram = dp.T @ dp
+        s = np.linalg.svd(gram, compute_uv=False)
+        if not (np.all(np.isfinite(s)) and s[-1] > 1e-9 * max(s[0], 1e-300)):
+            return None
+        A_t = np.linalg.solve(gram, dp.T @ (mu - mu.mean(axis=0)))  # (3, 4) = A^T
+        return A_t.T.copy() if np.all(np.isfinite(A_t)) else None
+
+    def priors(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the inverse fit's prior slope (3, 4) psi/px, the forward fit's (4, 3) px/psi):
+        the random Jacobian and its pseudo-inverse, or (``prior`` "data") the data prior
+        and its pseudo-inverse (the random one while the memory cannot give it)."""
+        if self.prior_rule == "data":
+            A = self.data_prior()
+            if A is not None:
+                return np.linalg.pinv(A), A
+        return self.prior, np.linalg.pinv(self.prior)
+
+    def _nearest(self, u: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(indices of the k stored u nearest to ``u``, nearest first, and every stored
+        pair's squared distance px^2)."""
+        diff = self.mem_u[: self.size] - u
         d2 = np.einsum("ij,ij->i", diff, diff)
-        k = min(self.k, self.size)
         near = np.argpartition(d2, k - 1)[:k]
-        near = near[np.lexsort((near, d2[near]))]  # deterministic order for equal distances
+        return near[np.lexsort((near, d2[near]))], d2  # deterministic order for equal distances
+
+    def _inverse_fit(self, u: np.ndarray, near: np.ndarray, d2: np.ndarray,
+                     prior_B: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(a, B) of the weighted fit P(u) = a + B (u - u*) over the pairs ``near``."""
+        k = len(near)
+        diff = self.mem_u[near] - u
         h2 = max(float(d2[near].max()), 1.0)  # px^2: the farthest neighbour's distance
         wt = np.exp(-0.5 * d2[near] / h2)
-        X = np.hstack([np.ones((k, 1)), diff[near]])  # (k, 5)
-        Y = mp[near]  # (k, 3)
+        X = np.hstack([np.ones((k, 1)), diff])  # (k, 5)
+        Y = self.mem_P[near]  # (k, 3)
         # ridge: the prior slope counts as ``ridge`` pairs at distance h in every direction
         reg = self.ridge * h2 * np.diag([0.0, 1.0, 1.0, 1.0, 1.0])
-        prior = np.vstack([np.zeros((1, 3)), self.prior.T])  # (5, 3)
+        prior = np.vstack([np.zeros((1, 3)), prior_B.T])  # (5, 3)
         lhs = X.T @ (wt[:, None] * X) + reg
         rhs = X.T @ (wt[:, None] * Y) + reg @ prior
         try:
             beta = np.linalg.solve(lhs + 1e-9 * np.eye(5), rhs)
         except np.linalg.LinAlgError:
-            return mp[near[0]].copy(), self.prior.copy()
+            return None
         if not np.all(np.isfinite(beta)):
-            return mp[near[0]].copy(), self.prior.copy()
+            return None
         return beta[0].copy(), beta[1:].T.copy()
+
+    def _forward_jacobian(self, near: np.ndarray, d2: np.ndarray,
+                          prior_A: np.ndarray) -> np.ndarray | None:
+        """B = A^+ (3, 4) psi/px, A (4, 3) px/psi the slope of the weighted fit
+        u(P) = c + A (P - P0) over the pairs ``near`` (P0 the nearest pair's; the
+        intercept is free, so P0 changes nothing but the conditioning)."""
+        k = len(near)
+        h2 = max(float(d2[near].max()), 1.0)
+        wt = np.exp(-0.5 * d2[near] / h2)
+        dp = self.mem_P[near] - self.mem_P[near[0]]
+        X = np.hstack([np.ones((k, 1)), dp])  # (k, 4)
+        Y = self.mem_u[near]  # (k, 4)
+        # ridge: the prior slope counts as ``ridge`` pairs at the farthest neighbour's
+        # pressure distance in every direction
+        hp2 = max(float(np.einsum("ij,ij->i", dp, dp).max()), 1.0)  # psi^2
+        reg = self.ridge * hp2 * np.diag([0.0, 1.0, 1.0, 1.0])
+        prior = np.vstack([np.zeros((1, 4)), prior_A.T])  # (4, 4)
+        lhs = X.T @ (wt[:, None] * X) + reg
+        rhs = X.T @ (wt[:, None] * Y) + reg @ prior
+        try:
+            beta = np.linalg.solve(lhs + 1e-9 * np.eye(4), rhs)
+            B = np.linalg.pinv(beta[1:].T)
+        except np.linalg.LinAlgError:
+            return None
+        return B if np.all(np.isfinite(B)) else None
+
+    def fit(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a (3,) psi, B (3, 4) psi/px): the coarse move and the fine-move Jacobian of the
+        locally weighted fits at ``u`` px (the keys ``jacobian``, ``prior``,
+        ``jacobian_neighbours``)."""
+        if self.size < MIN_PAIRS:
+            return self._middle.copy(), self.prior.copy()
+        u = np.asarray(u, dtype=float)
+        k = min(self.k, self.size)
+        kj = min(self.k_jacobian or self.k, self.size)
+        near, d2 = self._nearest(u, max(k, kj))
+        prior_B, prior_A = self.priors()
+        fitted = self._inverse_fit(u, near[:k], d2, prior_B)
+        if fitted is None:
+            return self.mem_P[near[0]].copy(), prior_B.copy()
+        a, B = fitted
+        if self.jacobian_rule == "forward":
+            B = self._forward_jacobian(near[:kj], d2, prior_A)
+        elif kj != k:
+            wide = self._inverse_fit(u, near[:kj], d2, prior_B)
+            B = None if wide is None else wide[1]
+        return a, (prior_B.copy() if B is None else B)
 
     def coarse(self, u: np.ndarray) -> TableReach:
         return TableReach(self, u)
