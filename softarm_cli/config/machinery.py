@@ -353,8 +353,31 @@ def config_from_toml(text: str, source: str = "<recorded config>",
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     for name in fresh_sections:
         data.pop(name, None)
+    _recorded_before(data)
     _apply_overrides(data, overrides)
     return config_from_dict(data, source + (" with --set" if overrides else ""))
+
+
+# settings whose default changed after recordings were made with an older one: what a
+# recorded config that does not name the key (a dump of before it existed) learnt with.
+# table's fine-move Jacobian: the ridge's random prior and no secant until issue 21.
+_DEFAULTS_OF_BEFORE = {"table": {"prior": "random", "secant": 0.0}}
+
+
+def _recorded_before(data: dict) -> None:
+    """In place: a recorded config (always a complete dump) that lacks one of its kind's
+    settings in ``_DEFAULTS_OF_BEFORE`` was recorded before that key existed; it gets the
+    value it ran with, not today's default. Pure."""
+    c = data.get("controller")
+    if not isinstance(c, dict):
+        return
+    before = _DEFAULTS_OF_BEFORE.get(c.get("kind", "neural-map"))
+    if before is None:
+        return
+    settings = c.setdefault("settings", {})
+    if isinstance(settings, dict):
+        for key, value in before.items():
+            settings.setdefault(key, value)
 
 
 def _toml_value(v: Any) -> str:

@@ -81,7 +81,7 @@ class TableSettings:
     jacobian: str = field_spec("inverse", "the fine-move Jacobian: the slope of the fit P(u) "
                                "(inverse) or the pseudo-inverse of the fit u(P)'s (forward)",
                                choices=JACOBIANS)
-    prior: str = field_spec("random", "what the ridge pulls the slope towards: the random "
+    prior: str = field_spec("data", "what the ridge pulls the slope towards: the random "
                             "Jacobian drawn at the start, or the pseudo-inverse of one linear "
                             "fit u(P) over the whole memory (data)", choices=PRIORS)
     jacobian_neighbours: int = field_spec(0, "nearest pairs in the fine-move Jacobian's fit "
@@ -89,7 +89,7 @@ class TableSettings:
     refit: str = field_spec("coarse", "when the fine-move Jacobian is fitted in a reach: at "
                             "the target only (none), once the coarse move's pair is stored "
                             "(coarse), after every move (every)", choices=REFITS)
-    secant: float = field_spec(0.0, "within a reach, Broyden's rule at this rate corrects the "
+    secant: float = field_spec(1.0, "within a reach, Broyden's rule at this rate corrects the "
                                "fine-move Jacobian after every move (0: off)", 0.0, 1.0)
 
 

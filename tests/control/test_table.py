@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softarm_cli.config import load_config
+from softarm_cli.config import config_from_toml, dump_toml, load_config
 from softarm_cli.control.table import TableController
 
 A_TRUE = np.array([[4.0, 0.0, 1.0], [0.0, -3.0, 1.0], [3.0, 1.0, 0.0], [0.0, 2.0, -4.0]])
@@ -40,6 +40,26 @@ def test_the_surface_normal_is_one_no_pressure_reaches():
     np.testing.assert_allclose(B_TRUE @ NORMAL, 0.0, atol=1e-12)
 
 
+def test_the_defaults_are_the_data_prior_and_the_secant():
+    s = load_config(None, ["controller.kind=table"]).controller.settings
+    assert (s.prior, s.secant, s.jacobian, s.refit, s.jacobian_neighbours) == (
+        "data", 1.0, "inverse", "coarse", 0)
+
+
+def test_a_recording_of_before_keeps_the_rule_it_learnt_with():
+    # a recorded config is a complete dump; one without the keys was made before them
+    cfg = load_config(None, ["controller.kind=table"])
+    text = dump_toml(cfg)
+    assert config_from_toml(text) == cfg
+    before = "\n".join(line for line in text.splitlines()
+                       if not line.startswith(("prior ", "secant ")))
+    assert before != text
+    s = config_from_toml(before).controller.settings
+    assert (s.prior, s.secant) == ("random", 0.0)
+    s = config_from_toml(before, overrides=["controller.settings.secant=0.5"]).controller.settings
+    assert (s.prior, s.secant) == ("random", 0.5)
+
+
 def test_data_prior_is_the_plants_slope():
     ctrl = _table("controller.settings.prior=data")
     np.testing.assert_allclose(ctrl.data_prior(), A_TRUE, atol=1e-9)
@@ -63,7 +83,7 @@ def test_with_the_data_prior_the_fit_recovers_the_plant_exactly(jacobian):
 
 
 def test_the_random_prior_biases_the_old_fit_and_decides_its_slope_across_the_surface():
-    ctrl = _table("controller.settings.ridge=1")  # the old rule: inverse fit, random prior
+    ctrl = _table("controller.settings.ridge=1", "controller.settings.prior=random")  # the old rule
     a, B = ctrl.fit(TARGET_U)
     # across the surface there are no data: B's slope there is the prior's, whatever
     # the ridge; along it the ridge pulls B (and with it the coarse move) off the plant
@@ -72,16 +92,18 @@ def test_the_random_prior_biases_the_old_fit_and_decides_its_slope_across_the_su
     assert np.abs(B @ A_TRUE - np.eye(3)).max() > 0.05
     assert np.abs(a - TARGET_P).max() > 0.5  # psi
     # a ridge a million times lighter: right along the surface, still the prior across it
-    light = _table("controller.settings.ridge=1e-6")
+    light = _table("controller.settings.ridge=1e-6", "controller.settings.prior=random")
     a, B = light.fit(TARGET_U)
     np.testing.assert_allclose(a, TARGET_P, atol=1e-4)
     np.testing.assert_allclose(B @ A_TRUE, np.eye(3), atol=1e-5)
     np.testing.assert_allclose(B @ NORMAL, light.prior @ NORMAL, atol=1e-6)
     # the forward fit with a random prior is biased too (towards its pseudo-inverse)
-    fwd = _table("controller.settings.ridge=1", "controller.settings.jacobian=forward")
+    fwd = _table("controller.settings.ridge=1", "controller.settings.jacobian=forward",
+                 "controller.settings.prior=random")
     assert np.abs(fwd.fit(TARGET_U)[1] - B_TRUE).max() > 1e-3
     # without a ridge it is exact whatever the prior
-    exact = _table("controller.settings.ridge=0", "controller.settings.jacobian=forward")
+    exact = _table("controller.settings.ridge=0", "controller.settings.jacobian=forward",
+                   "controller.settings.prior=random")
     np.testing.assert_allclose(exact.fit(TARGET_U)[1], B_TRUE, atol=1e-8)
 
 
@@ -140,7 +162,7 @@ AFTER = SEEN + np.array([-2.0, 1.5, -0.5, -2.0])
 
 @pytest.mark.parametrize("refit", ["none", "coarse", "every"])
 def test_the_refit_rule_fits_with_the_right_pairs(refit):
-    ctrl = _noisy(f"controller.settings.refit={refit}")
+    ctrl = _noisy(f"controller.settings.refit={refit}", "controller.settings.secant=0")
     at_target = ctrl.fit(TARGET_U)[1]
     reach = ctrl.coarse(TARGET_U)
     np.testing.assert_array_equal(reach.jacobian, at_target)
@@ -154,7 +176,7 @@ def test_the_refit_rule_fits_with_the_right_pairs(refit):
     want = {"none": at_target, "coarse": with_coarse, "every": with_fine}[refit]
     np.testing.assert_array_equal(reach.jacobian, want)
     # frozen: nothing stored, nothing refitted (the fit is the memory's)
-    frozen = _noisy(f"controller.settings.refit={refit}")
+    frozen = _noisy(f"controller.settings.refit={refit}", "controller.settings.secant=0")
     r = frozen.coarse(TARGET_U)
     r.started(SENT, SEEN, learn=False)
     assert not r.moved(DP, SEEN, AFTER, learn=False)
@@ -163,7 +185,7 @@ def test_the_refit_rule_fits_with_the_right_pairs(refit):
 
 @pytest.mark.parametrize("learn", [True, False])
 def test_the_secant_makes_b_map_what_the_move_did(learn):
-    ctrl = _noisy("controller.settings.secant=1", "controller.settings.refit=coarse")
+    ctrl = _noisy()  # the defaults: secant 1, refit once the coarse pair is stored
     reach = ctrl.coarse(TARGET_U)
     reach.started(SENT, SEEN, learn=learn)
     before = reach.jacobian.copy()
@@ -181,8 +203,8 @@ def test_the_secant_makes_b_map_what_the_move_did(learn):
     b1 = r.jacobian.copy()
     r.moved(DP, AFTER, AFTER + 0.3, learn=learn)
     np.testing.assert_array_equal(r.jacobian, b1)
-    # off (the default): the reach's B stays the fit's
-    off = _noisy()
+    # off: the reach's B stays the fit's
+    off = _noisy("controller.settings.secant=0")
     r = off.coarse(TARGET_U)
     r.started(SENT, SEEN, learn=learn)
     b0 = r.jacobian.copy()

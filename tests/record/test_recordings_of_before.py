@@ -48,6 +48,9 @@ def test_the_old_keys_are_read_into_the_new_form():
     table = config_from_toml(open_recording(TABLE).config_toml)
     t = table.controller.settings
     assert (t.memory, t.neighbours, t.ridge, t.max_step_psi) == (4000, 20, 1.0, 5.0)
+    # its fine-move Jacobian is the rule it learnt with, not today's defaults
+    assert (t.prior, t.secant, t.jacobian, t.refit, t.jacobian_neighbours) == (
+        "random", 0.0, "inverse", "coarse", 0)
     assert table.network.init_targets == 0  # neural-map+'s babbling was not table's
     assert table.grasp.rate_time_scale == 100.0  # grasp.gamma's new name
 

@@ -242,3 +242,28 @@ def test_the_shipped_neural_map_plus_config_is_the_measured_one():
                if t.variant == "neural-map+")
     assert mine.controller == row.controller and mine.network == row.network
     assert mine.network.epsilon == 0.3 and mine.controller.kind == "neural-map+"
+
+
+# the tuning and ablation specs of the baselines (issue 21, items 3 and 4): the spec's
+# kind, its default row, and how many values each setting takes over the variants
+TUNING_SPECS = {"sweep-mlp.toml": ("mlp", "mlp", 3), "sweep-table.toml": ("table", "table", 2)}
+
+
+@pytest.mark.parametrize("name", sorted(TUNING_SPECS))
+def test_shipped_tuning_specs_vary_one_setting_at_a_time_around_the_default(name):
+    kind, default_row, least = TUNING_SPECS[name]
+    spec = load_spec(REPO / "configs" / name)
+    assert len(spec.seeds) >= 5
+    cfgs = {t.variant: config_from_toml(t.config_toml) for t in spec.trials()
+            if t.seed == spec.seeds[0]}
+    assert all(c.controller.kind == kind and c.record.frames == "none" for c in cfgs.values())
+    default = load_config(None, [f"controller.kind={kind}"]).controller.settings
+    assert cfgs[default_row].controller.settings == default
+    values: dict[str, set] = {}
+    for variant, c in cfgs.items():
+        s = dataclasses.asdict(c.controller.settings)
+        changed = {k for k, v in s.items() if v != getattr(default, k)}
+        assert len(changed) <= 1 or variant == f"{kind}-old", (variant, changed)
+        for k in changed:
+            values.setdefault(k, {getattr(default, k)}).add(s[k])
+    assert values and all(len(v) >= least for v in values.values()), values
