@@ -248,6 +248,11 @@ class BroydenController:
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "BroydenController":
+        if "J" in arrays and "M" not in arrays:  # the one global inverse J of before
+            raise ControllerError("broyden snapshot is of the broyden before issue 21 (one "
+                                  "inverse Jacobian J, no exploration): today's broyden "
+                                  "cannot continue it; `softarm report` and `softarm replay` "
+                                  "still read its recording")
         require_arrays(arrays, _KEYS, "broyden",
                        finite=("M", "p_last", "v_last", "probe_M", "trust_psi"))
         n = cfg.controller.settings.regions ** 3

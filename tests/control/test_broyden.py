@@ -9,6 +9,7 @@ import pytest
 
 from softarm_cli import check
 from softarm_cli.config import load_config
+from softarm_cli.errors import ControllerError
 from softarm_cli.control.broyden import (ESTIMATED, REESTIMATE, UNVISITED, BroydenController,
                                          adapt_trust, forward_update, region_of)
 
@@ -278,3 +279,13 @@ def test_the_region_variant_passes_every_check_on_the_simulated_arm():
                              "fine.max_moves=10", "record.frames=none"])
     lines = check.check_controller("broyden", cfg, steps=24)
     assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]
+
+
+def test_a_snapshot_of_the_broyden_before_is_refused_in_one_line():
+    # before issue 21 broyden kept one inverse Jacobian J, P_last and v_last
+    cfg = _cfg()
+    old = {"J": np.zeros((3, 4)), "p_last": P0.copy(), "v_last": V0.copy(),
+           "updates": np.array(3, dtype=np.int64)}
+    with pytest.raises(ControllerError, match="before issue 21") as err:
+        BroydenController.from_arrays(cfg, old)
+    assert "\n" not in str(err.value) and "softarm report" in str(err.value)
