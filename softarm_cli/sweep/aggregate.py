@@ -559,13 +559,16 @@ def _row_order(name: str) -> tuple:
 
 
 def _kind_order(name: str, setup: dict) -> tuple:
-    """The controller table's order: by kind (KIND_ORDER), in a kind the variant named
-    after it first, then direct moves before the approach from below, then by name;
-    variants of unknown kind last, in ``_row_order``."""
+    """The controller table's order: by kind (KIND_ORDER); in a kind the variant named
+    after it first, then by name, a variant ``X-approach`` beside its ``X`` (direct
+    moves before the approach from below); variants of unknown kind last, in
+    ``_row_order``."""
     kind, psi = setup.get("kind"), setup.get("approach_below_psi")
     if kind not in KIND_ORDER:
         return (len(KIND_ORDER), str(kind)) + _row_order(name)
-    return (KIND_ORDER.index(kind), "", name != kind,
+    # X-approach sorts beside X; X-no-approach is an ablation's own name
+    base = name if name.endswith("-no-approach") else name.removesuffix("-approach")
+    return (KIND_ORDER.index(kind), "", base != kind, base,
             psi != 0 if isinstance(psi, (int, float)) else True, name)
 
 

@@ -127,18 +127,19 @@ def test_the_controller_table_is_the_hand_counted_means_and_sds(result):
     assert len(lines) == 5
 
 
-def test_the_rows_come_by_kind_then_direct_before_the_approach():
+def test_the_rows_come_by_kind_and_each_approach_row_beside_its_direct_one():
     names = {"mlp-approach": ("mlp", 16.0), "custom": ("my-kind", 0.0), "table": ("table", 0.0),
              "neural-map+-no-approach": ("neural-map+", 0.0),
              "neural-map+-no-anneal": ("neural-map+", 16.0), "neural-map+": ("neural-map+", 16.0),
              "broyden-approach": ("broyden", 16.0), "neural-map-approach": ("neural-map", 16.0),
              "mlp": ("mlp", 0.0), "broyden": ("broyden", 0.0), "neural-map": ("neural-map", 0.0),
-             "broyden-region": ("broyden", 0.0)}
+             "broyden-region": ("broyden", 0.0),
+             "broyden-region-approach": ("broyden", 16.0)}
     res = aggregate(Path("x"), [_trial(n, 1, k, p) for n, (k, p) in names.items()], [])
     assert ordered_variants(res, "controllers") == [
-        "neural-map", "neural-map-approach", "neural-map+", "neural-map+-no-approach",
-        "neural-map+-no-anneal", "broyden", "broyden-region", "broyden-approach", "table",
-        "mlp", "mlp-approach", "custom"]
+        "neural-map", "neural-map-approach", "neural-map+", "neural-map+-no-anneal",
+        "neural-map+-no-approach", "broyden", "broyden-approach", "broyden-region",
+        "broyden-region-approach", "table", "mlp", "mlp-approach", "custom"]
     mixed = aggregate(Path("x"), [_trial("v", 1, "broyden", 0.0), _trial("v", 2, "broyden", 16.0)],
                       [])
     assert mixed["variants"]["v"]["setup"] == {"kind": "broyden", "approach_below_psi": "mixed"}
