@@ -20,6 +20,12 @@ off value; the babbling start (``network.init_targets``) and eq. (11)'s epsilon
 - ``secant``: second-order fine moves: within a reach the averaged Jacobian of eq. (8)
   is corrected by Broyden's rule after every move (the secant through what the move
   did), so a second fine move uses what the first one showed;
+- ``learn_from``: the posture eq. (10) learns P from when the reach ends: the coarse
+  move's (the paper's) or the last move's ("final"), which is within tolerance of the
+  target, so the Jacobian term of eq. (10), A (u - v), which carries the Jacobian's
+  error, is small. Off by default: in a 400-step pilot (seed 1) it lowered the median
+  coarse error over t > 250 from 6.60 to 5.34 px but not the fine moves (1.63 ->
+  1.72; docs/controllers.md);
 - the approach from below, first measured here, is no longer neural-map+'s: it is
   the move's, ``[approach]`` of the config (config/schema.py, ``ApproachConfig``),
   for every kind; neural-map+ is measured with ``approach.below_psi = 16``
@@ -71,6 +77,11 @@ class PlusSettings:
                                   0.01, 1000.0)
     secant: bool = field_spec(False, "within a reach, Broyden's rule corrects the reach's "
                               "Jacobian after every fine move (false: eq. 8 alone)")
+    learn_from: str = field_spec("coarse", "the posture eq. (10) learns P from at the end of "
+                                 "a reach: coarse (the paper's: the coarse move's pressures "
+                                 "and lights) or final (the last move's, within tolerance of "
+                                 "the target, so eq. 10's Jacobian term A (u - v) is small)",
+                                 choices=("coarse", "final"))
 
 
 class PlusMap(NeuralMap):
@@ -136,12 +147,16 @@ class MapReach:
         self.jacobian = ctrl.net.mean_jacobian(ranking).copy() if ctrl.secant else None
         self.sent_coarse: np.ndarray | None = None
         self.v_coarse: np.ndarray | None = None
+        # the last posture of the reach: pressures commanded (psi), lights seen (px)
+        self.sent_last: np.ndarray | None = None
+        self.v_last: np.ndarray | None = None
 
     def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
         # eq. (10) waits for the end of the reach (the paper's order); nothing learns
         # from the move off the target's posture
         self.sent_coarse = np.asarray(sent_psi, dtype=float)
         self.v_coarse = np.asarray(v, dtype=float)
+        self.sent_last, self.v_last = self.sent_coarse, self.v_coarse
 
     def correction(self, v: np.ndarray) -> np.ndarray:
         if self.jacobian is None:
@@ -151,6 +166,9 @@ class MapReach:
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,
               learn: bool) -> bool:
         dv = np.asarray(v_after, dtype=float) - np.asarray(v_before, dtype=float)
+        if self.sent_last is not None:
+            self.sent_last = self.sent_last + np.asarray(dP, dtype=float)
+            self.v_last = np.asarray(v_after, dtype=float)
         if self.jacobian is not None:  # the reach's own estimate, also when frozen
             secant_update(self.jacobian, dP, dv, 1.0, SECANT_MIN_DV_PX)
         return learn and self.ctrl.net.learn_jacobian(self.ranking, dP, dv)
@@ -168,6 +186,7 @@ class MapController:
     def __init__(self, cfg: Config, net: NeuralMap) -> None:
         self.net = net
         self.secant = False
+        self.learn_final = False  # eq. (10) from the coarse move's posture, the paper's
 
     @classmethod
     def initial(cls, cfg: Config, rng: np.random.Generator,
@@ -190,9 +209,11 @@ class MapController:
     def finish(self, reach: MapReach, t: int, learn: bool) -> float:
         if not learn:
             return 0.0
-        # the pressures actually sent (clipped, quantised) produced v_coarse
-        stats = self.net.learn_position(reach.u, reach.v_coarse, reach.sent_coarse,
-                                        reach.ranking, t)
+        # the pressures actually sent (clipped, quantised) produced v_coarse; with
+        # learn_from = "final", the last move's pressures produced v_last
+        v, sent = ((reach.v_last, reach.sent_last) if self.learn_final
+                   else (reach.v_coarse, reach.sent_coarse))
+        stats = self.net.learn_position(reach.u, v, sent, reach.ranking, t)
         self.net.update_topology(reach.ranking)
         self.learnt(t)
         return stats.mean_dw_px
@@ -224,6 +245,7 @@ class PlusMapController(MapController):
         super().__init__(cfg, net)
         c: PlusSettings = cfg.controller.settings
         self.secant = c.secant
+        self.learn_final = c.learn_from == "final"
         net.rate_floor = c.rate_floor
         net.anneal_steps, net.sigma_end = c.anneal_steps, c.sigma_end
         net.anneal_from = c.anneal_from

@@ -232,3 +232,38 @@ def test_neural_map_plus_old_approach_keys_become_the_moves():
     # another kind never had the key: it stays an unknown setting
     with pytest.raises(ConfigError, match="approach_psi"):
         _cfg("controller.kind=table", "controller.settings.approach_psi=12")
+
+
+# ------------------------------------------- neural-map+: eq. (10) from the last posture
+def _reach_and_learn(learn_from: str):
+    """One reach (coarse move and two fine moves, Jacobians frozen) of neural-map+ with
+    ``learn_from``, then eq. (10); returns its map and the map eq. (10) makes by hand
+    from the coarse and from the last posture."""
+    cfg = _cfg("controller.kind=neural-map+", f"controller.settings.learn_from={learn_from}")
+    ctrl = new_controller(cfg, np.random.default_rng(4))
+    by_hand = {k: PlusMap.from_arrays(cfg.network, ctrl.to_arrays()) for k in ("coarse", "final")}
+    u = ctrl.net.w[0] + 3.0
+    reach = ctrl.coarse(u)
+    sent, v0 = reach.pressures_psi + 0.5, u + np.array([4.0, -2.0, 1.0, 3.0])
+    reach.started(sent, v0, learn=False)
+    dP1, dP2 = np.array([1.0, -0.5, 0.25]), np.array([-0.25, 0.0, 0.5])
+    v1, v2 = u + 1.5, u + 0.4
+    reach.moved(dP1, v0, v1, learn=False)
+    reach.moved(dP2, v1, v2, learn=False)
+    ctrl.finish(reach, 10, learn=True)
+    anchors = {"coarse": (v0, sent), "final": (v2, sent + dP1 + dP2)}
+    for k, net in by_hand.items():
+        net.learn_position(u, *anchors[k], net.ranking(u), 10)
+    return ctrl.net, by_hand
+
+
+def test_eq10_learns_from_the_posture_learn_from_names():
+    """With learn_from = "final" eq. (10) takes the reach's last posture (the pressures
+    sent, the lights seen) in place of the coarse move's: the same rule, another
+    (v, P_bar); the default is the paper's."""
+    assert _cfg("controller.kind=neural-map+").controller.settings.learn_from == "coarse"
+    for learn_from in ("coarse", "final"):
+        net, by_hand = _reach_and_learn(learn_from)
+        np.testing.assert_allclose(net.P, by_hand[learn_from].P)
+        np.testing.assert_allclose(net.w, by_hand[learn_from].w)
+    assert not np.allclose(by_hand["coarse"].P, by_hand["final"].P)  # the anchors differ
