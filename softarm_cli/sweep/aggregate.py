@@ -341,17 +341,22 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
         by_variant.setdefault(t["variant"], []).append(t)
     pauses = {name: rows for name, ts in by_variant.items()
               if (rows := _pause_rows(ts, read)) is not None and rows[0].size}
-    fig, axes = plt.subplots(2 if pauses else 1, 1, figsize=(9, 8.5 if pauses else 4.5),
-                             squeeze=False)
+    # past matplotlib's ten colours (a controller table has 15 rows) every line gets one
+    # of twenty and the legend goes beside the panel, where it hides no line
+    many = len(by_variant) > 10
+    fig, axes = plt.subplots(2 if pauses else 1, 1, squeeze=False,
+                             figsize=(12 if many else 9, 8.5 if pauses else 4.5))
     ax = axes[0, 0]
     colours, levels = {}, []
-    for name, ts in by_variant.items():
+    palette = plt.get_cmap("tab20").colors
+    for i, (name, ts) in enumerate(by_variant.items()):
         steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts], read)
         if not steps.size:
             continue
         k = max(1, min(SMOOTH, steps.size // 4))
         n = len(ts)
-        levels.append(_band(ax, steps, rows, k,
+        style = {"color": palette[i % len(palette)]} if many else {}
+        levels.append(_band(ax, steps, rows, k, **style,
                             label=f"{name} ({n} seed{'s' if n > 1 else ''})"))
         colours[name] = ax.get_lines()[-1].get_color()
     _scale(ax, levels)
@@ -359,7 +364,10 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)")
     ax.set_xlim(left=0)
     ax.set_title(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})")
-    ax.legend(loc="upper right", fontsize=8)
+    if many:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    else:
+        ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     if pauses:
         ax = axes[1, 0]
