@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from softarm_cli.arm.limits import clamp_pressures
+from softarm_cli.arm.limits import clamp_pressures, pressure_limits
 from softarm_cli.arm.protocol import Arm, Frames, GroundTruth
 from softarm_cli.config import Config, pressure_step_psi
 from softarm_cli.record.events import (
@@ -140,7 +140,11 @@ class Observer:
         or for the joints whose pressure falls, held ``hold_s``, then the new pressures.
         Both commands are recorded. With ``below_psi`` 0 this is :meth:`send_joints`.
         Returns what the second command sent to ``joints``, psi."""
-        new = np.asarray(pressures_psi, dtype=float)
+        # the dip is below what the arm will be sent: a request past a tube's limit is
+        # clipped there first (arm/limits.py), else the dip would end short of below_psi
+        lo, hi = pressure_limits(self.cfg.arm)
+        idx = list(joints)
+        new = np.clip(np.asarray(pressures_psi, dtype=float), lo[idx], hi[idx])
         if below_psi > 0.0:
             old = self.commanded_joints(joints)
             # falls once quantised to the command step, as the arm rounds it (arm.pressure_bits)

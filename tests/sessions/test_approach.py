@@ -54,7 +54,9 @@ def test_any_kind_comes_up_from_below_on_every_move(kind):
         final = np.asarray(sent[-1].pressures_psi)[:3]
         np.testing.assert_allclose(final, m.pressures_psi)
         dp = np.asarray(m.dp_psi)
-        falls = np.ones(3, bool) if m.kind == "coarse" else dp < 0
+        # falls by a command step at least (as Observer.approach decides); a dp of
+        # -1e-15 psi is float rounding of two equal commands
+        falls = np.ones(3, bool) if m.kind == "coarse" else dp < -0.5 * lsb
         if not falls.any():
             assert len(sent) == 1  # rising joints are on the rising branch already
             continue
