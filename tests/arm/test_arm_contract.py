@@ -53,7 +53,10 @@ def _wrapped_sim(cfg):
 BACKENDS = [
     ("sim", lambda cfg: SimArm(cfg, seed=0), 0.02),
     ("sim-wrapped", _wrapped_sim, 0.02),
-    ("serial-emulated", _serial_over_emulator, 3.0),
+    # its clock is the wall clock: how far a rest overruns is the machine's load (17 s
+    # once on a loaded CI run), not the backend's, so the bound only catches a rest or
+    # settle that does not return
+    ("serial-emulated", _serial_over_emulator, 60.0),
 ]
 
 
