@@ -55,8 +55,9 @@ import numpy as np
 
 from softarm_cli.config.fields import field_spec
 from softarm_cli.config.schema import Config
-from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, limit_step, pressure_box,
-                                            random_jacobian, require_arrays, within_box)
+from softarm_cli.control.controller import (NO_ORIENTATION_NETWORK, broyden_update, limit_step,
+                                            pressure_box, random_jacobian, require_arrays,
+                                            within_box)
 from softarm_cli.errors import ControllerError
 
 _KEYS = ("M", "cell_state", "seen", "p_last", "v_last", "probe_M", "probe_cell", "probe_next",
@@ -121,21 +122,9 @@ def _cell_index(r: int, regions: int) -> np.ndarray:
 def forward_update(M: np.ndarray, dP: np.ndarray, dv: np.ndarray, rate: float,
                    min_dv: float) -> bool:
     """Broyden's rule on a forward image Jacobian M (4, 3) px/psi, in place:
-    M += rate (dv - M dP) dP^T / |dP|^2, so that M dP = dv afterwards at rate 1.
-    Skipped (False) when |dv| < ``min_dv`` px, dP is 0, or anything is not finite."""
-    dP = np.asarray(dP, dtype=float)
-    dv = np.asarray(dv, dtype=float)
-    with np.errstate(all="ignore"):
-        if not (np.all(np.isfinite(dP)) and np.all(np.isfinite(dv))):
-            return False
-        n2 = float(dP @ dP)
-        if not n2 > 0.0 or float(np.sqrt(dv @ dv)) < min_dv:
-            return False
-        new = M + rate * np.outer(dv - M @ dP, dP) / n2
-    if not np.all(np.isfinite(new)):
-        return False
-    M[:] = new
-    return True
+    M += rate (dv - M dP) dP^T / |dP|^2 (controller.broyden_update with x = dP); skipped
+    when |dv| < ``min_dv`` px or dP is 0."""
+    return broyden_update(M, dP, dv, rate, dv, min_dv)
 
 
 def inverse(M: np.ndarray) -> np.ndarray:

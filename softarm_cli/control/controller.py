@@ -138,24 +138,35 @@ def random_jacobian(cfg: Config, rng: np.random.Generator) -> np.ndarray:
     return cfg.network.jacobian_init_scale * ratio * magnitude * sign
 
 
-def secant_update(J: np.ndarray, dP: np.ndarray, dv: np.ndarray, rate: float,
-                  min_dv: float) -> bool:
-    """Broyden's rule on an inverse image Jacobian J (M, D) psi/px, in place:
-    J += rate (dP - J dv) dv^T / |dv|^2, so that afterwards J dv = dP when rate = 1.
-    Skipped (False) when |dv| < ``min_dv`` px or anything is not finite."""
-    dP = np.asarray(dP, dtype=float)
+def broyden_update(J: np.ndarray, x: np.ndarray, y: np.ndarray, rate: float,
+                   dv: np.ndarray, min_dv: float) -> bool:
+    """Broyden's rule, in place, on a Jacobian J that maps a move x to its change y:
+    J += rate (y - J x) x^T / |x|^2, so that afterwards J x = y when rate = 1. Skipped
+    (False) when the image moved less than ``min_dv`` (|dv| px: below it the lights'
+    noise is the move), x is 0, or anything is not finite. The inverse image Jacobian
+    (psi/px) takes x = dv, y = dP (:func:`secant_update`); the forward one (px/psi, the
+    broyden kind) x = dP, y = dv."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
     dv = np.asarray(dv, dtype=float)
     with np.errstate(all="ignore"):
-        if not (np.all(np.isfinite(dP)) and np.all(np.isfinite(dv))):
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(dv))):
             return False
-        n2 = float(dv @ dv)
-        if not n2 > 0.0 or np.sqrt(n2) < min_dv:
+        n2 = float(x @ x)
+        if not n2 > 0.0 or float(np.sqrt(dv @ dv)) < min_dv:
             return False
-        new = J + rate * np.outer(dP - J @ dv, dv) / n2
+        new = J + rate * np.outer(y - J @ x, x) / n2
     if not np.all(np.isfinite(new)):
         return False
     J[:] = new
     return True
+
+
+def secant_update(J: np.ndarray, dP: np.ndarray, dv: np.ndarray, rate: float,
+                  min_dv: float) -> bool:
+    """Broyden's rule on an inverse image Jacobian J (M, D) psi/px, in place:
+    J += rate (dP - J dv) dv^T / |dv|^2 (:func:`broyden_update` with x = dv)."""
+    return broyden_update(J, dv, dP, rate, dv, min_dv)
 
 
 def limit_step(dP: np.ndarray, max_step_psi: float) -> np.ndarray:

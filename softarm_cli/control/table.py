@@ -36,13 +36,23 @@ The fine-move Jacobian B (psi/px) has switchable parts, each a key of
   did (B += secant (dP - B dv) dv^T / |dv|^2; moves of |dv| < 1 px are skipped); 0: off.
   Like neural-map+'s secant it acts also when learning is frozen (it is the reach's
   estimate, not the memory).
+- ``history_moves``: the tubes' creep remembers the postures before a move (two modes,
+  20 s and 120 s, 5 % of a step in the end: relaxation.*), so the same pressures
+  reached from below put the lights up to a few px apart after different histories
+  (docs/controllers.md, "what the coarse move cannot know"). With ``history_moves`` > 0
+  the table keeps h, an exponentially weighted mean (time constant ``history_moves``
+  commands) of the pressures it commanded, stores the h before each command beside its
+  pair, and fits P(u, h) = a + B (u - u*) + C (h - h*) about the target and the present
+  h*: the coarse move is a, the pressures that would reach u* after this history. C's
+  three columns get the ridge too, towards 0 (no history effect). 0: off (h unused).
 
 Cost: a brute-force nearest-neighbour search over a memory capped at
 ``memory`` pairs (the oldest overwritten first), O(memory) per fit (the data prior is
 one more O(memory) fit); a k-d tree would pay off only for memories far beyond the
 ~4000 pairs of a 1500-step run. Before 6 pairs are stored the coarse move is the middle
 of the target pressure range and B the random prior. Pure numpy, no I/O, no clock;
-nothing blocks. The snapshot is the memory and the random prior: the data prior and
+nothing blocks. The snapshot is the memory (with each pair's h and the present h when
+``history_moves`` > 0) and the random prior: the data prior and
 B's fits are computed from the memory, and the secant lives within one reach.
 """
 
@@ -62,6 +72,7 @@ from softarm_cli.errors import ControllerError
 
 MIN_PAIRS = 6  # a linear fit of 3 pressures over 4 coordinates needs 5 pairs; one spare
 _KEYS = ("mem_u", "mem_P", "next_slot", "prior_jacobian")
+_HISTORY_KEYS = ("mem_h", "history")  # only with history_moves > 0
 JACOBIANS = ("inverse", "forward")
 PRIORS = ("random", "data")
 REFITS = ("none", "coarse", "every")
@@ -91,6 +102,9 @@ class TableSettings:
                             "(coarse), after every move (every)", choices=REFITS)
     secant: float = field_spec(1.0, "within a reach, Broyden's rule at this rate corrects the "
                                "fine-move Jacobian after every move (0: off)", 0.0, 1.0)
+    history_moves: float = field_spec(0.0, "time constant, in commands, of the mean of the "
+                                      "commanded pressures the fits also regress on (the "
+                                      "creep's memory of earlier postures; 0: off)", 0.0, 1e4)
 
 
 class TableReach:
@@ -105,8 +119,9 @@ class TableReach:
 
     def started(self, sent_psi: np.ndarray, v: np.ndarray, learn: bool) -> None:
         self._p = np.asarray(sent_psi, dtype=float)
+        h = self.ctrl.commanded(self._p)
         if learn:
-            self.ctrl.store(v, self._p)
+            self.ctrl.store(v, self._p, h)
             if self.ctrl.refit != "none":
                 _, self.jacobian = self.ctrl.fit(self.u)
 
@@ -119,7 +134,8 @@ class TableReach:
               learn: bool) -> bool:
         dP = np.asarray(dP, dtype=float)
         self._p = self._p + dP
-        stored = learn and self.ctrl.store(v_after, self._p)
+        h = self.ctrl.commanded(self._p)
+        stored = learn and self.ctrl.store(v_after, self._p, h)
         if stored and self.ctrl.refit == "every":
             _, self.jacobian = self.ctrl.fit(self.u)
         if self.ctrl.secant > 0.0:  # the reach's own estimate, also when frozen
@@ -136,7 +152,8 @@ class TableController:
     grasp_refusal = NO_ORIENTATION_NETWORK
 
     def __init__(self, cfg: Config, mem_u: np.ndarray, mem_P: np.ndarray, next_slot: int,
-                 prior_jacobian: np.ndarray) -> None:
+                 prior_jacobian: np.ndarray, mem_h: np.ndarray | None = None,
+                 history: np.ndarray | None = None) -> None:
         c: TableSettings = cfg.controller.settings
         self.cfg = cfg
         self.capacity = c.memory
@@ -148,6 +165,7 @@ class TableController:
         self.prior_rule = c.prior
         self.refit = c.refit
         self.secant = c.secant
+        self.history_moves = c.history_moves
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
         if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
@@ -158,6 +176,16 @@ class TableController:
         self.size = len(mem_u)
         self.mem_u[: self.size] = mem_u
         self.mem_P[: self.size] = mem_P
+        # h: the mean of the commands before each stored pair's (psi); NaN until the first
+        self.mem_h = np.zeros((self.capacity, 3))
+        self.history = np.full(3, np.nan)
+        if self.history_moves > 0.0:
+            mem_h = np.asarray(mem_h if mem_h is not None else mem_P, dtype=float).reshape(-1, 3)
+            if len(mem_h) != len(mem_P):
+                raise ValueError(f"memory of {len(mem_P)} pressures and {len(mem_h)} histories")
+            self.mem_h[: self.size] = mem_h
+            if history is not None:
+                self.history = np.asarray(history, dtype=float).reshape(3).copy()
         self.next_slot = int(next_slot) % self.capacity
         self.prior = np.array(prior_jacobian, dtype=float).reshape(3, 4)
         lo, hi = pressure_box(cfg)
@@ -172,22 +200,41 @@ class TableController:
 
     @classmethod
     def from_arrays(cls, cfg: Config, arrays: dict[str, np.ndarray]) -> "TableController":
-        require_arrays(arrays, _KEYS, "table", finite=("mem_u", "mem_P", "prior_jacobian"))
+        keys = _KEYS + (_HISTORY_KEYS if cfg.controller.settings.history_moves > 0 else ())
+        require_arrays(arrays, keys, "table", finite=("mem_u", "mem_P", "prior_jacobian"))
         try:
             return cls(cfg, arrays["mem_u"], arrays["mem_P"], int(np.asarray(arrays["next_slot"])),
-                       arrays["prior_jacobian"])
+                       arrays["prior_jacobian"], arrays.get("mem_h"), arrays.get("history"))
         except ValueError as exc:
             raise ControllerError(f"table snapshot does not fit the configuration: {exc}") from None
 
-    def store(self, u: np.ndarray, P: np.ndarray) -> bool:
-        """Keep the pair (u px, P psi), over the oldest when the memory is full; False
-        (nothing stored) when either is not finite."""
+    def commanded(self, P: np.ndarray) -> np.ndarray:
+        """Tell the table it commanded P (psi); returns h, the mean of the commands before
+        it (P itself for the first), and moves the mean on by one command."""
+        P = np.asarray(P, dtype=float)
+        h = P.copy() if np.any(np.isnan(self.history)) else self.history.copy()
+        if self.history_moves > 0.0 and np.all(np.isfinite(P)):
+            self.history = h + (1.0 - np.exp(-1.0 / self.history_moves)) * (P - h)
+        return h
+
+    def present_history(self) -> np.ndarray | None:
+        """h* (psi), the mean of the commands so far; None while off or before any."""
+        if self.history_moves <= 0.0 or np.any(np.isnan(self.history)):
+            return None
+        return self.history.copy()
+
+    def store(self, u: np.ndarray, P: np.ndarray, h: np.ndarray | None = None) -> bool:
+        """Keep the pair (u px, P psi) and the mean h (psi) of the commands before P's,
+        over the oldest when the memory is full; False (nothing stored) when a value is
+        not finite."""
         u = np.asarray(u, dtype=float)
         P = np.asarray(P, dtype=float)
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(P))):
+        h = P if h is None else np.asarray(h, dtype=float)
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(P)) and np.all(np.isfinite(h))):
             return False
         self.mem_u[self.next_slot] = u
         self.mem_P[self.next_slot] = P
+        self.mem_h[self.next_slot] = h
         self.next_slot = (self.next_slot + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         return True
@@ -226,25 +273,36 @@ class TableController:
 
     def _inverse_fit(self, u: np.ndarray, near: np.ndarray, d2: np.ndarray,
                      prior_B: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """(a, B) of the weighted fit P(u) = a + B (u - u*) over the pairs ``near``."""
+        """(a, B) of the weighted fit P(u) = a + B (u - u*) over the pairs ``near``; with a
+        history (``history_moves``), P(u, h) = a + B (u - u*) + C (h - h*)."""
         k = len(near)
         diff = self.mem_u[near] - u
         h2 = max(float(d2[near].max()), 1.0)  # px^2: the farthest neighbour's distance
         wt = np.exp(-0.5 * d2[near] / h2)
-        X = np.hstack([np.ones((k, 1)), diff])  # (k, 5)
-        Y = self.mem_P[near]  # (k, 3)
+        cols = [np.ones((k, 1)), diff]
         # ridge: the prior slope counts as ``ridge`` pairs at distance h in every direction
-        reg = self.ridge * h2 * np.diag([0.0, 1.0, 1.0, 1.0, 1.0])
-        prior = np.vstack([np.zeros((1, 3)), prior_B.T])  # (5, 3)
+        ridge = [0.0] + [self.ridge * h2] * 4
+        prior = [np.zeros((1, 3)), prior_B.T]
+        h_now = self.present_history()
+        if h_now is not None:
+            dh = self.mem_h[near] - h_now
+            hh2 = max(float(np.einsum("ij,ij->i", dh, dh).max()), 1.0)  # psi^2
+            cols.append(dh)
+            ridge += [self.ridge * hh2] * 3  # towards C = 0, as many pairs' weight
+            prior.append(np.zeros((3, 3)))
+        X = np.hstack(cols)  # (k, 5) or (k, 8)
+        Y = self.mem_P[near]  # (k, 3)
+        reg = np.diag(ridge)
+        prior = np.vstack(prior)
         lhs = X.T @ (wt[:, None] * X) + reg
         rhs = X.T @ (wt[:, None] * Y) + reg @ prior
         try:
-            beta = np.linalg.solve(lhs + 1e-9 * np.eye(5), rhs)
+            beta = np.linalg.solve(lhs + 1e-9 * np.eye(len(ridge)), rhs)
         except np.linalg.LinAlgError:
             return None
         if not np.all(np.isfinite(beta)):
             return None
-        return beta[0].copy(), beta[1:].T.copy()
+        return beta[0].copy(), beta[1:5].T.copy()
 
     def _forward_jacobian(self, near: np.ndarray, d2: np.ndarray,
                           prior_A: np.ndarray) -> np.ndarray | None:
@@ -306,6 +364,11 @@ class TableController:
         return None
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"mem_u": self.mem_u[: self.size].copy(), "mem_P": self.mem_P[: self.size].copy(),
-                "next_slot": np.array(self.next_slot, dtype=np.int64),
-                "prior_jacobian": self.prior.copy()}
+        arrays = {"mem_u": self.mem_u[: self.size].copy(),
+                  "mem_P": self.mem_P[: self.size].copy(),
+                  "next_slot": np.array(self.next_slot, dtype=np.int64),
+                  "prior_jacobian": self.prior.copy()}
+        if self.history_moves > 0.0:
+            arrays["mem_h"] = self.mem_h[: self.size].copy()
+            arrays["history"] = self.history.copy()
+        return arrays
