@@ -140,8 +140,10 @@ def plot_repeatability(result: dict, path: str | Path) -> Path:
         ax.plot(below, result["median_px"], "s--", label="median over targets")
         ax.set_xlabel("each joint comes up from this far below (psi; 0: directly)")
         ax.set_ylabel("scatter of the arrivals (max-norm px)")
+        dwell = float(result.get("dwell_s", 0.0))  # recordings of before held no start
+        held = f", each held {dwell:g} s" if dwell > 0 else ""
         ax.set_title(f"Repeatability of a posture: {result['targets']:.0f} targets, "
-                     f"{result['starts']:.0f} random starts each", fontsize=10)
+                     f"{result['starts']:.0f} random starts each{held}", fontsize=10)
         ax.set_ylim(bottom=0)
         ax.legend()
         ax.grid(True, alpha=0.3)

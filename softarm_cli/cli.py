@@ -546,6 +546,10 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, d
                  targets: Optional[int] = typer.Option(None, "--targets", help="workspace: "
                                                        "targets drawn (300); repeatability: "
                                                        "target postures (12)"),
+                 dwell_s: Optional[float] = typer.Option(None, "--dwell-s", help="repeatability: "
+                                                         "hold each start posture this long, s, "
+                                                         "as a training step holds its previous "
+                                                         "target (0)"),
                  out: Optional[Path] = typer.Option(None, "--out", help="recording to write "
                                                     "(.mcap)"),
                  config: Optional[Path] = ConfigOpt, set_: Optional[List[str]] = SetOpt,
@@ -559,7 +563,7 @@ def characterize(kind: str = typer.Argument(..., help="hysteresis, relaxation, d
 
     cfg = _cfg(config, set_, _arm_sets(arm, port, camera1, camera2))
     summary, rec = runner.run_characterize(cfg, kind, joint, out, targets=targets,
-                                           argv=sys.argv, say=ui.say)
+                                           argv=sys.argv, say=ui.say, dwell_s=dwell_s)
     typer.echo(json.dumps(summary))
     ui.say(f"recorded to {rec}; `softarm report {rec}` draws its figure")
 

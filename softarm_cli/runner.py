@@ -637,11 +637,12 @@ def _write_bytes(path: Path, data: bytes, what: str) -> None:
 # ----------------------------------------------------------------------------- characterize
 def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
                      targets: int | None = None, argv: list[str] = (),
-                     say: Say = print) -> tuple[dict, Path]:
+                     say: Say = print, dwell_s: float | None = None) -> tuple[dict, Path]:
     """`softarm characterize KIND`: the ``characterize`` experiment, one measurement of
     the plant: hysteresis, relaxation or drift of one joint (Figs. 4-6), the target
     workspace over ``targets`` targets (section III-C, default 300) or the approach's
-    repeatability over ``targets`` targets (default 12), recorded to ``out`` (default
+    repeatability over ``targets`` targets (default 12, each start held ``dwell_s`` s,
+    default 0), recorded to ``out`` (default
     run.out_dir/characterize-NAME-DATE.mcap) as Measurement events; `softarm report`
     draws its figure. Blocks on the arm's clock. Returns (the result without its lists,
     the recording)."""
@@ -656,9 +657,15 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
         raise UsageError(f"--targets {targets}: allowed 10 or more")
     if kind == "repeatability" and targets is not None and targets < 1:
         raise UsageError(f"--targets {targets}: allowed 1 or more")
+    if dwell_s is not None and kind != "repeatability":
+        raise UsageError(f"--dwell-s is repeatability's; {kind} holds no start posture")
+    if dwell_s is not None and not 0.0 <= dwell_s <= 3600.0:
+        raise UsageError(f"--dwell-s {dwell_s}: allowed 0 to 3600 s")
     options = {"kind": kind, "joint": joint}
     if targets is not None:
         options["targets"] = targets
+    if dwell_s is not None:
+        options["dwell_s"] = dwell_s
     info = {**run_info("characterize", list(argv), cfg.run.seed), "measurement": kind}
     if kind not in ("workspace", "repeatability"):
         info["joint"] = str(joint)

@@ -36,6 +36,10 @@ The fine-move Jacobian B (psi/px) has switchable parts, each a key of
   did (B += secant (dP - B dv) dv^T / |dv|^2; moves of |dv| < 1 px are skipped); 0: off.
   Like neural-map+'s secant it acts also when learning is frozen (it is the reach's
   estimate, not the memory).
+- ``bandwidth`` and ``terms``: the weights' width h is the distance of the neighbour at
+  ``bandwidth`` of the nearest (1: the farthest, as before); ``terms = "quadratic"`` adds
+  the 10 second-order terms of u - u* to the fit (ridged towards none), so the coarse
+  move follows the map's curvature across the neighbourhood.
 - ``history_moves``: the tubes' creep remembers the postures before a move (two modes,
   20 s and 120 s, 5 % of a step in the end: relaxation.*), so the same pressures
   reached from below put the lights up to a few px apart after different histories
@@ -76,6 +80,8 @@ _HISTORY_KEYS = ("mem_h", "history")  # only with history_moves > 0
 JACOBIANS = ("inverse", "forward")
 PRIORS = ("random", "data")
 REFITS = ("none", "coarse", "every")
+TERMS = ("linear", "quadratic")
+_PAIRS_4 = [(i, j) for i in range(4) for j in range(i, 4)]  # the second-order terms of u
 
 
 @dataclass(frozen=True)
@@ -102,6 +108,13 @@ class TableSettings:
                             "(coarse), after every move (every)", choices=REFITS)
     secant: float = field_spec(1.0, "within a reach, Broyden's rule at this rate corrects the "
                                "fine-move Jacobian after every move (0: off)", 0.0, 1.0)
+    bandwidth: float = field_spec(1.0, "the Gaussian weights' width h is the distance of the "
+                                  "neighbour at this fraction of the nearest (1: the farthest; "
+                                  "smaller: a tighter kernel, less of the map's curvature)",
+                                  0.05, 1.0)
+    terms: str = field_spec("linear", "the local model of P(u): linear, or quadratic (the 10 "
+                            "second-order terms of u - u* too; the coarse move only)",
+                            choices=TERMS)
     history_moves: float = field_spec(0.0, "time constant, in commands, of the mean of the "
                                       "commanded pressures the fits also regress on (the "
                                       "creep's memory of earlier postures; 0: off)", 0.0, 1e4)
@@ -166,6 +179,8 @@ class TableController:
         self.refit = c.refit
         self.secant = c.secant
         self.history_moves = c.history_moves
+        self.bandwidth = c.bandwidth
+        self.quadratic = c.terms == "quadratic"
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
         if len(mem_u) != len(mem_P) or len(mem_u) > self.capacity:
@@ -277,12 +292,17 @@ class TableController:
         history (``history_moves``), P(u, h) = a + B (u - u*) + C (h - h*)."""
         k = len(near)
         diff = self.mem_u[near] - u
-        h2 = max(float(d2[near].max()), 1.0)  # px^2: the farthest neighbour's distance
+        # px^2: the distance of the neighbour at ``bandwidth`` of the nearest (near is sorted)
+        h2 = max(float(d2[near[int(round(self.bandwidth * (k - 1)))]]), 1.0)
         wt = np.exp(-0.5 * d2[near] / h2)
         cols = [np.ones((k, 1)), diff]
         # ridge: the prior slope counts as ``ridge`` pairs at distance h in every direction
         ridge = [0.0] + [self.ridge * h2] * 4
         prior = [np.zeros((1, 3)), prior_B.T]
+        if self.quadratic:  # the curvature, pulled towards none by the same ridge
+            cols.append(np.stack([diff[:, i] * diff[:, j] for i, j in _PAIRS_4], axis=1))
+            ridge += [self.ridge * h2 * h2] * len(_PAIRS_4)
+            prior.append(np.zeros((len(_PAIRS_4), 3)))
         h_now = self.present_history()
         if h_now is not None:
             dh = self.mem_h[near] - h_now

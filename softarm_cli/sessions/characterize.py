@@ -312,19 +312,25 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
 
 def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts: int = 5,
                                below_psi: Sequence[float] = (0.0, 4.0, 8.0, 16.0),
-                               hold_s: float = 0.25, seed: int = 1) -> dict:
+                               hold_s: float = 0.25, seed: int = 1,
+                               dwell_s: float = 0.0) -> dict:
     """For each of ``targets`` random target pressures (joints 1-3, the targets range) the
-    arm goes there from ``starts`` random postures, directly (0) or with every joint
+    arm goes there from ``starts`` random postures, each held ``dwell_s`` s once settled
+    (the tubes creep towards it meanwhile, and remember it after: a training step holds
+    its previous target for seconds; 0: the start is left as soon as it settled),
+    directly (0) or with every joint
     coming up from each of ``below_psi`` under, held ``hold_s`` s there
     (``Observer.approach``, neural-map+'s approach), and settles. The lights' midpoint
     in each camera is the simulator's ground truth (px); the scatter of a target is the
     mean over its arrivals of their largest deviation (max-norm over the 4 coordinates)
     from the mean arrival. Returns ``below_psi``, ``mean_px`` and ``median_px`` (over
     targets, one per approach), ``scatter_px`` (targets x approaches), ``targets``,
-    ``starts``. Blocks on the arm's clock; no I/O."""
+    ``starts``, ``dwell_s``. Blocks on the arm's clock; no I/O."""
     if targets < 1 or starts < 2:
         raise UsageError(f"repeatability needs a target and two starts, got {targets} and "
                          f"{starts}")
+    if not 0.0 <= dwell_s <= 3600.0:
+        raise UsageError(f"--dwell-s {dwell_s}: allowed 0 to 3600 s")
     lo, hi = np.asarray(cfg.targets.pressure_min_psi), np.asarray(cfg.targets.pressure_max_psi)
     rng = np.random.default_rng(seed)
     obs = Observer(arm, cfg, ListSink())  # the commands, not recorded: only the result is
@@ -337,6 +343,8 @@ def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts:
             for start in froms:
                 obs.send_joints(POSITION_JOINTS, start)
                 obs.settle()
+                if dwell_s > 0.0:
+                    obs.rest(dwell_s)
                 obs.approach(POSITION_JOINTS, goal, below, hold_s, every_joint=True)
                 obs.settle()
                 gt = arm.ground_truth()
@@ -352,6 +360,7 @@ def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts:
         "targets": targets,
         "starts": starts,
         "hold_s": hold_s,
+        "dwell_s": dwell_s,
         "below_psi": list(scatter),
         "mean_px": [float(np.mean(v)) for v in scatter.values()],
         "median_px": [float(np.median(v)) for v in scatter.values()],
@@ -439,7 +448,8 @@ class CharacterizeExperiment:
             result = characterize_workspace(arm, cfg, int(o.get("targets", 300)))
         elif self.kind == "repeatability":
             result = characterize_repeatability(arm, cfg, int(o.get("targets", 12)),
-                                                int(o.get("starts", 5)), seed=s.seed)
+                                                int(o.get("starts", 5)), seed=s.seed,
+                                                dwell_s=float(o.get("dwell_s", 0.0)))
         else:
             run = {"hysteresis": characterize_hysteresis, "relaxation": characterize_relaxation,
                    "drift": characterize_drift}[self.kind]

@@ -66,7 +66,9 @@ def test_characterize_records_and_report_draws_its_figure(tmp_path, kind, keys):
 
 
 def test_characterize_bad_input():
-    for args in (["characterize", "friction"], ["characterize", "hysteresis", "--joint", "7"]):
+    for args in (["characterize", "friction"], ["characterize", "hysteresis", "--joint", "7"],
+                 ["characterize", "hysteresis", "--dwell-s", "10"],
+                 ["characterize", "repeatability", "--dwell-s", "-1"]):
         res = runner.invoke(app, args)
         assert res.exit_code == 2 and res.stderr.startswith("error: ")
 

@@ -210,3 +210,33 @@ def test_the_secant_makes_b_map_what_the_move_did(learn):
     b0 = r.jacobian.copy()
     r.moved(DP, SEEN, AFTER, learn=learn)
     np.testing.assert_array_equal(r.jacobian, b0)
+
+
+def _curved_table(*sets: str, pairs: int = 200) -> tuple[TableController, callable]:
+    """A table over a plant whose pressures are quadratic in the lights: P = F(u) with
+    F(u) = B_TRUE (u - c) + 0.002 * (the squares of (u - c)'s first three coordinates)."""
+    def F(u):
+        d = np.asarray(u) - C_TRUE
+        return B_TRUE @ d + 0.002 * d[:3] ** 2
+
+    cfg = load_config(None, ["controller.kind=table", "controller.settings.ridge=1e-6", *sets])
+    ctrl = TableController.initial(cfg, np.random.default_rng(1))
+    for P in np.random.default_rng(5).uniform(20.0, 50.0, size=(pairs, 3)):
+        u = _plant(P)
+        assert ctrl.store(u, F(u))
+    return ctrl, F
+
+
+def test_the_quadratic_terms_follow_the_maps_curvature_exactly():
+    ctrl, F = _curved_table("controller.settings.terms=quadratic")
+    np.testing.assert_allclose(ctrl.fit(TARGET_U)[0], F(TARGET_U), atol=1e-4)
+    linear, _ = _curved_table()
+    assert np.abs(linear.fit(TARGET_U)[0] - F(TARGET_U)).max() > 0.01  # psi: the curvature
+
+
+def test_a_tighter_kernel_follows_the_curvature_closer():
+    wide, F = _curved_table("controller.settings.neighbours=150")
+    tight, _ = _curved_table("controller.settings.neighbours=150",
+                             "controller.settings.bandwidth=0.2")
+    miss = [np.abs(c.fit(TARGET_U)[0] - F(TARGET_U)).max() for c in (wide, tight)]
+    assert miss[1] < 0.7 * miss[0]

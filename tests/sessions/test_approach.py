@@ -110,3 +110,26 @@ def test_coming_up_from_below_makes_the_posture_repeatable():
     direct, from_below = np.mean(scatter[0.0]), np.mean(scatter[16.0])
     assert direct > 2.0  # px: the hysteresis is there to be taken away
     assert from_below < 0.3 * direct
+
+
+def test_the_creep_remembers_a_start_held_long_enough():
+    """From below, the arrival still depends on the start posture once the arm has held
+    it for two minutes: the creep (relaxation.*) crept towards it and remembers it; with
+    the creep off, the same dwell leaves the arrival more repeatable than no dwell with
+    it (so even the short stays' scatter is mostly the creep's)."""
+    from softarm_cli.sessions.characterize import characterize_repeatability
+
+    def scatter(dwell_s: float, *sets: str) -> float:
+        cfg = load_config(None, list(sets))
+        arm = SimArm(cfg, seed=3)
+        try:
+            r = characterize_repeatability(arm, cfg, targets=4, starts=3, below_psi=(16.0,),
+                                           seed=3, dwell_s=dwell_s)
+        finally:
+            arm.close()
+        assert r["dwell_s"] == dwell_s
+        return r["mean_px"][0]
+
+    left, held = scatter(0.0), scatter(120.0)
+    assert held > 2.0 * left  # px, max-norm: what a history-blind coarse move cannot know
+    assert scatter(120.0, "relaxation.enabled=false") < 0.5 * left
