@@ -237,6 +237,6 @@ def test_the_quadratic_terms_follow_the_maps_curvature_exactly():
 def test_a_tighter_kernel_follows_the_curvature_closer():
     wide, F = _curved_table("controller.settings.neighbours=150")
     tight, _ = _curved_table("controller.settings.neighbours=150",
-                             "controller.settings.bandwidth=0.2")
+                             "controller.settings.bandwidth=0.1")
     miss = [np.abs(c.fit(TARGET_U)[0] - F(TARGET_U)).max() for c in (wide, tight)]
-    assert miss[1] < 0.7 * miss[0]
+    assert miss[1] < 0.6 * miss[0]  # psi; measured 0.65 against 1.42
