@@ -41,7 +41,7 @@ from softarm_cli.errors import ConfigError
 
 # Variant names become file names: letters, digits and . _ + - only.
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,63}$")
-_TOP_KEYS = ("base", "seeds", "out_dir", "retries", "session", "overrides", "variants")
+_TOP_KEYS = ("base", "seeds", "out_dir", "retries", "session", "overrides", "variants", "only")
 # The trial's own keys: the spec's seeds and session set them.
 _TRIAL_KEYS = ("run.seed", "run.steps")
 
@@ -158,15 +158,18 @@ def _flatten(table: dict, where: str, prefix: str = "") -> list[tuple[str, Any]]
 
 
 # What `softarm sweep SPEC --set KEY=VALUE` may change: a pilot of a spec (fewer seeds,
-# fewer steps), never its variants, which are what the spec compares.
-_SETTABLE = ("seeds", "retries", "out_dir", "session.")
+# fewer steps, some of its rows: only), never what a variant is, which is what the spec
+# compares.
+_SETTABLE = ("seeds", "retries", "out_dir", "only", "session.")
 
 
 def load_spec(path: str | Path, changes: tuple[str, ...] | list[str] = ()) -> SweepSpec:
     """Read and check a sweep spec, and every trial's config (blocks on reading).
     ``changes``: ``KEY=VALUE`` (TOML values) replacing the spec's ``seeds``,
-    ``retries``, ``out_dir`` or a ``session.KEY``, checked like the spec's own: a
-    pilot of the same variants, e.g. ``seeds=[1]``, ``session.steps=400``. Raises
+    ``retries``, ``out_dir`` or a ``session.KEY``, checked like the spec's own, or
+    ``only`` (a list of the spec's variant names: run those rows alone, into the same
+    folder and recordings as the whole spec): a pilot of the same variants, e.g.
+    ``seeds=[1]``, ``session.steps=400``, ``only=["table"]``. Raises
     ConfigError with one line naming the spec and what is wrong."""
     path = Path(path)
     if path.is_dir():
@@ -206,6 +209,17 @@ def load_spec(path: str | Path, changes: tuple[str, ...] | list[str] = ()) -> Sw
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: variants.{name}: expected a table of section.key = value")
         variants.append(Variant(name, tuple(_flatten(table, f"{path}: variant {name!r}"))))
+    only = data.get("only")
+    if only is not None:
+        names = [v.name for v in variants]
+        if (not isinstance(only, list) or not only or not all(isinstance(n, str) for n in only)
+                or len(set(only)) != len(only)):
+            raise ConfigError(f"{path}: only: expected a list of variant names, got {only!r}")
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            raise ConfigError(f"{path}: only: no variant {unknown[0]!r}; allowed: "
+                              f"{', '.join(names)}")
+        variants = [v for v in variants if v.name in only]
     out_dir = data.get("out_dir", f"recordings/sweep-{path.stem}")
     if not isinstance(out_dir, str) or not out_dir:
         raise ConfigError(f"{path}: out_dir: expected a folder name, got {out_dir!r}")
@@ -224,8 +238,9 @@ def _change(data: dict, item: str) -> None:
     key = key.strip()
     if not sep or not (key in _SETTABLE or (key.startswith("session.") and len(key) > 8)):
         raise ConfigError(f"--set {item!r}: a spec takes KEY=VALUE with KEY seeds, retries, "
-                          "out_dir or session.KEY (e.g. seeds=[1], session.steps=400); a "
-                          "trial's config keys belong in the spec's [overrides]")
+                          "out_dir, only or session.KEY (e.g. seeds=[1], session.steps=400, "
+                          "only=[\"NAME\"]); a trial's config keys belong in the spec's "
+                          "[overrides]")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:

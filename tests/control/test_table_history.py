@@ -1,14 +1,19 @@
 """The table's history term (control/table.py, ``history_moves``) on hand-computed cases:
 the mean of the commands is the exponential mean it says, a plant whose lights depend on
 that mean (creep's memory, linearised) is fitted exactly with it and missed without it,
-the reach tells the table every command, and the snapshot keeps the histories."""
+the reach tells the table every command, and the snapshot keeps the histories; and
+configs/table-coarse.toml (issue 21 item 5) keeps the controller contract."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from softarm_cli import check
 from softarm_cli.config import load_config
+from softarm_cli.controllers import CONTROLLERS
 from softarm_cli.control.table import TableController
 from softarm_cli.errors import ControllerError
 
@@ -120,3 +125,25 @@ def test_the_snapshot_keeps_the_histories():
     del arrays["mem_h"]
     with pytest.raises(ControllerError, match="lacks mem_h"):
         TableController.from_arrays(ctrl.cfg, arrays)
+
+
+# `softarm check controller`'s short run (tests/test_check.py)
+SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "fine.max_moves=10",
+         "record.frames=none"]
+COARSE = Path(__file__).resolve().parents[2] / "configs" / "table-coarse.toml"
+
+
+def test_the_coarse_config_passes_the_pure_checks():
+    # its snapshot must carry the histories, or a resumed run would not repeat the run
+    cfg = load_config(COARSE, SHORT)
+    assert cfg.controller.settings.history_moves > 0 and cfg.controller.settings.terms == "quadratic"
+    kind = CONTROLLERS.get("table")
+    for line in (check.check_determinism(kind, cfg), check.check_snapshot(kind, cfg),
+                 check.check_no_io(kind, cfg)):
+        assert line.ok, (line.name, line.detail)
+
+
+@pytest.mark.slow
+def test_the_coarse_config_passes_every_check_on_the_simulated_arm():
+    lines = check.check_controller("table", load_config(COARSE, SHORT), steps=24)
+    assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]

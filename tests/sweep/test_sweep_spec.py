@@ -69,6 +69,48 @@ def test_shipped_smoke_spec_loads():
         assert tolerance_px(spec.session.steps - 50, cfg.tolerance) < 1.05 * cfg.tolerance.floor_px
 
 
+def _keys(cfg) -> dict:
+    """Every config key of a trial, flattened (section.key -> value)."""
+    out = {}
+    for sec in dataclasses.fields(cfg):
+        value = getattr(cfg, sec.name)
+        if dataclasses.is_dataclass(value):
+            for f in dataclasses.fields(value):
+                out[f"{sec.name}.{f.name}"] = getattr(value, f.name)
+        else:
+            out[sec.name] = value
+    settings = cfg.controller.settings
+    for f in dataclasses.fields(settings):
+        out[f"controller.settings.{f.name}"] = getattr(settings, f.name)
+    out.pop("controller.settings", None)
+    return out
+
+
+def test_shipped_coarse_spec_is_one_component_off_per_row():
+    """configs/sweep-coarse.toml (issue 21 item 5): table-coarse and one ablation row per
+    component; its table-approach row is the controller table's very trial."""
+    spec = load_spec(REPO / "configs" / "sweep-coarse.toml")
+    assert len(spec.seeds) >= 5 and spec.session.steps == 1500
+    cfgs = {t.variant: _keys(config_from_toml(t.config_toml)) for t in spec.trials()
+            if t.seed == spec.seeds[0]}
+    best = cfgs.pop("table-coarse")
+    assert best == _keys(load_config(REPO / "configs" / "table-coarse.toml",
+                                     ["record.frames=none", "run.seed=1", "run.steps=1500"]))
+    s = "controller.settings."
+    one_off = {"table-coarse-no-history": {s + "history_moves"},
+               "table-coarse-linear": {s + "terms"},
+               "table-coarse-wide-kernel": {s + "bandwidth"},
+               "table-coarse-ridge-1": {s + "ridge"},
+               "table-coarse-no-approach": {"approach.below_psi"}}
+    for name, keys in one_off.items():
+        assert {k for k in best if cfgs[name][k] != best[k]} == keys, name
+    table = {t.seed: t.config_toml for t in load_spec(
+        REPO / "configs" / "sweep-controllers.toml").trials() if t.variant == "table-approach"}
+    for t in spec.trials():
+        if t.variant == "table-approach":
+            assert t.config_toml == table[t.seed]
+
+
 def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
     """configs/sweep-controllers.toml, the controller table's one spec (issue 21): every
     kind direct and coming up from 16 psi below (its KIND-approach variant; neural-map+'s
@@ -305,6 +347,22 @@ def test_a_pilot_of_a_spec_changes_its_seeds_and_session_only():
         load_spec(path, ["seeds=[]"])
     for bad in ("controller.kind=table", "variants.x=1", "steps=3"):
         with pytest.raises(ConfigError, match="session.KEY"):
+            load_spec(path, [bad])
+
+
+def test_only_some_rows_of_a_spec_run_as_the_whole_spec_would():
+    path = REPO / "configs" / "sweep-controllers.toml"
+    full = load_spec(path)
+    rows = load_spec(path, ['only=["table-approach", "mlp"]'])
+    assert [v.name for v in rows.variants] == ["table-approach", "mlp"]  # the spec's order
+    want = {(t.variant, t.seed): t.config_toml for t in full.trials()}
+    for t in rows.trials():  # the same trials, so one folder serves both
+        assert want[(t.variant, t.seed)] == t.config_toml
+        assert t.recording(Path("x")) == next(
+            f for f in full.trials() if (f.variant, f.seed) == (t.variant, t.seed)).recording(Path("x"))
+    for bad, says in (('only=["nope"]', "no variant 'nope'"), ("only=[]", "list of variant"),
+                      ('only="table"', "list of variant")):
+        with pytest.raises(ConfigError, match=says):
             load_spec(path, [bad])
 
 
