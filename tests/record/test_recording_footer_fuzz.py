@@ -68,18 +68,25 @@ def test_every_flipped_byte_of_the_last_4kb_reads_every_step(short_run, tmp_path
     want_snaps = open_recording(short_run).snapshots()
     assert want_snaps
     damaged = tmp_path / "flipped.mcap"
+    damaged.write_bytes(data)
     linear = 0
-    for i in range(len(data) - TAIL, len(data)):
-        d = bytearray(data)
-        d[i] ^= 0xFF
-        damaged.write_bytes(d)
-        # the snapshots' index, not their arrays: the data section is intact, so every
-        # snapshot must still be found (decoding one is the next test's)
-        steps, warnings, truncated, snaps = _read_all(damaged, snapshot=False)
-        assert steps == want and snaps == want_snaps, (i, warnings)
-        assert not truncated, (i, warnings)  # closed, only damaged: not "cut off"
-        if any("read the file linearly" in w for w in warnings):
-            linear += 1
+    # one copy, each byte flipped in place and put back after its read (rewriting the
+    # whole file per byte was an eighth of the test's time); the reader sees exactly
+    # the file with byte i flipped, as a fresh copy would be
+    with open(damaged, "r+b", buffering=0) as f:
+        for i in range(len(data) - TAIL, len(data)):
+            f.seek(i)
+            f.write(bytes([data[i] ^ 0xFF]))
+            # the snapshots' index, not their arrays: the data section is intact, so every
+            # snapshot must still be found (decoding one is the next test's)
+            steps, warnings, truncated, snaps = _read_all(damaged, snapshot=False)
+            f.seek(i)
+            f.write(data[i:i + 1])
+            assert steps == want and snaps == want_snaps, (i, warnings)
+            assert not truncated, (i, warnings)  # closed, only damaged: not "cut off"
+            if any("read the file linearly" in w for w in warnings):
+                linear += 1
+    assert damaged.read_bytes() == data  # every flip was put back
     # most of the tail is the summary: its CRC catches the flip, the linear read follows
     assert linear > TAIL // 2
 
