@@ -14,7 +14,9 @@ import pytest
 
 from softarm_cli import ui
 
-pytestmark = pytest.mark.slow
+# one xdist worker for this module, so that its module fixture (run60) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ui-run60")]
 CUT = ("…", "...")  # what rich leaves where it cut a cell or a line
 
 

@@ -25,6 +25,10 @@ from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config, pressure_step_psi
 from softarm_cli.errors import ArmError
 
+# one xdist worker for this module: its module fixture (backend, factory and slack) is then built
+# once, not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("arm-contract")
+
 _EMULATORS: list[Emulator] = []
 
 

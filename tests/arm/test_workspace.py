@@ -15,6 +15,10 @@ from softarm_cli.cli import app
 from softarm_cli.config import load_config
 from softarm_cli.sessions.characterize import LOSS_CAUSES, characterize_workspace
 
+# one xdist worker for this module, so that its module fixture (workspace) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("workspace")
+
 KEYS = {"kind", "targets", "seen", "extent_mm", "principal_extent_mm", "extent_px",
         "margin_px", "mm_per_px", "lost", "lost_fraction", "lost_total_fraction",
         "min_elbow_deg", "min_axis_distance_mm", "at_joint_limit_fraction", "gripper_mm",

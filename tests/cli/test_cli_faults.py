@@ -19,6 +19,10 @@ from softarm_cli.config import Config
 from softarm_cli.record.events import StepSummary
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (small_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("cli-faults")
+
 runner = CliRunner()
 
 

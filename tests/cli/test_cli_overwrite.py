@@ -12,6 +12,10 @@ from typer.testing import CliRunner
 
 from softarm_cli.cli import app
 
+# one xdist worker for this module, so that its module fixture (rec) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("cli-overwrite")
+
 runner = CliRunner()
 
 

@@ -8,6 +8,10 @@ from typer.testing import CliRunner
 
 from softarm_cli.cli import app
 
+# one xdist worker for this module, so that its module fixture (runs) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("resume-compare")
+
 runner = CliRunner()
 
 

@@ -21,6 +21,10 @@ import pytest
 from softarm_cli.record.events import Note, Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (plugins) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("plugins")
+
 HERE = Path(__file__).parent
 SOFTARM = str(Path(sys.executable).with_name("softarm"))
 

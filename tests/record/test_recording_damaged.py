@@ -20,6 +20,10 @@ from softarm_cli.record import topics
 from softarm_cli.record.events import Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (real_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("recording-damaged")
+
 runner = CliRunner()
 STEPS = 12
 

@@ -17,6 +17,10 @@ from softarm_cli.errors import SoftarmError
 from softarm_cli.record.events import StepSummary
 from softarm_cli.record.reader import MCAP_MAGIC, open_recording
 
+# one xdist worker for this module, so that its module fixture (short_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("footer-fuzz")
+
 STEPS = 2
 TAIL = 4096
 

@@ -14,6 +14,10 @@ from softarm_cli.record import topics
 from softarm_cli.record.events import Move, Observation, StepSummary
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (runs) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("recording-no-frames")
+
 runner = CliRunner()
 STEPS = 8
 

@@ -32,6 +32,10 @@ from softarm_cli.record import events as ev
 from softarm_cli.record.reader import open_recording
 from softarm_cli.record.writer import McapRecorder
 
+# one xdist worker for this module, so that its module fixture (video_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("recording-video")
+
 runner = CliRunner()
 STEPS = 30
 

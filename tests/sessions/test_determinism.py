@@ -17,6 +17,10 @@ from softarm_cli.cli import app
 from softarm_cli.record.events import Move, StepSummary
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (runs) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("determinism")
+
 STEPS = 6
 # fine moves from the first step (the floor tolerance) and a snapshot in the middle
 SETTINGS = ["tolerance.amplitude_px=0", "fine.max_moves=4", "run.snapshot_every=3"]

@@ -17,6 +17,10 @@ from softarm_cli.record.reader import open_recording
 from softarm_cli.sessions.observe import LOSS_CAUSES, loss_cause
 from softarm_cli.vision.lights import FrameDetection, Sighting
 
+# one xdist worker for this module, so that its module fixture (zoomed_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("lost-lights")
+
 STEPS = 10
 ZOOMED = ["camera1.fovy_deg=13", "targets.pressure_min_psi=[10.0, 30.0, 35.0]",
           "targets.pressure_max_psi=[50.0, 58.0, 58.0]", "tolerance.amplitude_px=0",

@@ -18,7 +18,10 @@ from softarm_cli.record.events import (GroundTruthEvent, Move, Note, PressureCom
                                        StepSummary, Target)
 from softarm_cli.record.reader import open_recording
 
-pytestmark = pytest.mark.slow  # four short training runs, one after another
+# four short training runs, one after another; one xdist worker for this module, so
+# that its module fixture (runs) is built once, not once on each worker that draws one
+# of its tests
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("resume")]
 
 runner = CliRunner()
 STEPS, EVERY, AT = 18, 6, 6

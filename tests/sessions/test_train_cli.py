@@ -22,6 +22,10 @@ from softarm_cli.record.events import (
 )
 from softarm_cli.record.reader import open_recording
 
+# one xdist worker for this module, so that its module fixture (small_run) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("train-cli")
+
 runner = CliRunner()
 STEPS = 30
 
@@ -157,7 +161,7 @@ def test_signal_stops_cleanly_with_readable_recording(softarm_exe, tmp_path, sig
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:
-        time.sleep(1.0)
+        time.sleep(0.2)  # a cheap stat; the run stops soon after the size is reached
         if out.exists() and out.stat().st_size > 200_000:
             break
     proc.send_signal(signum)
@@ -179,7 +183,7 @@ def test_killed_process_loses_at_most_the_step_in_progress(softarm_exe, tmp_path
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline:
-        time.sleep(1.0)
+        time.sleep(0.2)  # a cheap stat; the run stops soon after the size is reached
         if out.exists() and out.stat().st_size > 300_000:
             break
     proc.kill()

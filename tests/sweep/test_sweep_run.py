@@ -20,7 +20,9 @@ from softarm_cli.record.reader import open_recording
 from softarm_cli.sweep.cluster import cpu_share, plan, run_sweep
 from softarm_cli.sweep.spec import load_spec
 
-pytestmark = pytest.mark.slow
+# one xdist worker for this module: its module fixture (client and swept) is then built
+# once, not once on each worker that draws one of its tests
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("sweep-run")]
 runner = CliRunner()
 STEPS, EVAL = 6, 2
 

@@ -27,6 +27,10 @@ from softarm_cli.vision.grasp_judge import (JUDGE_CAUSES, GraspJudgement, judge_
                                             px_at_depth)
 from softarm_cli.vision.lights import locate
 
+# one xdist worker for this module, so that its module fixture (trials) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("grasp-judge")
+
 SEED = 3
 GRASP_PSI = np.array([33.6, 46.8, 50.3, 38.0, 36.0])  # inside the targets' and the roll range
 # GRASP_PSI with joints 2 and 3 changed so that, with the cylinder held and this history,

@@ -27,6 +27,10 @@ from softarm_cli.arm.sim import SimArm
 from softarm_cli.config import load_config
 from softarm_cli.vision.lights import locate
 
+# one xdist worker for this module, so that its module fixtures (position_postures,
+# wrist_postures) are built once, not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("vision-accuracy")
+
 POSTURES = 30
 
 

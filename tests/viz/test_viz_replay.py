@@ -28,6 +28,10 @@ from softarm_cli.viz.view import RerunView
 
 from .conftest import STEPS
 
+# one xdist worker for the viz modules: the session's short real run (conftest.py's
+# `recording`) is then made once, not once per worker
+pytestmark = pytest.mark.xdist_group("viz-recording")
+
 
 def _camera_units(path, topic):
     with open(path, "rb") as f:

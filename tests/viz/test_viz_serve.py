@@ -16,6 +16,10 @@ import pytest
 from softarm_cli.viz.replay import replay
 from softarm_cli.viz.view import RerunView
 
+# one xdist worker for the viz modules: the session's short real run (conftest.py's
+# `recording`) is then made once, not once per worker
+pytestmark = pytest.mark.xdist_group("viz-recording")
+
 CHROMIUM = os.environ.get("SOFTARM_CHROMIUM", "/usr/bin/chromium")
 
 

@@ -22,6 +22,10 @@ from softarm_cli.viz.rrd import read_rrd, verify_rrd
 from softarm_cli.viz.view import (RerunView, default_replay_mode, frame_budget_bytes,
                                   parse_mode, rerun_executable)
 
+# one xdist worker for the viz modules: the session's short real run (conftest.py's
+# `recording`) is then made once, not once per worker
+pytestmark = pytest.mark.xdist_group("viz-recording")
+
 CAM = paths.CAMERAS
 
 

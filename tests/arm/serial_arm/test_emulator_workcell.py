@@ -29,6 +29,10 @@ from softarm_cli.vision.cylinder import locate_cylinder
 
 from .conftest import host_config
 
+# one xdist worker for this module, so that its module fixture (emu) is built once,
+# not once on each worker that draws one of its tests
+pytestmark = pytest.mark.xdist_group("emulator-workcell")
+
 CFG = load_config()
 PLACE = EXPERIMENTS.get("grasp-demo").place  # the grasp demo's placement rule
 PRESSURES = [33.6, 46.8, 50.3, 38.0, 36.0]  # inside the targets' and the roll range, psi
