@@ -87,16 +87,20 @@ def test_every_kind_keeps_the_controller_contract(kind):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k != "mlp"])
 def test_every_kind_cuts_the_fine_moves_by_learning(kind):
-    # 100 learning steps, then the same targets of steps 60-99 (targets are drawn per
-    # step) reached by the same fresh controller with learning off: what learning bought
+    # 80 learning steps, then the same targets of steps 40-79 (targets are drawn per
+    # step) reached by the same fresh controller with learning off: what learning bought.
+    # The ratio learnt / never over steps 40-79, measured at seeds 3, 4, 5: neural-map
+    # (and neural-map+, the same numbers this early) 0.43, 0.36, 0.40; broyden 0.54, 0.54,
+    # 0.43; table 0.23, 0.24, 0.22. The 100 steps (and steps 60-99) this test ran before
+    # took 10-20 % more CPU for no larger margin (over steps 40-99: broyden 0.55, 0.55, 0.47)
     _, arm, _, session = _session(kind, 3)
     try:
-        learnt = [s.fine_moves for s in train(session, 0, 100).summaries if s.step >= 60]
+        learnt = [s.fine_moves for s in train(session, 0, 80).summaries if s.step >= 40]
     finally:
         arm.close()
     _, arm, _, frozen = _session(kind, 3, learn=False)
     try:
-        never = [s.fine_moves for s in (frozen.step(t) for t in range(60, 100)) if s is not None]
+        never = [s.fine_moves for s in (frozen.step(t) for t in range(40, 80)) if s is not None]
     finally:
         arm.close()
     assert len(learnt) == 40 and len(never) >= 20  # a reach that lost the lights has no summary
