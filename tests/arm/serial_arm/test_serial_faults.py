@@ -145,10 +145,15 @@ def test_a_signal_mid_run_ends_in_the_safe_state(sig, make_emulator, softarm_exe
         cmd += ["--set", s]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while len(emu.wire_log) < 400 and time.monotonic() < deadline:
-            time.sleep(0.1)
+        # mid-run is after a learning step: 400 wire messages were a proxy for it that a
+        # loaded machine spends in the first settle's encoder polls (the emulator's
+        # physics runs in wall time), and a signal before the first step records
+        # nothing, by design. The deadline is a guard against a run that never steps.
+        deadline = time.monotonic() + 180
+        while not (len(emu.wire_log) >= 400 and _has_a_step(out)) and time.monotonic() < deadline:
+            time.sleep(0.2)
         assert proc.poll() is None
+        assert _has_a_step(out)
         assert abs(emu.commanded_psi() - np.asarray(HOME)).max() > 1.0  # it is away from home
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
