@@ -43,7 +43,7 @@ The fine-move Jacobian B (psi/px) has switchable parts, each a key of
 - ``history_moves``: the tubes' creep remembers the postures before a move (two modes,
   20 s and 120 s, 5 % of a step in the end: relaxation.*), so the same pressures
   reached from below put the lights up to a few px apart after different histories
-  (docs/controllers.md, "what the coarse move cannot know"). With ``history_moves`` > 0
+  (docs/controllers.md, "The coarse move that needs no fine move"). With ``history_moves`` > 0
   the table keeps h, an exponentially weighted mean (time constant ``history_moves``
   commands) of the pressures it commanded, stores the h before each command beside its
   pair, and fits P(u, h) = a + B (u - u*) + C (h - h*) about the target and the present
@@ -113,7 +113,7 @@ class TableSettings:
                                   "smaller: a tighter kernel, less of the map's curvature)",
                                   0.05, 1.0)
     terms: str = field_spec("linear", "the local model of P(u): linear, or quadratic (the 10 "
-                            "second-order terms of u - u* too; the coarse move only)",
+                            "second-order terms of u - u* too; B is its slope at the target)",
                             choices=TERMS)
     history_moves: float = field_spec(0.0, "time constant, in commands, of the mean of the "
                                       "commanded pressures the fits also regress on (the "
@@ -310,7 +310,7 @@ class TableController:
             cols.append(dh)
             ridge += [self.ridge * hh2] * 3  # towards C = 0, as many pairs' weight
             prior.append(np.zeros((3, 3)))
-        X = np.hstack(cols)  # (k, 5) or (k, 8)
+        X = np.hstack(cols)  # (k, 5), + 10 second-order terms, + 3 history columns
         Y = self.mem_P[near]  # (k, 3)
         reg = np.diag(ridge)
         prior = np.vstack(prior)
