@@ -646,7 +646,7 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
     run.out_dir/characterize-NAME-DATE.mcap) as Measurement events; `softarm report`
     draws its figure. Blocks on the arm's clock. Returns (the result without its lists,
     the recording)."""
-    from softarm_cli.sessions.characterize import KINDS
+    from softarm_cli.sessions.characterize import KINDS, check_dwell
 
     if kind not in KINDS:
         raise UsageError(f"no such characterisation {kind!r}; allowed: {', '.join(KINDS[:-1])} or "
@@ -659,8 +659,8 @@ def run_characterize(cfg: Config, kind: str, joint: int, out: Path | None,
         raise UsageError(f"--targets {targets}: allowed 1 or more")
     if dwell_s is not None and kind != "repeatability":
         raise UsageError(f"--dwell-s is repeatability's; {kind} holds no start posture")
-    if dwell_s is not None and not 0.0 <= dwell_s <= 3600.0:
-        raise UsageError(f"--dwell-s {dwell_s}: allowed 0 to 3600 s")
+    if dwell_s is not None:
+        check_dwell(dwell_s)  # before a recording is opened
     options = {"kind": kind, "joint": joint}
     if targets is not None:
         options["targets"] = targets

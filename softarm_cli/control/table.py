@@ -179,6 +179,8 @@ class TableController:
         self.refit = c.refit
         self.secant = c.secant
         self.history_moves = c.history_moves
+        # the share of the way to a new command the mean moves (time constant history_moves)
+        self._history_rate = 1.0 - np.exp(-1.0 / c.history_moves) if c.history_moves else 0.0
         self.bandwidth = c.bandwidth
         self.quadratic = c.terms == "quadratic"
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
@@ -229,7 +231,7 @@ class TableController:
         P = np.asarray(P, dtype=float)
         h = P.copy() if np.any(np.isnan(self.history)) else self.history.copy()
         if self.history_moves > 0.0 and np.all(np.isfinite(P)):
-            self.history = h + (1.0 - np.exp(-1.0 / self.history_moves)) * (P - h)
+            self.history = h + self._history_rate * (P - h)
         return h
 
     def present_history(self) -> np.ndarray | None:

@@ -310,6 +310,15 @@ def characterize_workspace(arm: Arm, cfg: Config, targets: int = 300, seed: int 
 
 
 
+MAX_DWELL_S = 3600.0  # an hour's hold: the paper's pause; the creep's slowest mode is 120 s
+
+
+def check_dwell(dwell_s: float) -> None:
+    """Refuse (UsageError, one line) a repeatability dwell outside 0 .. MAX_DWELL_S s."""
+    if not 0.0 <= dwell_s <= MAX_DWELL_S:
+        raise UsageError(f"--dwell-s {dwell_s}: allowed 0 to {MAX_DWELL_S:g} s")
+
+
 def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts: int = 5,
                                below_psi: Sequence[float] = (0.0, 4.0, 8.0, 16.0),
                                hold_s: float = 0.25, seed: int = 1,
@@ -329,8 +338,7 @@ def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts:
     if targets < 1 or starts < 2:
         raise UsageError(f"repeatability needs a target and two starts, got {targets} and "
                          f"{starts}")
-    if not 0.0 <= dwell_s <= 3600.0:
-        raise UsageError(f"--dwell-s {dwell_s}: allowed 0 to 3600 s")
+    check_dwell(dwell_s)
     lo, hi = np.asarray(cfg.targets.pressure_min_psi), np.asarray(cfg.targets.pressure_max_psi)
     rng = np.random.default_rng(seed)
     obs = Observer(arm, cfg, ListSink())  # the commands, not recorded: only the result is
