@@ -58,10 +58,24 @@ class TrialResult:
     warnings: list = field(default_factory=list)
 
 
+def _same_values(recorded: str, wanted: str) -> bool:
+    """True when two config TOMLs hold the same keys and values. The dump carries every
+    key's help as a comment, and a reworded help is not another config: a recording made
+    before it is still this trial's. A key added or removed is (the recording was made by
+    a config of another shape)."""
+    import tomllib
+
+    try:
+        return tomllib.loads(recorded) == tomllib.loads(wanted)
+    except tomllib.TOMLDecodeError:
+        return False
+
+
 def _stage_complete(path: Path, trial: Trial, stage: str) -> bool:
     """True when ``path`` is a recording of this stage of this trial, closed, with all
     its steps. RecordingError when it is there but was made by another config (the spec
-    changed: the name is taken, and a recording is never overwritten)."""
+    changed: the name is taken, and a recording is never overwritten). Configs are compared
+    by their values, not their comments."""
     from softarm_cli.record.reader import open_recording
 
     if not path.exists():
@@ -74,7 +88,8 @@ def _stage_complete(path: Path, trial: Trial, stage: str) -> bool:
                           "start": s.evaluate_start, "warm_up": str(s.evaluate_warm_up)},
              "pause": {"resumed_at_step": str(s.pause_at_step),
                        "rest_s": str(float(s.pause_rest_s))}}.get(stage, {})
-    if rec.config_toml != trial.config_toml or any(info.get(k) != v for k, v in asked.items()):
+    if (not _same_values(rec.config_toml, trial.config_toml)
+            or any(info.get(k) != v for k, v in asked.items())):
         raise RecordingError(f"{path} holds this trial's name but another config or session "
                              "(the spec changed?); move it away or sweep into another --out")
     want = {"train": s.steps, "evaluate": s.evaluate_warm_up + s.evaluate_targets,

@@ -5,6 +5,7 @@ completed first, a folder holding files that do not read, an unreachable schedul
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import socket
@@ -17,7 +18,7 @@ from typer.testing import CliRunner
 
 from softarm_cli import output
 from softarm_cli.cli import app
-from softarm_cli.errors import OutputError
+from softarm_cli.errors import OutputError, RecordingError
 from softarm_cli.record.reader import open_recording
 from softarm_cli.sweep.cluster import plan
 from softarm_cli.sweep.aggregate import sweep_report
@@ -87,6 +88,25 @@ def test_a_stage_completed_by_another_attempt_counts_as_done(tmp_path):
     assert final.stat().st_mtime_ns == before  # the first one's recording, untouched
     assert list((folder / INCOMPLETE).iterdir()) == []  # no duplicate left behind
     assert pending_stages(trial, folder) == []
+
+
+def test_a_recording_whose_config_differs_only_in_comments_is_this_trials(tmp_path):
+    spec = load_spec(_spec(tmp_path, seeds=(1,)))
+    (trial,) = spec.trials()
+    folder = tmp_path / "out"
+    (folder / INCOMPLETE).mkdir(parents=True)
+    assert run_trial(trial, str(folder)).status == "done"
+    # the same values under reworded help (a later softarm's dump): still complete
+    lines = trial.config_toml.splitlines()
+    reworded = "\n".join(ln.split("#")[0].rstrip() + "  # reworded" if " # " in ln else ln
+                         for ln in lines) + "\n"
+    assert reworded != trial.config_toml
+    assert pending_stages(dataclasses.replace(trial, config_toml=reworded), folder) == []
+    # one value changed is another config: the name is taken, never overwritten
+    changed = trial.config_toml.replace("seed = 1", "seed = 7", 1)
+    assert changed != trial.config_toml
+    with pytest.raises(RecordingError, match="another config"):
+        pending_stages(dataclasses.replace(trial, config_toml=changed), folder)
 
 
 def test_files_that_do_not_read_are_named_and_skipped(tmp_path):
