@@ -11,6 +11,7 @@ the same fresh controller with learning off needs for the same targets.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,8 +36,15 @@ SHORT = ["tolerance.amplitude_px=0", "tolerance.floor_px=3.0", "network.init_tar
          "fine.max_moves=10"]
 
 
-def _session(kind: str, seed: int, learn: bool = True, ctrl=None):
-    cfg = load_config(None, [f"controller.kind={kind}", *SHORT])
+#: the kinds learnt as they are measured: neural-map+'s defaults repeat neural-map step
+#: for step before its annealing (step 300), so its learning test runs its shipped
+#: config (the approach from below, eq. (11)'s epsilon 0.3)
+AS_MEASURED = {"neural-map+": Path(__file__).resolve().parents[2] / "configs"
+               / "neural-map-plus.toml"}
+
+
+def _session(kind: str, seed: int, learn: bool = True, ctrl=None, config=None):
+    cfg = load_config(config, [f"controller.kind={kind}", *SHORT])
     rng = np.random.default_rng(seed)
     arm = SimArm(cfg, seed=seed)
     sink = ListSink()
@@ -90,15 +98,17 @@ def test_every_kind_cuts_the_fine_moves_by_learning(kind):
     # 80 learning steps, then the same targets of steps 40-79 (targets are drawn per
     # step) reached by the same fresh controller with learning off: what learning bought.
     # The ratio learnt / never over steps 40-79, measured at seeds 3, 4, 5: neural-map
-    # (and neural-map+, the same numbers this early) 0.43, 0.36, 0.40; broyden 0.54, 0.54,
-    # 0.43; table 0.23, 0.24, 0.22. The 100 steps (and steps 60-99) this test ran before
-    # took 10-20 % more CPU for no larger margin (over steps 40-99: broyden 0.55, 0.55, 0.47)
-    _, arm, _, session = _session(kind, 3)
+    # 0.43, 0.36, 0.40; neural-map+ as measured (configs/neural-map-plus.toml) 0.24, 0.26,
+    # 0.25; broyden 0.54, 0.54, 0.43; table 0.23, 0.24, 0.22. The 100 steps (and steps
+    # 60-99) this test ran before took 10-20 % more CPU for no larger margin (over steps
+    # 40-99: broyden 0.55, 0.55, 0.47)
+    config = AS_MEASURED.get(kind)
+    _, arm, _, session = _session(kind, 3, config=config)
     try:
         learnt = [s.fine_moves for s in train(session, 0, 80).summaries if s.step >= 40]
     finally:
         arm.close()
-    _, arm, _, frozen = _session(kind, 3, learn=False)
+    _, arm, _, frozen = _session(kind, 3, learn=False, config=config)
     try:
         never = [s.fine_moves for s in (frozen.step(t) for t in range(40, 80)) if s is not None]
     finally:
