@@ -95,25 +95,31 @@ def test_every_kind_keeps_the_controller_contract(kind):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k != "mlp"])
 def test_every_kind_cuts_the_fine_moves_by_learning(kind):
-    # 80 learning steps, then the same targets of steps 40-79 (targets are drawn per
-    # step) reached by the same fresh controller with learning off: what learning bought.
-    # The ratio learnt / never over steps 40-79, measured at seeds 3, 4, 5: neural-map
-    # 0.43, 0.36, 0.40; neural-map+ as measured (configs/neural-map-plus.toml) 0.24, 0.26,
-    # 0.25; broyden 0.54, 0.54, 0.43; table 0.23, 0.24, 0.22. The 100 steps (and steps
-    # 60-99) this test ran before took 10-20 % more CPU for no larger margin (over steps
-    # 40-99: broyden 0.55, 0.55, 0.47)
+    # N learning steps (80), then the same targets of steps N/2..N-1 (targets are drawn
+    # per step) reached by the same fresh controller with learning off: what learning
+    # bought. The ratio learnt / never over steps 40-79, measured at seeds 3, 4, 5:
+    # neural-map 0.43, 0.36, 0.40; broyden 0.54, 0.54, 0.43; table 0.23, 0.24, 0.22.
+    # neural-map+ as measured learns faster and its approach costs physics, so it runs
+    # 60 steps (steps 30-59: 0.27, 0.28, 0.26; the CPU of neural-map's 80). The 100
+    # steps (and steps 60-99) this test ran before took 10-20 % more CPU for no larger
+    # margin (over steps 40-99: broyden 0.55, 0.55, 0.47)
     config = AS_MEASURED.get(kind)
-    _, arm, _, session = _session(kind, 3, config=config)
+    n = 60 if config is not None else 80
+    cfg, arm, _, session = _session(kind, 3, config=config)
+    # as shipped, its moves come up from below (the part of it neural-map lacks)
+    assert (cfg.approach.below_psi > 0) == (config is not None)
     try:
-        learnt = [s.fine_moves for s in train(session, 0, 80).summaries if s.step >= 40]
+        learnt = [s.fine_moves for s in train(session, 0, n).summaries if s.step >= n // 2]
     finally:
         arm.close()
     _, arm, _, frozen = _session(kind, 3, learn=False, config=config)
     try:
-        never = [s.fine_moves for s in (frozen.step(t) for t in range(40, 80)) if s is not None]
+        never = [s.fine_moves for s in (frozen.step(t) for t in range(n // 2, n))
+                 if s is not None]
     finally:
         arm.close()
-    assert len(learnt) == 40 and len(never) >= 20  # a reach that lost the lights has no summary
+    # a reach that lost the lights has no summary
+    assert len(learnt) == n // 2 and len(never) >= n // 4
     assert np.mean(learnt) < 0.7 * np.mean(never), (np.mean(learnt), np.mean(never))
 
 
