@@ -88,7 +88,8 @@ def _keys(cfg) -> dict:
 
 def test_shipped_coarse_spec_is_one_component_off_per_row():
     """configs/sweep-coarse.toml (issue 21 item 5): table-coarse and one ablation row per
-    component; its table-approach row is the controller table's very trial."""
+    component; its table-coarse and table-approach rows are the controller table's very
+    trials."""
     spec = load_spec(REPO / "configs" / "sweep-coarse.toml")
     assert len(spec.seeds) >= 5 and spec.session.steps == 1500
     cfgs = {t.variant: _keys(config_from_toml(t.config_toml)) for t in spec.trials()
@@ -104,18 +105,22 @@ def test_shipped_coarse_spec_is_one_component_off_per_row():
                "table-coarse-no-approach": {"approach.below_psi"}}
     for name, keys in one_off.items():
         assert {k for k in best if cfgs[name][k] != best[k]} == keys, name
-    table = {t.seed: t.config_toml for t in load_spec(
-        REPO / "configs" / "sweep-controllers.toml").trials() if t.variant == "table-approach"}
-    for t in spec.trials():
-        if t.variant == "table-approach":
-            assert t.config_toml == table[t.seed]
+    # its table-coarse and table-approach rows are the controller table's, trial for trial
+    table = {(t.variant, t.seed): t.config_toml for t in load_spec(
+        REPO / "configs" / "sweep-controllers.toml").trials()
+        if t.variant in ("table-approach", "table-coarse")}
+    shared = [t for t in spec.trials() if t.variant in ("table-approach", "table-coarse")]
+    assert len(shared) == 10
+    for t in shared:
+        assert t.config_toml == table[(t.variant, t.seed)], t.name
 
 
 def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
     """configs/sweep-controllers.toml, the controller table's one spec (issue 21): every
     kind direct and coming up from 16 psi below (its KIND-approach variant; neural-map+'s
-    own row has the approach and its direct one is neural-map+-no-approach), and
-    neural-map+'s ablations, five seeds, with the evaluation and the pause."""
+    own row has the approach and its direct one is neural-map+-no-approach),
+    neural-map+'s ablations and table-coarse, five seeds, with the evaluation and the
+    pause."""
     spec = load_spec(REPO / "configs" / "sweep-controllers.toml")
     cfgs = {t.variant: config_from_toml(t.config_toml) for t in spec.trials()
             if t.seed == spec.seeds[0]}
@@ -133,7 +138,8 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
         "table": ("table", 0.0, 0.25), "table-approach": ("table", 16.0, 0.25),
         "mlp": ("mlp", 0.0, 0.25), "mlp-approach": ("mlp", 16.0, 0.25),
         "broyden-region": ("broyden", 0.0, 0.25),
-        "broyden-region-approach": ("broyden", 16.0, 0.25)}
+        "broyden-region-approach": ("broyden", 16.0, 0.25),
+        "table-coarse": ("table", 16.0, 0.25)}
     # a kind's two rows differ in the approach alone
     for kind in ("neural-map", "broyden", "table", "mlp", "broyden-region"):
         direct, below = cfgs[kind], cfgs[f"{kind}-approach"]
@@ -143,7 +149,7 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
     # broyden's second variant: the Jacobian kept per region (3 cells per joint)
     assert cfgs["broyden-region"].controller.settings.regions == 3
     assert cfgs["broyden"].controller.settings.regions == 1
-    assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 75
+    assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 80
     assert spec.session.steps == 1500 and spec.session.evaluate_targets == 200
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
 
