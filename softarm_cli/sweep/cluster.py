@@ -19,13 +19,16 @@ On a LocalCluster each worker's trials get cores / workers of this machine's cor
 rendering its cameras on its own thread instead of four camera threads taking turns.
 
 Trials whose recordings are all complete are not submitted (``trial.pending_stages``):
-their results are read back here, so an interrupted sweep resumes. Blocks until every
-trial is done.
+their results are read back here, so an interrupted sweep resumes. The others are
+submitted in the spec's order, as many at a time as the cluster has threads and the
+next one as one finishes, so they start in that order and a sweep stopped midway has
+whole rows. Blocks until every trial is done.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import signal
@@ -235,8 +238,6 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
     Nothing is created in ``folder`` before the cluster answers. SIGINT or SIGTERM
     stops it: the trials not finished are cancelled, the cluster closed quietly, and
     Interrupted says which trials are complete (a rerun resumes the rest)."""
-    from distributed import as_completed
-
     folder = Path(os.path.abspath(folder))
     results: dict = {}
     lock = None
@@ -262,11 +263,13 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
             on_plan(len(todo), settled)
             token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
             share = cpu_share(client) if todo else None
-            futures = {client.submit(run_trial, t, str(folder), share, key=f"{t.name}-{token}",
-                                     retries=spec.retries, pure=False): t for t in todo}
+            # one at a time per thread of the cluster, in the spec's order
+            width = max(1, sum(client.nthreads().values())) if todo else 0
+            running = InOrder(lambda t: client.submit(
+                run_trial, t, str(folder), share, key=f"{t.name}-{token}",
+                retries=spec.retries, pure=False), todo, width)
             try:
-                for fut in (as_completed(futures) if futures else ()):
-                    t = futures[fut]
+                for t, fut in running:
                     try:
                         result = fut.result()
                     except Exception as exc:  # noqa: BLE001 - a lost worker, an unexpected error
@@ -277,8 +280,7 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
                     on_result(result)
             except _Stop:
                 _quiet_dask()
-                for fut in futures:
-                    fut.cancel()
+                running.cancel()
                 raise
         except _Stop as stop:
             _quiet_dask()
@@ -294,6 +296,39 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
             if lock is not None:
                 lock.release()
     return [results[(t.variant, t.seed)] for t in spec.trials()]
+
+
+class InOrder:
+    """Futures of ``items`` submitted in their order, at most ``width`` running at a time
+    and the next one as one finishes. Iterating yields (item, future) as each finishes
+    (blocks). Dask given every trial at once starts them in an order of its own, and a
+    sweep stopped midway should leave whole rows (a variant's seeds), not scattered
+    trials."""
+
+    def __init__(self, submit: Callable, items: list, width: int) -> None:
+        from distributed import as_completed
+
+        self._submit = submit
+        self._queue = iter(items)
+        self._futures: dict = {}
+        self._running = as_completed([self._go(i) for i in itertools.islice(self._queue, width)])
+
+    def _go(self, item):
+        fut = self._submit(item)
+        self._futures[fut] = item
+        return fut
+
+    def __iter__(self):
+        for fut in self._running:
+            nxt = next(self._queue, None)
+            if nxt is not None:
+                self._running.add(self._go(nxt))
+            yield self._futures.pop(fut), fut
+
+    def cancel(self) -> None:
+        """Cancel the futures submitted and not yet yielded (those not submitted never are)."""
+        for fut in self._futures:
+            fut.cancel()
 
 
 def _lock(folder: Path) -> output.FolderLock:

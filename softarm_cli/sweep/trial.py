@@ -56,6 +56,7 @@ class TrialResult:
     mujoco_gl: str | None = None
     peak_rss_mb: float | None = None  # of the worker process, so far
     warnings: list = field(default_factory=list)
+    started_s: float | None = None  # Unix time its worker began it (None: not run here)
 
 
 def _same_values(recorded: str, wanted: str) -> bool:
@@ -214,7 +215,7 @@ def _run_trial(trial: Trial, folder: Path) -> TrialResult:
 
     t0 = time.perf_counter()
     result = TrialResult(trial.variant, trial.seed, "done",
-                         worker=f"{os.uname().nodename}:{os.getpid()}")
+                         worker=f"{os.uname().nodename}:{os.getpid()}", started_s=time.time())
     if hasattr(os, "sched_getaffinity"):
         result.cpus = sorted(os.sched_getaffinity(0))
     try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from softarm_cli.cli import app
 from softarm_cli.record import topics
 from softarm_cli.record.events import StepSummary
 from softarm_cli.record.reader import open_recording
-from softarm_cli.sweep.cluster import cpu_share, plan, run_sweep
+from softarm_cli.sweep.cluster import InOrder, cpu_share, plan, run_sweep
 from softarm_cli.sweep.spec import load_spec
 
 # one xdist worker for this module: its module fixture (client and swept) is then built
@@ -82,6 +83,30 @@ def test_each_local_worker_runs_its_trials_on_its_share_of_the_cores(swept, clie
     assert set().union(*by_worker.values()) <= set(cpus)
     first, second = by_worker.values()
     assert not set(first) & set(second)
+
+
+def test_trials_start_in_the_specs_order_as_many_as_there_are_workers(swept, client):
+    """Trials go to the cluster in the spec's order, one per thread and the next as one
+    ends, so a sweep stopped midway has whole rows. Given all at once, Dask started 30
+    tasks of 6 variants in an order of its own (seeds 2 before 1, a later variant first)."""
+    _spec, _folder, results = swept
+    started = [(r.variant, r.seed) for r in sorted(results, key=lambda r: r.started_s)]
+    assert set(started[:2]) == {("paper", 1), ("paper", 2)}, started
+    assert started[2:] == [("small", 1), ("small", 2)], started
+
+    # the same on 24 short tasks named as a sweep's trials are, 4 variants x 6 seeds
+    def job(name):
+        began = time.time()
+        time.sleep(0.2)
+        return name, began
+
+    names = [f"{v}-seed{s}" for v in ("neural-map", "neural-map+", "table", "mlp")
+             for s in range(1, 7)]
+    running = InOrder(lambda n: client.submit(job, n, key=f"{n}-0123abcd", pure=False),
+                      names, 2)
+    done = [fut.result() for _, fut in running]
+    order = [n for n, _ in sorted(done, key=lambda d: d[1])]
+    assert sorted(order[:2]) == names[:2] and order[2:] == names[2:], order
 
 
 def test_every_trial_runs_on_the_workers_and_records_without_frames(swept):
