@@ -28,7 +28,6 @@ whole rows. Blocks until every trial is done.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import logging
 import os
 import signal
@@ -263,11 +262,12 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
             on_plan(len(todo), settled)
             token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
             share = cpu_share(client) if todo else None
-            # one at a time per thread of the cluster, in the spec's order
-            width = max(1, sum(client.nthreads().values())) if todo else 0
+            # one at a time per thread of the cluster (counted again as each ends: a
+            # remote cluster's workers may come and go), in the spec's order
             running = InOrder(lambda t: client.submit(
                 run_trial, t, str(folder), share, key=f"{t.name}-{token}",
-                retries=spec.retries, pure=False), todo, width)
+                retries=spec.retries, pure=False), todo,
+                lambda: max(1, sum(client.nthreads().values())))
             try:
                 for t, fut in running:
                     try:
@@ -299,31 +299,37 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
 
 
 class InOrder:
-    """Futures of ``items`` submitted in their order, at most ``width`` running at a time
-    and the next one as one finishes. Iterating yields (item, future) as each finishes
-    (blocks). Dask given every trial at once starts them in an order of its own, and a
-    sweep stopped midway should leave whole rows (a variant's seeds), not scattered
-    trials."""
+    """Futures of ``items`` submitted in their order, at most ``width()`` running at a
+    time (asked again as each finishes) and the next ones as they finish. Iterating
+    yields (item, future) as each finishes (blocks). Dask given every trial at once
+    starts them in an order of its own, and a sweep stopped midway should leave whole
+    rows (a variant's seeds), not scattered trials."""
 
-    def __init__(self, submit: Callable, items: list, width: int) -> None:
+    def __init__(self, submit: Callable, items: list, width: Callable[[], int]) -> None:
         from distributed import as_completed
 
         self._submit = submit
-        self._queue = iter(items)
+        self._queue = list(items)[::-1]  # popped from the end: the next item is last
+        self._width = width
         self._futures: dict = {}
-        self._running = as_completed([self._go(i) for i in itertools.islice(self._queue, width)])
+        self._running = as_completed()
+        self._top_up()
 
-    def _go(self, item):
-        fut = self._submit(item)
-        self._futures[fut] = item
-        return fut
+    def _top_up(self) -> None:
+        if self._queue:
+            for _ in range(self._width() - len(self._futures)):
+                if not self._queue:
+                    break
+                item = self._queue.pop()
+                fut = self._submit(item)
+                self._futures[fut] = item
+                self._running.add(fut)
 
     def __iter__(self):
         for fut in self._running:
-            nxt = next(self._queue, None)
-            if nxt is not None:
-                self._running.add(self._go(nxt))
-            yield self._futures.pop(fut), fut
+            item = self._futures.pop(fut)
+            self._top_up()
+            yield item, fut
 
     def cancel(self) -> None:
         """Cancel the futures submitted and not yet yielded (those not submitted never are)."""

@@ -103,10 +103,15 @@ def test_trials_start_in_the_specs_order_as_many_as_there_are_workers(swept, cli
     names = [f"{v}-seed{s}" for v in ("neural-map", "neural-map+", "table", "mlp")
              for s in range(1, 7)]
     running = InOrder(lambda n: client.submit(job, n, key=f"{n}-0123abcd", pure=False),
-                      names, 2)
+                      names, lambda: 2)
     done = [fut.result() for _, fut in running]
     order = [n for n, _ in sorted(done, key=lambda d: d[1])]
     assert sorted(order[:2]) == names[:2] and order[2:] == names[2:], order
+    # a width of one runs them one after another, each begun after the last one's sleep
+    running = InOrder(lambda n: client.submit(job, n, key=f"{n}-4567abcd", pure=False),
+                      names[:4], lambda: 1)
+    began = [fut.result()[1] for _, fut in running]
+    assert all(b - a >= 0.2 for a, b in zip(began, began[1:])), began
 
 
 def test_every_trial_runs_on_the_workers_and_records_without_frames(swept):
