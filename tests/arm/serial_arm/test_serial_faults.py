@@ -207,7 +207,13 @@ def test_the_emulator_killed_mid_session(softarm_exe, tmp_path):
                 p.kill()
     assert train.returncode == 2, stderr
     line, safe, _ = _fault_lines(stderr, out)
-    assert "failed" in line or "gone" in line or "stopped delivering" in line, line
+    # the port fails, or first falls silent: a SIGKILLed process frees its memory before
+    # its files close, and on a loaded machine the line can be quiet for the three tries
+    # of a request (CI with a sweep beside it: "unit 1 on /dev/pts/1: no reply (request
+    # R, 3 tries of 0.35 s)") before the kernel hangs the pseudo-terminal up. Either way
+    # the port is gone by the safe state, below.
+    assert ("failed" in line or "gone" in line or "stopped delivering" in line
+            or "no reply" in line), line
     assert safe.startswith("safe state: NOT confirmed by any unit: units 1, 2, 3, 4, 5: "
                            "serial port gone;") and "watchdog" in safe, safe
     # the cause once: the ports' own error is not repeated for every unit
