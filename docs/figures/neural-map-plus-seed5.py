@@ -1,0 +1,77 @@
+"""Draws docs/figures/neural-map-plus-seed5.png: neural-map+'s first 300 steps at seeds
+1-13, coarse error (px, rolling median of 25 steps) and fine moves per target (rolling
+mean), with seed 5 of today's code and of the code before commit 546613f.
+
+    # RUNS: neural-map+-seedS.mcap, S = 1..13, of today's code (at least 300 steps):
+    softarm train --config configs/neural-map-plus.toml --set record.frames=none \
+        --seed S --steps 300 --out RUNS/neural-map+-seedS.mcap
+    # and neural-map+-seed5-before-546613f.mcap, the same command (250 steps) at 546613f^
+    python docs/figures/neural-map-plus-seed5.py RUNS docs/figures/neural-map-plus-seed5.png
+
+Reads the recordings' Move events only; writes one PNG. docs/controllers.md says
+what it shows.
+"""
+
+import sys
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from softarm_cli.record.events import Move  # noqa: E402
+from softarm_cli.record.reader import open_recording  # noqa: E402
+
+WINDOW = 25  # steps per rolling window
+PART_STEP = 88  # where seed 5's two runs first differ (a fine move, by 0.0003 px)
+
+
+def series(run: Path):
+    steps: dict[int, list] = {}
+    for e in open_recording(run).events(kinds=(Move,)):
+        if e.step < 300:
+            steps.setdefault(e.step, []).append(e)
+    t = np.array(sorted(steps))
+    coarse = np.array([steps[k][0].error_px for k in t])
+    fine = np.array([len(steps[k]) - 1 for k in t])
+    h = WINDOW // 2
+    med = np.array([np.median(coarse[max(0, i - h):i + h + 1]) for i in range(len(t))])
+    mean = np.array([np.mean(fine[max(0, i - h):i + h + 1]) for i in range(len(t))])
+    full = slice(h, len(t) - h)  # full windows only: a half window at the ends is noise
+    return t[full], med[full], mean[full]
+
+
+def main(runs: Path, out: Path) -> None:
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    others = [s for s in range(1, 14) if s != 5]
+    for i, s in enumerate(others):
+        t, m, n = series(runs / f"neural-map+-seed{s}.mcap")
+        label = "seeds 1-4, 6-13 (today)" if i == 0 else None
+        a1.plot(t, m, color="0.7", lw=1, label=label)
+        a2.plot(t, n, color="0.7", lw=1)
+    for name, label, colour in [("neural-map+-seed5.mcap", "seed 5, today (fails)", "C3"),
+                                ("neural-map+-seed5-before-546613f.mcap",
+                                 "seed 5, before 546613f", "C0")]:
+        t, m, n = series(runs / name)
+        a1.plot(t, m, color=colour, lw=2, label=label)
+        a2.plot(t, n, color=colour, lw=2)
+    a1.set_yscale("log")
+    a1.set_ylabel(f"coarse error, px (median of {WINDOW} steps)")
+    a2.set_ylabel(f"fine moves per target (mean of {WINDOW} steps; cap 30)")
+    for a in (a1, a2):
+        a.set_xlabel("learning step")
+        a.axvline(PART_STEP, color="k", ls=":", lw=1)
+    a1.text(PART_STEP + 2, a1.get_ylim()[1] * 0.6, "step 88: the runs part\n(0.0003 px)",
+            fontsize=8)
+    a1.legend(fontsize=8)
+    fig.suptitle("neural-map+ (configs/neural-map-plus.toml), first 300 steps: "
+                 "seed 5's map does not unfold")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
