@@ -1,8 +1,8 @@
 """Draws docs/figures/neural-map-plus-seed5.png: neural-map+'s first 300 steps at seeds
-1-13, coarse error (px, rolling median of 25 steps) and fine moves per target (rolling
-mean), with seed 5 of today's code and of the code before commit 546613f.
+1-22, coarse error (px, rolling median of 25 steps) and fine moves per target (rolling
+mean), with the two that fail (5 and 14) and seed 5 of the code before commit 546613f.
 
-    # RUNS: neural-map+-seedS.mcap, S = 1..13, of today's code (at least 300 steps):
+    # RUNS: neural-map+-seedS.mcap, S = 1..22, of today's code (at least 300 steps):
     softarm train --config configs/neural-map-plus.toml --set record.frames=none \
         --seed S --steps 300 --out RUNS/neural-map+-seedS.mcap
     # and neural-map+-seed5-before-546613f.mcap, the same command (250 steps) at 546613f^
@@ -25,6 +25,7 @@ from softarm_cli.record.events import Move  # noqa: E402
 from softarm_cli.record.reader import open_recording  # noqa: E402
 
 WINDOW = 25  # steps per rolling window
+FAILING = (5, 14)  # over steps 250-300 more than 5 fine moves a target (the rest: under 3)
 PART_STEP = 88  # where seed 5's two runs first differ (a fine move, by 0.0003 px)
 
 
@@ -45,13 +46,14 @@ def series(run: Path):
 
 def main(runs: Path, out: Path) -> None:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
-    others = [s for s in range(1, 14) if s != 5]
+    others = [s for s in range(1, 23) if s not in FAILING]
     for i, s in enumerate(others):
         t, m, n = series(runs / f"neural-map+-seed{s}.mcap")
-        label = "seeds 1-4, 6-13 (today)" if i == 0 else None
+        label = f"the other {len(others)} seeds of 1-22 (today)" if i == 0 else None
         a1.plot(t, m, color="0.7", lw=1, label=label)
         a2.plot(t, n, color="0.7", lw=1)
     for name, label, colour in [("neural-map+-seed5.mcap", "seed 5, today (fails)", "C3"),
+                                ("neural-map+-seed14.mcap", "seed 14, today (fails)", "C1"),
                                 ("neural-map+-seed5-before-546613f.mcap",
                                  "seed 5, before 546613f", "C0")]:
         t, m, n = series(runs / name)
@@ -65,9 +67,9 @@ def main(runs: Path, out: Path) -> None:
         a.axvline(PART_STEP, color="k", ls=":", lw=1)
     a1.text(PART_STEP + 2, a1.get_ylim()[1] * 0.6, "step 88: the runs part\n(0.0003 px)",
             fontsize=8)
-    a1.legend(fontsize=8)
+    a1.legend(fontsize=8, loc="lower left")
     fig.suptitle("neural-map+ (configs/neural-map-plus.toml), first 300 steps: "
-                 "seed 5's map does not unfold")
+                 "seeds 5 and 14 do not unfold")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")
