@@ -8,7 +8,7 @@ mean), with the two that fail (5 and 14) and seed 5 of the code before commit 54
     # and neural-map+-seed5-before-546613f.mcap, the same command (250 steps) at 546613f^
     python docs/figures/neural-map-plus-seed5.py RUNS docs/figures/neural-map-plus-seed5.png
 
-Reads the recordings' Move events only; writes one PNG. docs/controllers.md says
+Reads the recordings' step summaries only; writes one PNG. docs/controllers.md says
 what it shows.
 """
 
@@ -21,8 +21,11 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from softarm_cli.record.events import Move  # noqa: E402
+from numpy.lib.stride_tricks import sliding_window_view  # noqa: E402
+
+from softarm_cli.record.events import StepSummary  # noqa: E402
 from softarm_cli.record.reader import open_recording  # noqa: E402
+from softarm_cli.report import step_table  # noqa: E402
 
 WINDOW = 25  # steps per rolling window
 FAILING = (5, 14)  # over steps 250-300 more than 5 fine moves a target (the rest: under 3)
@@ -30,18 +33,16 @@ PART_STEP = 88  # where seed 5's two runs first differ (a fine move, by 0.0003 p
 
 
 def series(run: Path):
-    steps: dict[int, list] = {}
-    for e in open_recording(run).events(kinds=(Move,)):
-        if e.step < 300:
-            steps.setdefault(e.step, []).append(e)
-    t = np.array(sorted(steps))
-    coarse = np.array([steps[k][0].error_px for k in t])
-    fine = np.array([len(steps[k]) - 1 for k in t])
+    """(steps, rolling median coarse error px, rolling mean fine moves) over the first
+    300 steps, from the step summaries (the moves the controller table counts)."""
+    table = step_table(open_recording(run).events(kinds=(StepSummary,)))
+    first = table["step"] < 300
+    t, coarse, fine = (table[k][first] for k in ("step", "coarse_error_px", "fine_moves"))
+    # full windows only: a half window at the ends is noise
+    med = np.median(sliding_window_view(coarse, WINDOW), axis=1)
+    mean = np.mean(sliding_window_view(fine, WINDOW), axis=1)
     h = WINDOW // 2
-    med = np.array([np.median(coarse[max(0, i - h):i + h + 1]) for i in range(len(t))])
-    mean = np.array([np.mean(fine[max(0, i - h):i + h + 1]) for i in range(len(t))])
-    full = slice(h, len(t) - h)  # full windows only: a half window at the ends is noise
-    return t[full], med[full], mean[full]
+    return t[h:len(t) - h], med, mean
 
 
 def main(runs: Path, out: Path) -> None:
