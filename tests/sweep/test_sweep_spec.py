@@ -140,9 +140,13 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
         "broyden-region": ("broyden", 0.0, 0.25),
         "broyden-region-approach": ("broyden", 16.0, 0.25),
         "table-coarse": ("table", 16.0, 0.25)}
-    # a kind's two rows differ in the approach alone
+    # a kind's two rows differ in the approach alone, and mlp's in its gain too (1.5
+    # makes up for the play of direct moves; from below the derivative's step is right)
     for kind in ("neural-map", "broyden", "table", "mlp", "broyden-region"):
         direct, below = cfgs[kind], cfgs[f"{kind}-approach"]
+        if kind == "mlp":
+            assert (direct.controller.settings.gain, below.controller.settings.gain) == (1.5, 1.0)
+            below = dataclasses.replace(below, controller=direct.controller)
         assert dataclasses.replace(below, approach=direct.approach) == direct, kind
     assert dataclasses.replace(cfgs["neural-map+"], approach=cfgs[
         "neural-map+-no-approach"].approach) == cfgs["neural-map+-no-approach"]
