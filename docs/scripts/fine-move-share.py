@@ -1,4 +1,4 @@
-How much of the error a controller's fine move closes: for each fine move after step
+"""How much of the error a controller's fine move closes: for each fine move after step
 500 (a learnt controller) whose error before it was over 0.5 px, the share
 (v' - v) . (u* - v) / |u* - v|^2 (u* the target, v and v' the lights before and after
 it, 4 px), and the error after it over the error before (Euclidean). 1 is a move that
