@@ -27,7 +27,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from softarm_cli.config import Config
-from softarm_cli.controllers import CONTROLLERS, babble_targets
+from softarm_cli.controllers import CONTROLLERS
 
 # the audit events that are I/O (files, sockets, processes), see the audit events table
 _IO_EVENTS = ("open", "os.listdir", "os.scandir", "os.remove", "os.rename", "os.mkdir",
@@ -206,9 +206,41 @@ class _SpyReach:
         return self._inner.moved(dP, v_before, v_after, learn)
 
 
-def real_run(kind, cfg: Config, steps: int) -> tuple[CheckLine, CheckLine]:
-    """The short real run on the simulated arm: ``steps`` learning steps, then the same
-    fresh controller, learning off, on the targets of the second half (blocks)."""
+@dataclasses.dataclass(frozen=True)
+class ShortRun:
+    """What the short real run measured: fine moves per target over steps N/2..N-1 with
+    learning on (``learnt``) and, for the same targets, by the same fresh controller with
+    learning off (``never``; a reach that lost the lights has no entry); how many arrays
+    were handed to the controller, over how many targets, and how many of them were a
+    target's own pressures (``leaked``)."""
+
+    steps: int
+    learnt: tuple[int, ...]
+    never: tuple[int, ...]
+    handed: int
+    targets: int
+    leaked: int
+
+    def lines(self) -> tuple[CheckLine, CheckLine]:
+        """The two check lines of the run: target pressures, and learning."""
+        n = self.steps
+        line1 = CheckLine("target pressures never handed to it", self.leaked == 0,
+                          f"{self.handed} values handed over {self.targets} targets, none a "
+                          "target's pressures" if self.leaked == 0 else
+                          f"{self.leaked} values handed to it were a target's own pressures")
+        a = float(np.mean(self.learnt)) if self.learnt else float("nan")
+        b = float(np.mean(self.never)) if self.never else float("nan")
+        ok = bool(self.never) and bool(self.learnt) and a < b
+        return line1, CheckLine("learns on the simulated arm", ok,
+                                f"fine moves per target {b:.2f} unlearnt -> {a:.2f} after "
+                                f"{n // 2} steps of learning (steps {n // 2}-{n - 1})")
+
+
+def short_run(kind, cfg: Config, steps: int) -> ShortRun:
+    """The short real run on the simulated arm (or the arm ``cfg`` names): ``steps``
+    learning steps from seed ``run.seed``, then the same fresh controller (after its
+    babbling, when it babbles), learning off, on the targets of the second half, from a
+    cold arm (blocks)."""
     from softarm_cli.arm.factory import make_arm
     from softarm_cli.record.events import ListSink, Target
     from softarm_cli.sessions.position import PositionSession, train
@@ -217,11 +249,17 @@ def real_run(kind, cfg: Config, steps: int) -> tuple[CheckLine, CheckLine]:
     sink = ListSink()
     rng = np.random.default_rng(cfg.run.seed)
     arm = make_arm(cfg, seed=cfg.run.seed)
+    babbled = None
+    # the kind handed in decides, not the one cfg names (a kind under test may be neither)
+    k_babble = int(kind.babble_targets(cfg)) if hasattr(kind, "babble_targets") else 0
     try:
         session = PositionSession(arm, _Spy(kind.initial(cfg, rng), handed), cfg, sink, rng)
-        if babble_targets(cfg) > 0:
-            seen = session.observe_targets(babble_targets(cfg))
-            session.use(_Spy(kind.initial(cfg, rng, seen), handed))
+        if k_babble > 0:
+            seen = session.observe_targets(k_babble)
+            start = kind.initial(cfg, rng, seen)
+            # the frozen run starts where learning started, babbling included
+            babbled = {k: np.copy(v) for k, v in start.to_arrays().items()}
+            session.use(_Spy(start, handed))
         learnt = [s.fine_moves for s in train(session, 0, steps).summaries
                   if s.step >= steps // 2]
     finally:
@@ -229,23 +267,24 @@ def real_run(kind, cfg: Config, steps: int) -> tuple[CheckLine, CheckLine]:
     targets = [np.asarray(e.pressures_psi[:3]) for e in sink.events if isinstance(e, Target)]
     leaked = sum(1 for a in handed if a.shape == (3,)
                  for p in targets if np.allclose(a, p, rtol=0, atol=1e-9))
-    line1 = CheckLine("target pressures never handed to it", leaked == 0,
-                      f"{len(handed)} values handed over {len(targets)} targets, none a "
-                      "target's pressures" if leaked == 0 else
-                      f"{leaked} values handed to it were a target's own pressures")
     rng = np.random.default_rng(cfg.run.seed)
     arm = make_arm(cfg, seed=cfg.run.seed)
     try:
-        frozen = PositionSession(arm, kind.initial(cfg, rng), cfg, ListSink(), rng, learn=False)
+        # targets are drawn per step, so these are the learnt run's targets N/2..N-1
+        fresh = kind.initial(cfg, rng)
+        if babbled is not None:
+            fresh = kind.from_arrays(cfg, babbled)
+        frozen = PositionSession(arm, fresh, cfg, ListSink(), rng, learn=False)
         never = [s.fine_moves for s in (frozen.step(t) for t in range(steps // 2, steps))
                  if s is not None]
     finally:
         arm.close()
-    a, b = float(np.mean(learnt)), float(np.mean(never)) if never else float("nan")
-    ok = bool(never) and a < b
-    return line1, CheckLine("learns on the simulated arm", ok,
-                            f"fine moves per target {b:.2f} unlearnt -> {a:.2f} after "
-                            f"{steps // 2} steps of learning (steps {steps // 2}-{steps - 1})")
+    return ShortRun(steps, tuple(learnt), tuple(never), len(handed), len(targets), leaked)
+
+
+def real_run(kind, cfg: Config, steps: int) -> tuple[CheckLine, CheckLine]:
+    """The two check lines of :func:`short_run` (blocks)."""
+    return short_run(kind, cfg, steps).lines()
 
 
 def check_controller(name: str, cfg: Config, steps: int = 40,

@@ -78,9 +78,47 @@ def test_each_pure_check_fails_for_a_controller_that_breaks_it():
     assert not check.check_snapshot(_Forgetful, cfg).ok
 
 
+# The real run (target pressures, learns) of every built-in kind is
+# tests/sessions/test_controllers.py::test_every_kind_cuts_the_fine_moves_by_learning:
+# check.short_run at 60-80 steps, with a margin; the whole command for one kind on the
+# simulated arm is tests/control/test_broyden.py's region variant and
+# tests/control/test_table_history.py's coarse config, and through the CLI for an
+# installed plug-in tests/plugins/test_plugins.py.
+
+
+class _Babbler(BroydenController):
+    """Babbles three targets before learning and remembers what it was built from."""
+
+    kind = "babbler"
+    babbled: dict = {}
+    restored: list = []
+
+    @classmethod
+    def babble_targets(cls, cfg):
+        return 3
+
+    @classmethod
+    def initial(cls, cfg, rng, seen_px=None):
+        ctrl = super().initial(cfg, rng, seen_px)
+        if seen_px is not None:
+            assert np.asarray(seen_px).shape == (3, 4)
+            cls.babbled = {k: np.copy(v) for k, v in ctrl.to_arrays().items()}
+        return ctrl
+
+    @classmethod
+    def from_arrays(cls, cfg, arrays):
+        cls.restored.append({k: np.copy(v) for k, v in arrays.items()})
+        return super().from_arrays(cfg, arrays)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", BUILT_IN)
-def test_built_in_kinds_pass_every_check_on_the_simulated_arm(name):
-    lines = check.check_controller(name, _cfg(name), steps=24)
-    assert len(lines) == 5
-    assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]
+def test_the_unlearnt_run_starts_where_learning_started_babbling_included():
+    # "the same fresh controller, learning off": for a kind that babbles, the controller
+    # built from the babbled targets, not a second random start
+    run = check.short_run(_Babbler, _cfg("broyden"), 4)
+    assert len(run.learnt) == 2 and run.targets == 4
+    assert _Babbler.babbled and len(_Babbler.restored) == 1
+    start = _Babbler.restored[0]
+    assert start.keys() == _Babbler.babbled.keys()
+    for k, v in _Babbler.babbled.items():
+        np.testing.assert_array_equal(start[k], v)

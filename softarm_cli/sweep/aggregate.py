@@ -323,11 +323,34 @@ def _scale(ax, levels: list[float]) -> None:
         ax.set_ylim(bottom=0.0)
 
 
-def draw_fine_moves(result: dict, path: Path) -> Path:
+def fine_move_panels(result: dict) -> dict[str, list[str]]:
+    """How the fine-moves figure groups the variants: {panel title: variant names, in
+    the result's order}. One panel for all, unless there are more than ten variants of
+    more than one controller kind (a controller table): then one panel per kind, in the
+    controller table's row order (:func:`ordered_variants`), so that a panel holds a
+    kind's rows with and without the approach (solid: from below; dashed: direct)."""
+    names = list(dict.fromkeys(t["variant"] for t in result["trials"]))
+    kinds = {n: result["variants"].get(n, {}).get("setup", {}).get("kind") for n in names}
+    if len(names) <= 10 or len(set(kinds.values())) < 2 or None in kinds.values():
+        return {"": names}
+    panels: dict[str, list[str]] = {}
+    for n in (v for v in ordered_variants(result, "controllers") if v in kinds):
+        panels.setdefault(str(kinds[n]), []).append(n)
+    return panels
+
+
+def _from_below(result: dict, name: str) -> bool:
+    psi = result["variants"].get(name, {}).get("setup", {}).get("approach_below_psi")
+    return isinstance(psi, (int, float)) and psi > 0
+
+
+def draw_fine_moves(result: dict, path: Path, read=_read_table) -> Path:
     """Fine moves per step, a running mean over SMOOTH steps: one line per variant (the
     mean over its seeds) with a band of ± one sd over seeds. Where trials made the pause,
     a second panel: the steps around it, after the rest (solid) and without it (dashed,
-    the training run), a running mean over PAUSE_SMOOTH steps. Writes the PNG (blocks)."""
+    the training run), a running mean over PAUSE_SMOOTH steps. A controller table
+    (:func:`fine_move_panels`) gets a row of these two panels per kind, with the axes
+    shared. Writes the PNG (blocks)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -335,55 +358,80 @@ def draw_fine_moves(result: dict, path: Path) -> Path:
     from softarm_cli import output
 
     output.prepare_folder(path, "the sweep figure")
-    read = functools.lru_cache(maxsize=None)(_read_table)  # each recording once
+    read = functools.lru_cache(maxsize=None)(read)  # each recording once
     by_variant: dict = {}
     for t in result["trials"]:
         by_variant.setdefault(t["variant"], []).append(t)
     pauses = {name: rows for name, ts in by_variant.items()
               if (rows := _pause_rows(ts, read)) is not None and rows[0].size}
-    # past matplotlib's ten colours (a controller table has 15 rows) every line gets one
-    # of twenty and the legend goes beside the panel, where it hides no line
-    many = len(by_variant) > 10
-    fig, axes = plt.subplots(2 if pauses else 1, 1, squeeze=False,
-                             figsize=(12 if many else 9, 8.5 if pauses else 4.5))
-    ax = axes[0, 0]
-    colours, levels = {}, []
-    palette = plt.get_cmap("tab20").colors
-    for i, (name, ts) in enumerate(by_variant.items()):
-        steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts], read)
-        if not steps.size:
-            continue
-        k = max(1, min(SMOOTH, steps.size // 4))
-        n = len(ts)
-        style = {"color": palette[i % len(palette)]} if many else {}
-        levels.append(_band(ax, steps, rows, k, **style,
-                            label=f"{name} ({n} seed{'s' if n > 1 else ''})"))
-        colours[name] = ax.get_lines()[-1].get_color()
-    _scale(ax, levels)
-    ax.set_xlabel("learning step t")
-    ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)")
-    ax.set_xlim(left=0)
-    ax.set_title(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})")
-    if many:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    panels = fine_move_panels(result)
+    per_kind = len(panels) > 1
+    cols = 2 if pauses else 1
+    if per_kind:
+        fig, axes = plt.subplots(len(panels), cols, squeeze=False, sharex="col",
+                                 sharey="col", figsize=(7.0 * cols, 2.9 * len(panels)))
     else:
-        ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
-    if pauses:
-        ax = axes[1, 0]
-        levels = []
-        for name, (steps, rested, straight, at) in pauses.items():
+        fig, axes = plt.subplots(2 if pauses else 1, 1, squeeze=False,
+                                 figsize=(9, 8.5 if pauses else 4.5))
+    levels, pause_levels = [], []
+    for row, (title, names) in enumerate(panels.items()):
+        ax = axes[row, 0]
+        colours = {}
+        for name in names:
+            ts = by_variant[name]
+            steps, rows = fine_moves_by_step([Path(t["recordings"]["train"]) for t in ts], read)
+            if not steps.size:
+                continue
+            k = max(1, min(SMOOTH, steps.size // 4))
+            n = len(ts)
+            style = ({"linestyle": "-" if _from_below(result, name) else "--"}
+                     if per_kind else {})
+            levels.append(_band(ax, steps, rows, k, **style,
+                                label=f"{name} ({n} seed{'s' if n > 1 else ''})"))
+            colours[name] = ax.get_lines()[-1].get_color()
+        ax.set_ylabel(f"fine moves (running mean, up to {SMOOTH} steps)"
+                      if not per_kind else "fine moves")
+        ax.set_xlim(left=0)
+        ax.legend(loc="upper right", fontsize=7 if per_kind else 8)
+        ax.grid(alpha=0.3)
+        if per_kind:
+            ax.set_title(f"{title}: fine moves per step (solid: from below)", fontsize=9)
+        else:
+            ax.set_title("fine moves per step, mean ± sd over seeds "
+                         f"({Path(result['folder']).name})")
+        here = {n: pauses[n] for n in names if n in pauses}
+        if not here:
+            if pauses and per_kind:
+                axes[row, 1].set_visible(False)
+            continue
+        ax = axes[row, 1] if per_kind else axes[1, 0]
+        for name, (steps, rested, straight, at) in here.items():
             k = max(1, min(PAUSE_SMOOTH, steps.size // 4))
             c = colours.get(name)
-            levels.append(_band(ax, steps, rested, k, color=c, label=f"{name}, after the rest"))
-            _band(ax, steps, straight, k, color=c, linestyle="--", label=f"{name}, no rest")
-        _scale(ax, levels)
+            pause_levels.append(_band(ax, steps, rested, k, color=c,
+                                      label=f"{name}, after the rest"))
+            _band(ax, steps, straight, k, color=c, linestyle=":" if per_kind else "--",
+                  label=f"{name}, no rest")
         ax.axvline(at, color="k", linewidth=0.8)
-        ax.set_xlabel(f"learning step t (the rest is at step {at})")
-        ax.set_ylabel(f"fine moves (running mean, {PAUSE_SMOOTH} steps)")
-        ax.set_title("around the pause, mean ± sd over seeds")
-        ax.legend(loc="upper right", fontsize=7, ncol=2)
+        ax.set_ylabel(f"fine moves (running mean, {PAUSE_SMOOTH} steps)"
+                      if not per_kind else "fine moves")
+        ax.set_title(f"{title}: around the pause at step {at} (dotted: no rest)"
+                     if per_kind else "around the pause, mean ± sd over seeds",
+                     fontsize=9 if per_kind else None)
+        ax.legend(loc="upper right", fontsize=6 if per_kind else 7, ncol=1 if per_kind else 2)
         ax.grid(alpha=0.3)
+    # the axes are shared down each column, so one scale each
+    _scale(axes[0, 0], levels)
+    if pauses:
+        _scale(axes[0, 1] if per_kind else axes[1, 0], pause_levels)
+    axes[-1 if per_kind else 0, 0].set_xlabel("learning step t")
+    if pauses:
+        at = next(iter(pauses.values()))[3]
+        (axes[-1, 1] if per_kind else axes[1, 0]).set_xlabel(
+            f"learning step t (the rest is at step {at})")
+    if per_kind:
+        fig.suptitle(f"fine moves per step, mean ± sd over seeds ({Path(result['folder']).name})",
+                     fontsize=10)
     fig.tight_layout()
     return report.save_figure(fig, path)
 

@@ -273,11 +273,15 @@ def test_the_coarse_move_is_not_learnt_from_but_is_the_next_start():
 
 @pytest.mark.slow
 def test_the_region_variant_passes_every_check_on_the_simulated_arm():
-    # the default (one region) is checked with the other built-in kinds (tests/test_check.py)
+    # the default (one region) runs the check's real run with the other built-in kinds
+    # (tests/sessions/test_controllers.py)
     cfg = load_config(None, ["controller.kind=broyden", "controller.settings.regions=3",
                              "tolerance.amplitude_px=0", "tolerance.floor_px=3.0",
                              "fine.max_moves=10", "record.frames=none"])
     lines = check.check_controller("broyden", cfg, steps=24)
+    assert [line.name for line in lines] == [
+        "same seed, same moves", "snapshot round-trips", "no I/O, no clock",
+        "target pressures never handed to it", "learns on the simulated arm"]
     assert all(line.ok for line in lines), [(line.name, line.detail) for line in lines]
 
 

@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from softarm_cli import check
 from softarm_cli.arm.sim import SimArm
 from softarm_cli.cli import app
 from softarm_cli.config import load_config
 from softarm_cli.controllers import BUILTIN as CONTROLLER_KINDS
+from softarm_cli.controllers import CONTROLLERS
 from softarm_cli.controllers import controller_from_arrays, new_controller
 from softarm_cli.errors import ControllerError
 from softarm_cli.record.events import ListSink, NeuralMapEvent, StepSummary
@@ -95,32 +97,34 @@ def test_every_kind_keeps_the_controller_contract(kind):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k != "mlp"])
 def test_every_kind_cuts_the_fine_moves_by_learning(kind):
-    # N learning steps (80), then the same targets of steps N/2..N-1 (targets are drawn
-    # per step) reached by the same fresh controller with learning off: what learning
-    # bought. The ratio learnt / never over steps 40-79, measured at seeds 3, 4, 5:
-    # neural-map 0.43, 0.36, 0.40; broyden 0.54, 0.54, 0.43; table 0.23, 0.24, 0.22.
-    # neural-map+ as measured learns faster and its approach costs physics, so it runs
-    # 60 steps (steps 30-59: 0.27, 0.28, 0.26; the CPU of neural-map's 80). The 100
-    # steps (and steps 60-99) this test ran before took 10-20 % more CPU for no larger
-    # margin (over steps 40-99: broyden 0.55, 0.55, 0.47)
+    # `softarm check controller`'s real run at N steps: N learning steps (80), then the
+    # same targets of steps N/2..N-1 (targets are drawn per step) reached by the same
+    # fresh controller with learning off: what learning bought. Its two check lines must
+    # pass (no target's pressures handed over; learns), and by a margin. The ratio
+    # learnt / never over steps 40-79 (run.seed 3, 4, 5, which seeds targets, arm and
+    # controller): neural-map 0.41, 0.45, 0.36; broyden 0.63, 0.49, 0.57; table 0.21,
+    # 0.24, 0.18. neural-map+ as measured learns faster and its approach costs physics,
+    # so it runs 60 steps (steps 30-59: 0.43, 0.40, 0.34; the CPU of neural-map's 80).
+    # The test runs seed 4, where every kind is at least 0.2 under the bound (broyden's
+    # seed 3 is the closest of all to it). The 100 steps (and steps 60-99) this test ran
+    # before took 10-20 % more CPU for no larger margin. tests/test_check.py ran the same
+    # check for 24 steps per kind on top of this; this run is that check's for the
+    # built-in kinds.
     config = AS_MEASURED.get(kind)
     n = 60 if config is not None else 80
-    cfg, arm, _, session = _session(kind, 3, config=config)
+    # no babbling: the ratios above are from the random start
+    cfg = load_config(config, [f"controller.kind={kind}", "run.seed=4", "network.init_targets=0",
+                               "tolerance.amplitude_px=0", "tolerance.floor_px=3.0",
+                               "fine.max_moves=10"])
     # as shipped, its moves come up from below (the part of it neural-map lacks)
     assert (cfg.approach.below_psi > 0) == (config is not None)
-    try:
-        learnt = [s.fine_moves for s in train(session, 0, n).summaries if s.step >= n // 2]
-    finally:
-        arm.close()
-    _, arm, _, frozen = _session(kind, 3, learn=False, config=config)
-    try:
-        never = [s.fine_moves for s in (frozen.step(t) for t in range(n // 2, n))
-                 if s is not None]
-    finally:
-        arm.close()
-    # a reach that lost the lights has no summary
-    assert len(learnt) == n // 2 and len(never) >= n // 4
-    assert np.mean(learnt) < 0.7 * np.mean(never), (np.mean(learnt), np.mean(never))
+    run = check.short_run(CONTROLLERS.get(kind), cfg, n)
+    assert all(line.ok for line in run.lines()), [line.detail for line in run.lines()]
+    # a reach that lost the lights has no summary (and its step draws another target)
+    assert run.handed > 0 and run.targets >= n
+    assert len(run.learnt) == n // 2 and len(run.never) >= n // 4
+    assert np.mean(run.learnt) < 0.7 * np.mean(run.never), (np.mean(run.learnt),
+                                                           np.mean(run.never))
 
 
 @pytest.mark.slow

@@ -23,6 +23,8 @@ from softarm_cli.sweep.aggregate import (
     aggregate,
     coarse_errors,
     draw_coarse_errors,
+    draw_fine_moves,
+    fine_move_panels,
     markdown_table,
     ordered_variants,
     setup_of,
@@ -187,6 +189,33 @@ def test_the_coarse_errors_are_pooled_over_seeds_after_250(result, tmp_path):
     # one panel, a row per variant: four rows are taller than one by three rows
     assert h4 > h1 + 3 * 40  # 0.42 in (50 px at 120 dpi) a row
     assert COARSE_GOAL_PX == 1.5
+
+
+def test_a_controller_table_s_fine_moves_get_a_panel_per_kind(tmp_path):
+    from matplotlib.image import imread
+
+    # 12 variants of 3 kinds, with and without the approach
+    names = {f"{k}-{i}{'-approach' if i % 2 else ''}": (k, 16.0 if i % 2 else 0.0)
+             for k in ("table", "broyden", "neural-map") for i in range(4)}
+    trials = [_trial(n, 1, k, p) for n, (k, p) in names.items()]
+    res = aggregate(Path("sweeps/hand"), trials, [])
+    panels = fine_move_panels(res)
+    # the controller table's order of kinds, not the order the trials came in
+    assert list(panels) == ["neural-map", "broyden", "table"]
+    assert sorted(panels["broyden"]) == ["broyden-0", "broyden-1-approach", "broyden-2",
+                                         "broyden-3-approach"]
+    # ten variants or fewer, one kind, or a kind unknown: one panel for all
+    assert list(fine_move_panels(aggregate(Path("x"), trials[:10], []))) == [""]
+    assert list(fine_move_panels(aggregate(Path("x"), [
+        _trial(f"nm-{i}", 1, "neural-map", 0.0) for i in range(12)], []))) == [""]
+    unknown = aggregate(Path("x"), trials[:11] + [_trial("odd", 1, None, None)], [])
+    assert list(fine_move_panels(unknown)) == [""]
+    # drawn: three rows of panels are taller than the one panel of four variants
+    runs = {f"{n}-1": _steps(0, [3] * 100 + [1] * 100, 2.0, 0.5) for n in names}
+    grid = imread(draw_fine_moves(res, tmp_path / "grid.png", _reader(runs))).shape[:2]
+    one = imread(draw_fine_moves(aggregate(Path("x"), trials[:4], []), tmp_path / "one.png",
+                                 _reader(runs))).shape[:2]
+    assert grid[0] > 1.5 * one[0]
 
 
 def test_the_two_figures_may_not_be_one_file(tmp_path):
