@@ -270,7 +270,9 @@ def short_run(kind, cfg: Config, steps: int) -> ShortRun:
     rng = np.random.default_rng(cfg.run.seed)
     arm = make_arm(cfg, seed=cfg.run.seed)
     try:
-        # targets are drawn per step, so these are the learnt run's targets N/2..N-1
+        # targets are drawn per step, so these are the learnt run's targets N/2..N-1;
+        # the random start is drawn in either case, so that without babbling the rng
+        # stands where the learnt run's did
         fresh = kind.initial(cfg, rng)
         if babbled is not None:
             fresh = kind.from_arrays(cfg, babbled)
