@@ -27,7 +27,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from softarm_cli.config import Config
-from softarm_cli.controllers import CONTROLLERS
+from softarm_cli.controllers import CONTROLLERS, babble_targets
 
 # the audit events that are I/O (files, sockets, processes), see the audit events table
 _IO_EVENTS = ("open", "os.listdir", "os.scandir", "os.remove", "os.rename", "os.mkdir",
@@ -251,7 +251,7 @@ def short_run(kind, cfg: Config, steps: int) -> ShortRun:
     arm = make_arm(cfg, seed=cfg.run.seed)
     babbled = None
     # the kind handed in decides, not the one cfg names (a kind under test may be neither)
-    k_babble = int(kind.babble_targets(cfg)) if hasattr(kind, "babble_targets") else 0
+    k_babble = babble_targets(cfg, kind)
     try:
         session = PositionSession(arm, _Spy(kind.initial(cfg, rng), handed), cfg, sink, rng)
         if k_babble > 0:

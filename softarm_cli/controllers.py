@@ -60,9 +60,10 @@ def controller_from_arrays(cfg, arrays: dict) -> Controller:
     return kind_of(cfg).from_arrays(cfg, arrays)
 
 
-def babble_targets(cfg) -> int:
-    """How many target positions the kind observes before learning starts (0: none)."""
-    kind = kind_of(cfg)
+def babble_targets(cfg, kind=None) -> int:
+    """How many target positions ``kind`` (default: the kind ``cfg`` names) observes
+    before learning starts (0: none)."""
+    kind = kind_of(cfg) if kind is None else kind
     return int(kind.babble_targets(cfg)) if hasattr(kind, "babble_targets") else 0
 
 

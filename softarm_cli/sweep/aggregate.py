@@ -339,8 +339,9 @@ def fine_move_panels(result: dict) -> dict[str, list[str]]:
     return panels
 
 
-def _from_below(result: dict, name: str) -> bool:
-    psi = result["variants"].get(name, {}).get("setup", {}).get("approach_below_psi")
+def _from_below(setup: dict) -> bool:
+    """Whether a variant's setup (``setup_of``) comes up from below on every move."""
+    psi = setup.get("approach_below_psi")
     return isinstance(psi, (int, float)) and psi > 0
 
 
@@ -384,7 +385,8 @@ def draw_fine_moves(result: dict, path: Path, read=_read_table) -> Path:
                 continue
             k = max(1, min(SMOOTH, steps.size // 4))
             n = len(ts)
-            style = ({"linestyle": "-" if _from_below(result, name) else "--"}
+            setup = result["variants"].get(name, {}).get("setup", {})
+            style = ({"linestyle": "-" if _from_below(setup) else "--"}
                      if per_kind else {})
             levels.append(_band(ax, steps, rows, k, **style,
                                 label=f"{name} ({n} seed{'s' if n > 1 else ''})"))
@@ -509,9 +511,8 @@ def draw_coarse_errors(result: dict, path: Path, read=_read_table) -> Path:
     boxes = ax.boxplot(data, positions=y, whis=(5, 95), showfliers=False, widths=0.6,
                        patch_artist=True, medianprops={"color": "k"}, **flat)
     for box, setup in zip(boxes["boxes"], setups):
-        psi = setup.get("approach_below_psi")
         box.set(facecolor=colour[setup.get("kind")], alpha=0.55,
-                hatch="//" if isinstance(psi, (int, float)) and psi > 0 else None)
+                hatch="//" if _from_below(setup) else None)
     ax.set_xscale("log")
     hi = max(float(np.percentile(d, 95)) for d in data)
     lo = min(float(np.percentile(d, 5)) for d in data)
