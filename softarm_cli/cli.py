@@ -37,6 +37,10 @@ class _OneLineErrors(typer.core.TyperGroup):
              **extra):
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = "softarm"  # also under `python -m softarm_cli` and a test's runner
+        # Rerun's SDK reports its own failures (a full disk: three lines) through Rust's
+        # logger, which reads RUST_LOG once, when rerun is first imported; softarm says
+        # each of them in its one line, so the SDK's stay off unless RUST_LOG is set
+        os.environ.setdefault("RUST_LOG", "off")
         if not standalone_mode:
             return super().main(argv, prog_name, complete_var, standalone_mode, **extra)
         bad = next((a for a in argv if not _utf8(a)), None)

@@ -1,10 +1,13 @@
 """A full disk, for real: a 400 KB tmpfs as the output folder (mounted when the tests run
 as root, as CI does here; skipped with the reason otherwise). `train`, `replay --save` and
-`report --out` each give one line naming the disk; the recording stays readable up to the
-step the line names."""
+`report --out` each give one line naming the disk (`replay --save` run as its own process,
+whose whole stderr is that line); the recording stays readable up to the step the line
+names."""
 
 from __future__ import annotations
 
+import os
+import subprocess
 
 import pytest
 from typer.testing import CliRunner
@@ -39,21 +42,26 @@ def test_train_on_a_full_disk_says_where_and_up_to_which_step(small_disk):
     assert [s.step for s in rec.events(kinds=(StepSummary,))] == list(range(last + 1))
 
 
-def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path):
+def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path, softarm_exe):
     run = tmp_path / "run.mcap"
     # PNG frames: an .rrd of a few MB, which the small disk cannot hold
     res = runner.invoke(app, ["train", "--steps", "12", "--out", str(run),
                               "--set", "record.frames=png"])
     assert res.exit_code == 0, res.output
-    # an .rrd that does not fit, and one whose end alone does not fit
+    # an .rrd that does not fit, and one whose end alone does not fit; as a user runs it,
+    # in its own process: its whole stderr is the one line (Rerun's SDK logs its own
+    # failed writes through Rust's logger, on the process's stderr, unless RUST_LOG asks)
+    env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
     rrd_size = None
     for filler in (300_000, 0):
         (small_disk / "filler").write_bytes(b"\0" * filler)
-        res = runner.invoke(app, ["replay", str(run), "--save", str(small_disk / "run.rrd")])
-        assert res.exit_code == 2, res.output
-        (line,) = _errors(res.stderr)
-        assert "is full" in line and str(small_disk) in line, line
-        assert "Traceback" not in res.stderr
+        res = subprocess.run([softarm_exe, "replay", str(run), "--save",
+                              str(small_disk / "run.rrd")], capture_output=True, text=True,
+                             env=env, timeout=300)
+        assert res.returncode == 2, res.stdout + res.stderr
+        lines = res.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+        assert "is full" in lines[0] and str(small_disk) in lines[0], lines[0]
         rrd_size = (small_disk / "run.rrd").stat().st_size
         (small_disk / "run.rrd").unlink()
     assert rrd_size > 300_000
