@@ -87,15 +87,17 @@ def test_an_installed_controller_kind_is_checked_trained_reported_evaluated_repl
     run = tmp_path / "cauchy.mcap"
     done = plugins("train", "--set", "controller.kind=cauchy-map", "--set",
                    "controller.settings.width=2.0", "--set", "record.camera_frames=false",
-                   "--steps", "30", "--out", str(run), cwd=tmp_path)
+                   "--steps", "8", "--out", str(run), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     rec = open_recording(run)
-    assert len(list(rec.events(kinds=(StepSummary,)))) == 30
+    # 8 steps: the check above ran its learning; here the plug-in's kind is only carried
+    # through every command
+    assert len(list(rec.events(kinds=(StepSummary,)))) == 8
     assert 'kind = "cauchy-map"' in rec.config_toml and "width = 2.0" in rec.config_toml
 
     done = plugins("report", str(run), "--json", "--out", str(tmp_path / "rep"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout)["headline"]["steps"] == 30
+    assert json.loads(done.stdout)["headline"]["steps"] == 8
     done = plugins("evaluate", str(run), "--targets", "3", "--json", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["targets"] == 3

@@ -93,9 +93,12 @@ def test_every_kind_keeps_the_controller_contract(kind):
 
 
 # mlp's learning test is its own, shorter one (tests/control/test_mlp.py): 140 steps of
-# this test at its 2-3 steps/s would cost a minute of the suite's budget
+# this test at its 2-3 steps/s would cost a minute of the suite's budget. neural-map's is
+# tests/sessions/test_learning.py's 280 steps (fine moves fall threefold, to the paper's
+# 2 or fewer), which its 80 steps here repeated; neural-map+ keeps the check's run on the
+# map's code (the same coarse move and learning rules, at other settings)
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k != "mlp"])
+@pytest.mark.parametrize("kind", [k for k in CONTROLLER_KINDS if k not in ("mlp", "neural-map")])
 def test_every_kind_cuts_the_fine_moves_by_learning(kind):
     # `softarm check controller`'s real run at N steps: N learning steps (80), then the
     # same targets of steps N/2..N-1 (targets are drawn per step) reached by the same
