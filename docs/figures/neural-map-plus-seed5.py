@@ -8,8 +8,18 @@ mean), with the two that fail (5 and 14) and seed 5 of the code before commit 54
     # and neural-map+-seed5-before-546613f.mcap, the same command (250 steps) at 546613f^
     python docs/figures/neural-map-plus-seed5.py RUNS docs/figures/neural-map-plus-seed5.png
 
-Reads the recordings' step summaries only; writes one PNG. docs/controllers.md says
-what it shows.
+With two more arguments it also draws docs/figures/neural-map-plus-epsilon.png: the fine
+moves of the same 22 seeds beside 22 runs at eq. (11)'s epsilon 0.1 (the paper's; the
+controller table's neural-map+-no-jacobian-rate):
+
+    # RUNS01: neural-map+-seedS.mcap, S = 1..22
+    softarm train --set controller.kind=neural-map+ --set approach.below_psi=16 \
+        --set record.frames=none --seed S --steps 300 --out RUNS01/neural-map+-seedS.mcap
+    python docs/figures/neural-map-plus-seed5.py RUNS docs/figures/neural-map-plus-seed5.png \
+        RUNS01 docs/figures/neural-map-plus-epsilon.png
+
+Reads the recordings' step summaries only; writes one PNG (two with RUNS01).
+docs/controllers.md says what they show.
 """
 
 import sys
@@ -76,5 +86,31 @@ def main(runs: Path, out: Path) -> None:
     print(f"wrote {out}")
 
 
+def epsilon(runs03: Path, runs01: Path, out: Path) -> None:
+    """Fine moves per target (rolling mean) of seeds 1-22 at epsilon 0.3 and 0.1."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    for a, runs, title in ((axes[0], runs03, "epsilon 0.3 (configs/neural-map-plus.toml)"),
+                           (axes[1], runs01, "epsilon 0.1 (the paper's eq. (11) rate)")):
+        folded = 0
+        for s in range(1, 23):
+            t, _, n = series(runs / f"neural-map+-seed{s}.mcap")
+            colour = {5: "C3", 14: "C1"}.get(s, "0.7")
+            label = f"seed {s}" if s in FAILING else ("seeds 1-22" if s == 1 else None)
+            a.plot(t, n, color=colour, lw=2 if s in FAILING else 1, label=label,
+                   zorder=3 if s in FAILING else 2)
+            folded += bool(n[-1] > 5)
+        a.set_title(f"{title}: {folded} of 22 end above 5", fontsize=10)
+        a.set_xlabel("learning step")
+        a.axhline(5, color="k", ls=":", lw=1)
+        a.legend(fontsize=8, loc="upper right")
+    axes[0].set_ylabel(f"fine moves per target (mean of {WINDOW} steps; cap 30)")
+    fig.suptitle("neural-map+ with the approach from below, first 300 steps, seeds 1-22")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
 if __name__ == "__main__":
     main(Path(sys.argv[1]), Path(sys.argv[2]))
+    if len(sys.argv) == 5:
+        epsilon(Path(sys.argv[1]), Path(sys.argv[3]), Path(sys.argv[4]))
