@@ -81,8 +81,8 @@ def test_each_pure_check_fails_for_a_controller_that_breaks_it():
 # The real run (target pressures, learns) of the built-in kinds is
 # tests/sessions/test_controllers.py::test_every_kind_cuts_the_fine_moves_by_learning:
 # check.short_run at 60-80 steps, with a margin (neural-map's learning:
-# tests/sessions/test_learning.py; mlp's: tests/control/test_mlp.py); the whole command for one kind on the
-# simulated arm is tests/control/test_broyden.py's region variant and
+# tests/sessions/test_learning.py; mlp's: tests/control/test_mlp.py); the whole command
+# for one kind on the simulated arm is tests/control/test_broyden.py's region variant and
 # tests/control/test_table_history.py's coarse config, and through the CLI for an
 # installed plug-in tests/plugins/test_plugins.py.
 

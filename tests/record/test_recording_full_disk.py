@@ -65,6 +65,14 @@ def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path, 
         rrd_size = (small_disk / "run.rrd").stat().st_size
         (small_disk / "run.rrd").unlink()
     assert rrd_size > 300_000
+    # a user's RUST_LOG wins: Rerun's own lines are back, and ours is still among them
+    res = subprocess.run([softarm_exe, "replay", str(run), "--save", str(small_disk / "run.rrd")],
+                         capture_output=True, text=True, env={**env, "RUST_LOG": "warn"},
+                         timeout=300)
+    assert res.returncode == 2 and len(_errors(res.stderr)) == 1, res.stderr
+    assert "No space left on device" in res.stderr.replace(_errors(res.stderr)[0], ""), \
+        res.stderr
+    (small_disk / "run.rrd").unlink()
     (small_disk / "filler").write_bytes(b"\0" * 380_000)
     res = runner.invoke(app, ["report", str(run), "--out", str(small_disk / "report")])
     assert res.exit_code == 2, res.output
