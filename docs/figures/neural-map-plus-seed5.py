@@ -94,7 +94,7 @@ def epsilon(runs03: Path, runs01: Path, out: Path) -> None:
         folded = 0
         for s in range(1, 23):
             t, _, n = series(runs / f"neural-map+-seed{s}.mcap")
-            colour = {5: "C3", 14: "C1"}.get(s, "0.7")
+            colour = dict(zip(FAILING, ("C3", "C1"))).get(s, "0.7")
             label = f"seed {s}" if s in FAILING else ("seeds 1-22" if s == 1 else None)
             a.plot(t, n, color=colour, lw=2 if s in FAILING else 1, label=label,
                    zorder=3 if s in FAILING else 2)

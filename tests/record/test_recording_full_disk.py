@@ -52,12 +52,16 @@ def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path, 
     # in its own process: its whole stderr is the one line (Rerun's SDK logs its own
     # failed writes through Rust's logger, on the process's stderr, unless RUST_LOG asks)
     env = {k: v for k, v in os.environ.items() if k != "RUST_LOG"}
+
+    def replay(**more: str) -> subprocess.CompletedProcess:
+        return subprocess.run([softarm_exe, "replay", str(run), "--save",
+                               str(small_disk / "run.rrd")], capture_output=True, text=True,
+                              env={**env, **more}, timeout=300)
+
     rrd_size = None
     for filler in (300_000, 0):
         (small_disk / "filler").write_bytes(b"\0" * filler)
-        res = subprocess.run([softarm_exe, "replay", str(run), "--save",
-                              str(small_disk / "run.rrd")], capture_output=True, text=True,
-                             env=env, timeout=300)
+        res = replay()
         assert res.returncode == 2, res.stdout + res.stderr
         lines = res.stderr.splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
@@ -66,9 +70,7 @@ def test_replay_and_report_onto_a_full_disk_give_one_line(small_disk, tmp_path, 
         (small_disk / "run.rrd").unlink()
     assert rrd_size > 300_000
     # a user's RUST_LOG wins: Rerun's own lines are back, and ours is still among them
-    res = subprocess.run([softarm_exe, "replay", str(run), "--save", str(small_disk / "run.rrd")],
-                         capture_output=True, text=True, env={**env, "RUST_LOG": "warn"},
-                         timeout=300)
+    res = replay(RUST_LOG="warn")
     assert res.returncode == 2 and len(_errors(res.stderr)) == 1, res.stderr
     assert "No space left on device" in res.stderr.replace(_errors(res.stderr)[0], ""), \
         res.stderr
