@@ -332,8 +332,13 @@ def test_the_shipped_neural_map_plus_config_is_the_measured_one():
 def test_shipped_broyden_spec_loads_with_three_values_of_each_main_parameter():
     spec = load_spec(REPO / "configs" / "sweep-broyden.toml")
     cfgs = [config_from_toml(t.config_toml) for t in spec.trials() if t.seed == 1]
-    assert len(spec.seeds) >= 5 and spec.session.steps == 1500
+    # the tuning protocol of sweep-mlp.toml: 600 steps, no evaluation, no approach (the
+    # controller table runs the best setting with and without it)
+    mlp = load_spec(REPO / "configs" / "sweep-mlp.toml")
+    assert len(spec.seeds) >= 5 and spec.session == mlp.session
+    assert spec.session.steps == 600 and spec.session.evaluate_targets == 0
     assert all(c.controller.kind == "broyden" and c.record.frames == "none" for c in cfgs)
+    assert all(c.approach.below_psi == 0 for c in cfgs)
     values = {k: {getattr(c.controller.settings, k) for c in cfgs}
               for k in ("explore_psi", "trust_psi", "reset_after", "regions", "rate")}
     assert all(len(v) >= 3 for v in values.values()), values
