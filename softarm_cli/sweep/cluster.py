@@ -206,12 +206,31 @@ def _complete(trial: Trial, folder: Path) -> bool:
         return False
 
 
+def trial_list(trials: list[Trial]) -> str:
+    """The trials, one entry a variant in the order given, its seeds as runs: "mlp seeds
+    1-5, mlp-relu seed 2, table seeds 1-2, 4" (a stopped sweep of 95 trials names 80
+    in a few lines of text, not 80 entries)."""
+    seeds: dict[str, list[int]] = {}
+    for t in trials:
+        seeds.setdefault(t.variant, []).append(t.seed)
+    out = []
+    for variant, got in seeds.items():
+        got = sorted(set(got))
+        runs, start = [], got[0]
+        for a, b in zip(got, got[1:] + [None]):
+            if b != a + 1:
+                runs.append(f"{start}-{a}" if a != start else f"{a}")
+                start = b
+        out.append(f"{variant} seed{'s' if len(got) > 1 else ''} {', '.join(runs)}")
+    return ", ".join(out)
+
+
 def _stopped_line(spec: SweepSpec, folder: Path, signum: int) -> str:
     """The line of a stopped sweep, from what its folder holds once the cluster is closed
     (a trial may have finished while it closed)."""
     trials = spec.trials()
     done = [t for t in trials if _complete(t, folder)]
-    names = ", ".join(f"{t.variant} seed {t.seed}" for t in done)
+    names = trial_list(done)
     how = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
     spec_path = trials[0].spec if trials else "SPEC.toml"
     rest = len(trials) - len(done)

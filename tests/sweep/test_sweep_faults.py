@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -20,9 +21,11 @@ from softarm_cli import output
 from softarm_cli.cli import app
 from softarm_cli.errors import OutputError, RecordingError
 from softarm_cli.record.reader import open_recording
-from softarm_cli.sweep.cluster import plan
+from softarm_cli.sweep.cluster import plan, trial_list
 from softarm_cli.sweep.aggregate import sweep_report
 from softarm_cli.sweep.spec import load_spec
+
+REPO = Path(__file__).resolve().parents[2]
 from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, pending_stages, run_trial
 
 runner = CliRunner()
@@ -204,6 +207,16 @@ def test_a_signal_to_the_process_group_stops_a_sweep_in_one_line(softarm_exe, tm
     done = [t for t in trials if not pending_stages(t, folder)]
     assert 1 <= len(done) < len(trials)
     assert f"{len(done)} of {len(trials)} trials complete" in line, line
+    assert f"complete in {folder} ({trial_list(done)});" in line, line
     for t in done:
-        assert f"{t.variant} seed {t.seed}" in line
         assert not open_recording(t.recording(folder, "train")).truncated
+
+
+def test_a_stopped_sweep_names_its_complete_trials_by_variant_and_runs_of_seeds():
+    trials = load_spec(REPO / "configs" / "sweep-mlp.toml").trials()
+    pick = {("mlp", 1), ("mlp", 2), ("mlp", 3), ("mlp", 4), ("mlp", 5), ("mlp-relu", 2),
+            ("mlp-hidden16", 1), ("mlp-hidden16", 2), ("mlp-hidden16", 4)}
+    done = [t for t in trials if (t.variant, t.seed) in pick]
+    assert len(done) == 9
+    assert trial_list(done) == "mlp seeds 1-5, mlp-hidden16 seeds 1-2, 4, mlp-relu seed 2"
+    assert trial_list(done[-1:]) == "mlp-relu seed 2" and trial_list([]) == ""
