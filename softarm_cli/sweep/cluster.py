@@ -208,8 +208,8 @@ def _complete(trial: Trial, folder: Path) -> bool:
 
 def trial_list(trials: list[Trial]) -> str:
     """The trials, one entry a variant in the order given, its seeds as runs: "mlp seeds
-    1-5, mlp-relu seed 2, table seeds 1-2, 4" (a stopped sweep of 95 trials names 80
-    in a few lines of text, not 80 entries)."""
+    1-5, mlp-relu seed 2, table seeds 1-2, 4" (so a stopped sweep names its 80 complete
+    trials of 95 in 16 entries, not 80)."""
     seeds: dict[str, list[int]] = {}
     for t in trials:
         seeds.setdefault(t.variant, []).append(t.seed)

@@ -24,9 +24,9 @@ from softarm_cli.record.reader import open_recording
 from softarm_cli.sweep.cluster import plan, trial_list
 from softarm_cli.sweep.aggregate import sweep_report
 from softarm_cli.sweep.spec import load_spec
+from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, pending_stages, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
-from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, pending_stages, run_trial
 
 runner = CliRunner()
 
