@@ -150,9 +150,16 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
         assert dataclasses.replace(below, approach=direct.approach) == direct, kind
     assert dataclasses.replace(cfgs["neural-map+"], approach=cfgs[
         "neural-map+-no-approach"].approach) == cfgs["neural-map+-no-approach"]
-    # broyden's second variant: the Jacobian kept per region (3 cells per joint)
-    assert cfgs["broyden-region"].controller.settings.regions == 3
+    # broyden's second variant: the Jacobian kept per region, at its tuning sweep's best
+    # (4 cells per joint, Broyden's rate 0.25: configs/sweep-broyden.toml's row of them)
+    tuning = load_spec(REPO / "configs" / "sweep-broyden.toml")
+    best = next(config_from_toml(t.config_toml) for t in tuning.trials()
+                if t.variant == "broyden-regions-4-rate-0.25")
+    assert cfgs["broyden-region"].controller == best.controller
+    assert (best.controller.settings.regions, best.controller.settings.rate) == (4, 0.25)
     assert cfgs["broyden"].controller.settings.regions == 1
+    # mlp's rows replay 128 pairs an update, the best of configs/sweep-mlp.toml
+    assert cfgs["mlp"].controller.settings.replay == cfgs["mlp-approach"].controller.settings.replay == 128
     assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 80
     assert spec.session.steps == 1500 and spec.session.evaluate_targets == 200
     assert spec.session.pause_at_step == 1000 and spec.session.pause_rest_s == 3600
