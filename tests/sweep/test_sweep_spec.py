@@ -158,6 +158,7 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
     assert cfgs["broyden-region"].controller == best.controller
     assert (best.controller.settings.regions, best.controller.settings.rate) == (4, 0.25)
     assert cfgs["broyden"].controller.settings.regions == 1
+    assert cfgs["broyden"].controller.settings.rate == 0.25  # the tuning's best for one Jacobian
     # mlp's rows replay 128 pairs an update, the best of configs/sweep-mlp.toml
     assert cfgs["mlp"].controller.settings.replay == cfgs["mlp-approach"].controller.settings.replay == 128
     assert spec.seeds == (1, 2, 3, 4, 5) and len(spec.trials()) == 80
@@ -167,14 +168,22 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
 
 def test_shipped_parts_of_the_earlier_controller_table_are_in_it():
     """The earlier table's three parts (docs/controllers.md) are trials of today's
-    controller table with the same configs."""
+    controller table with the same configs, but for broyden's, which today's table runs
+    at its tuned Broyden rate (0.25) and nothing else changed."""
     whole = load_spec(REPO / "configs" / "sweep-controllers.toml")
     parts = [load_spec(REPO / "configs" / n)
              for n in ("sweep-maps.toml", "sweep-ablations.toml", "sweep-baselines.toml")]
     want = {(t.variant, t.seed): t.config_toml for t in whole.trials()}
     got = [(t.variant, t.seed, t.config_toml) for p in parts for t in p.trials()]
     assert len(got) == len({(v, s) for v, s, _ in got}) == 40  # each in one part only
-    assert all(want.get((v, s)) == c for v, s, c in got)
+    assert all(want.get((v, s)) == c for v, s, c in got if v != "broyden")
+    for v, s, c in got:
+        if v == "broyden":
+            earlier, today = config_from_toml(c), config_from_toml(want[(v, s)])
+            assert earlier.controller.settings.rate == 1.0
+            tuned = dataclasses.replace(earlier.controller.settings, rate=0.25)
+            assert today == dataclasses.replace(
+                earlier, controller=dataclasses.replace(earlier.controller, settings=tuned))
 
 
 def test_shipped_pause_stress_spec_changes_only_the_tubes_warm_softening():
