@@ -118,6 +118,10 @@ class TableSettings:
     history_moves: float = field_spec(0.0, "time constant, in commands, of the mean of the "
                                       "commanded pressures the fits also regress on (the "
                                       "creep's memory of earlier postures; 0: off)", 0.0, 1e4)
+    gain: float = field_spec(1.0, "a fine move is gain * B (u* - v) before the step limit "
+                             "(1: the fit's own step; above 1 makes up for the small "
+                             "direct moves the tubes' hysteresis shortens, as mlp's gain)",
+                             0.1, 5.0)
 
 
 class TableReach:
@@ -139,7 +143,7 @@ class TableReach:
                 _, self.jacobian = self.ctrl.fit(self.u)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        step = limit_step(self.jacobian @ (self.u - np.asarray(v, dtype=float)),
+        step = limit_step(self.ctrl.gain * (self.jacobian @ (self.u - np.asarray(v, dtype=float))),
                           self.ctrl.max_step)
         return within_box(self.ctrl.cfg, self._p, step)
 
@@ -178,6 +182,7 @@ class TableController:
         self.prior_rule = c.prior
         self.refit = c.refit
         self.secant = c.secant
+        self.gain = c.gain
         self.history_moves = c.history_moves
         # the share of the way to a new command the mean moves (time constant history_moves)
         self._history_rate = 1.0 - np.exp(-1.0 / c.history_moves) if c.history_moves else 0.0

@@ -212,6 +212,28 @@ def test_the_secant_makes_b_map_what_the_move_did(learn):
     np.testing.assert_array_equal(r.jacobian, b0)
 
 
+def test_the_gain_scales_the_fine_move_before_its_step_limit():
+    """gain * B (u* - v), then the trust region: on the linear plant's exact fit the step
+    at gain 1 is B e; at gain 2 twice it; a far error is cut to max_step_psi on its
+    largest joint, direction kept (the fine move a direct move's hysteresis shortens)."""
+    e = TARGET_U - SEEN  # a few px: both steps inside the 5 psi limit
+    sent = np.array([30.0, 39.0, 50.0])  # inside the target pressure box, 4 psi from its edges
+    steps = {}
+    for gain in (1.0, 2.0):
+        ctrl = _table("controller.settings.prior=data", "controller.settings.ridge=1e-6",
+                      f"controller.settings.gain={gain}")
+        reach = ctrl.coarse(TARGET_U)
+        reach.started(sent, SEEN, learn=False)
+        steps[gain] = reach.correction(SEEN)
+        np.testing.assert_allclose(steps[gain], gain * (B_TRUE @ e), atol=1e-6)
+        far = reach.correction(SEEN - 40.0 * e)
+        assert np.abs(far).max() == pytest.approx(ctrl.max_step)
+        np.testing.assert_allclose(far / np.abs(far).max(), steps[gain] / np.abs(steps[gain]).max(),
+                                   atol=1e-6)
+    assert np.abs(steps[1.0]).max() < 5.0 / 2
+    assert load_config(None, ["controller.kind=table"]).controller.settings.gain == 1.0
+
+
 def _curved_table(*sets: str, pairs: int = 200) -> tuple[TableController, callable]:
     """A table over a plant whose pressures are quadratic in the lights: P = F(u) with
     F(u) = B_TRUE (u - c) + 0.002 * (the squares of (u - c)'s first three coordinates)."""
