@@ -143,8 +143,8 @@ class TableReach:
                 _, self.jacobian = self.ctrl.fit(self.u)
 
     def correction(self, v: np.ndarray) -> np.ndarray:
-        step = limit_step(self.ctrl.gain * (self.jacobian @ (self.u - np.asarray(v, dtype=float))),
-                          self.ctrl.max_step)
+        e = self.u - np.asarray(v, dtype=float)  # px, the error the move aims to close
+        step = limit_step(self.ctrl.gain * (self.jacobian @ e), self.ctrl.max_step)
         return within_box(self.ctrl.cfg, self._p, step)
 
     def moved(self, dP: np.ndarray, v_before: np.ndarray, v_after: np.ndarray,

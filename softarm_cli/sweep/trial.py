@@ -60,15 +60,16 @@ class TrialResult:
 
 
 def _same_values(recorded: str, wanted: str) -> bool:
-    """True when two config TOMLs hold the same keys and values. The dump carries every
-    key's help as a comment, and a reworded help is not another config: a recording made
-    before it is still this trial's. A key added or removed is (the recording was made by
-    a config of another shape)."""
-    import tomllib
-
+    """True when two config TOMLs are the same configuration: equal once each is read as
+    a recorded config is (``config_from_toml``). The dump carries every key's help as a
+    comment, and a reworded help is not another config. A dump of before a key existed
+    reads with the value that softarm ran with (the key's default, or the value
+    ``config.machinery`` keeps for recordings of before it), so a recording made before a
+    new setting whose default keeps the old behaviour is still this trial's; one made
+    with another value, or holding a key this softarm does not know, is not."""
     try:
-        return tomllib.loads(recorded) == tomllib.loads(wanted)
-    except tomllib.TOMLDecodeError:
+        return config_from_toml(recorded) == config_from_toml(wanted)
+    except SoftarmError:
         return False
 
 

@@ -19,12 +19,13 @@ from typer.testing import CliRunner
 
 from softarm_cli import output
 from softarm_cli.cli import app
+from softarm_cli.config import dump_toml, load_config
 from softarm_cli.errors import OutputError, RecordingError
 from softarm_cli.record.reader import open_recording
 from softarm_cli.sweep.cluster import plan, trial_list
 from softarm_cli.sweep.aggregate import sweep_report
 from softarm_cli.sweep.spec import load_spec
-from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, pending_stages, run_trial
+from softarm_cli.sweep.trial import INCOMPLETE, _run_stage, _same_values, pending_stages, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -110,6 +111,26 @@ def test_a_recording_whose_config_differs_only_in_comments_is_this_trials(tmp_pa
     assert changed != trial.config_toml
     with pytest.raises(RecordingError, match="another config"):
         pending_stages(dataclasses.replace(trial, config_toml=changed), folder)
+
+
+def test_a_recording_of_before_a_new_setting_is_this_trials_when_it_ran_the_same():
+    """A dump made before a key existed lacks its line. It is the same configuration when
+    softarm reads it with the value it ran with: the key's default (table's gain), or what
+    config.machinery keeps for recordings of before (table's secant: 0 then, 1 now)."""
+    now = dump_toml(load_config(None, ["controller.kind=table"]))
+
+    def without(key):
+        lines = [ln for ln in now.splitlines() if not ln.startswith(f"{key} = ")]
+        assert len(lines) == len(now.splitlines()) - 1, key
+        return "\n".join(lines) + "\n"
+
+    assert _same_values(without("gain"), now)  # before the gain: it ran at gain 1
+    assert not _same_values(without("secant"), now)  # before the secant: it ran without
+    assert _same_values(now.replace("secant = 1.0", "secant = 0.0", 1), without("secant"))
+    assert not _same_values(now.replace("gain = 1.0", "gain = 1.5", 1), now)
+    assert not _same_values(now.replace("[controller.settings]\n",
+                                        "[controller.settings]\nnot_a_key = 1\n", 1), now)
+    assert not _same_values("not = [toml", now)
 
 
 def test_files_that_do_not_read_are_named_and_skipped(tmp_path):
