@@ -279,8 +279,10 @@ def run_sweep(spec: SweepSpec, folder: Path, scheduler: str | None = None,
                     todo, settled = plan(spec, folder)
             results.update({(r.variant, r.seed): r for r in settled})
             on_plan(len(todo), settled)
+            if not todo:  # every trial complete: no cluster was started, none is needed
+                return [results[(t.variant, t.seed)] for t in spec.trials()]
             token = uuid.uuid4().hex[:8]  # Dask keys are per submission, trial names per sweep
-            share = cpu_share(client) if todo else None
+            share = cpu_share(client)
             # one at a time per thread of the cluster (counted again as each ends: a
             # remote cluster's workers may come and go), in the spec's order
             running = InOrder(lambda t: client.submit(

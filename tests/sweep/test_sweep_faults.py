@@ -171,6 +171,24 @@ def test_sweep_report_of_a_file_says_it_is_a_file(tmp_path, train_run):
     assert "is a file, not a sweep folder" in line and f"softarm report {rec}" in line, line
 
 
+def test_a_sweep_with_every_trial_complete_starts_no_cluster_and_says_so(tmp_path):
+    """Run again over a finished folder (to see that it is complete, or after a spec's new
+    rows are done): every trial skipped, exit 0, no Dask cluster started (Dask's
+    as_completed without a client would raise), the recordings untouched."""
+    spec = load_spec(_spec(tmp_path, seeds=(1, 2)))
+    folder = tmp_path / "out"
+    (folder / INCOMPLETE).mkdir(parents=True)
+    for trial in spec.trials():
+        assert run_trial(trial, str(folder)).status == "done"
+    before = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mcap")}
+    res = runner.invoke(app, ["sweep", str(tmp_path / "spec.toml"), "--out", str(folder)])
+    assert res.exit_code == 0, res.output
+    assert "Traceback" not in res.stderr and "dask dashboard" not in res.stderr, res.stderr
+    assert res.stderr.count("skipped") == 2, res.stderr
+    assert "2 of 2 trials complete" in res.stdout, res.stdout
+    assert {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mcap")} == before
+
+
 def test_an_unreachable_scheduler_leaves_no_folder(tmp_path):
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
