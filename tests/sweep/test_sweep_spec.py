@@ -140,11 +140,11 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
         "broyden-region": ("broyden", 0.0, 0.25),
         "broyden-region-approach": ("broyden", 16.0, 0.25),
         "table-coarse": ("table", 16.0, 0.25)}
-    # a kind's two rows differ in the approach alone, and mlp's in its gain too (1.5
-    # makes up for the play of direct moves; from below the derivative's step is right)
+    # a kind's two rows differ in the approach alone, and mlp's and table's in their gain
+    # too (1.5 makes up for the play of direct moves; from below the model's step is right)
     for kind in ("neural-map", "broyden", "table", "mlp", "broyden-region"):
         direct, below = cfgs[kind], cfgs[f"{kind}-approach"]
-        if kind == "mlp":
+        if kind in ("mlp", "table"):
             assert (direct.controller.settings.gain, below.controller.settings.gain) == (1.5, 1.0)
             below = dataclasses.replace(below, controller=direct.controller)
         assert dataclasses.replace(below, approach=direct.approach) == direct, kind
@@ -169,19 +169,22 @@ def test_shipped_controllers_spec_is_every_kind_with_and_without_the_approach():
 def test_shipped_parts_of_the_earlier_controller_table_are_in_it():
     """The earlier table's three parts (docs/controllers.md) are trials of today's
     controller table with the same configs, but for broyden's, which today's table runs
-    at its tuned Broyden rate (0.25) and nothing else changed."""
+    at its tuned Broyden rate (0.25), and the table's direct row, at its tuned fine-move
+    gain (1.5; configs/sweep-table.toml), and nothing else changed."""
     whole = load_spec(REPO / "configs" / "sweep-controllers.toml")
     parts = [load_spec(REPO / "configs" / n)
              for n in ("sweep-maps.toml", "sweep-ablations.toml", "sweep-baselines.toml")]
     want = {(t.variant, t.seed): t.config_toml for t in whole.trials()}
     got = [(t.variant, t.seed, t.config_toml) for p in parts for t in p.trials()]
     assert len(got) == len({(v, s) for v, s, _ in got}) == 40  # each in one part only
-    assert all(want.get((v, s)) == c for v, s, c in got if v != "broyden")
+    tuning = {"broyden": ("rate", 1.0, 0.25), "table": ("gain", 1.0, 1.5)}
+    assert all(want.get((v, s)) == c for v, s, c in got if v not in tuning)
     for v, s, c in got:
-        if v == "broyden":
+        if v in tuning:
+            key, then, now = tuning[v]
             earlier, today = config_from_toml(c), config_from_toml(want[(v, s)])
-            assert earlier.controller.settings.rate == 1.0
-            tuned = dataclasses.replace(earlier.controller.settings, rate=0.25)
+            assert getattr(earlier.controller.settings, key) == then
+            tuned = dataclasses.replace(earlier.controller.settings, **{key: now})
             assert today == dataclasses.replace(
                 earlier, controller=dataclasses.replace(earlier.controller, settings=tuned))
 
