@@ -321,6 +321,11 @@ def _scale(ax, levels: list[float]) -> None:
     if levels and max(levels) > 5.0 * max(min(levels), 0.5):
         ax.set_yscale("symlog", linthresh=2.0)
         ax.set_ylim(bottom=0.0)
+        # symlog's own ticks are 0, 1 and 10: too few to read a line at 2-5 by
+        top = ax.get_ylim()[1]
+        ticks = [t for t in (0, 0.5, 1, 1.5, 2, 3, 5, 10, 20, 30, 50) if t <= top]
+        ax.set_yticks(ticks, [f"{t:g}" for t in ticks])
+        ax.minorticks_off()
 
 
 def fine_move_panels(result: dict) -> dict[str, list[str]]:
