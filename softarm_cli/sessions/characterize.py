@@ -320,7 +320,7 @@ def check_dwell(dwell_s: float) -> None:
 
 
 def characterize_repeatability(arm: Arm, cfg: Config, targets: int = 12, starts: int = 5,
-                               below_psi: Sequence[float] = (0.0, 4.0, 8.0, 16.0),
+                               below_psi: Sequence[float] = (0.0, 4.0, 8.0, 16.0, 24.0),
                                hold_s: float = 0.25, seed: int = 1,
                                dwell_s: float = 0.0) -> dict:
     """For each of ``targets`` random target pressures (joints 1-3, the targets range) the
