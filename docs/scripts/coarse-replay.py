@@ -3,7 +3,11 @@ its Move events and ask, for each target, what the coarse move a (psi) of other 
 would have sent; score a against the pressures Pf that reached the target (a reach that
 ended within 0.8 px), max-norm px through the data prior A (px/psi), median over the
 targets after step START. docs/controllers.md ("The coarse move that needs no fine
-move") quotes it.
+move") quotes it. Its reference favours the run's own settings: a reach that took no
+fine move ended on its coarse move, so those settings score 0 on it. To compare
+settings, docs/scripts/coarse-prequential.py scores every coarse pair one pair ahead
+instead (it found table-coarse's kernel, ridge and forgetting, which this replay had
+called a flat optimum).
 
     python docs/scripts/coarse-replay.py RUN.mcap START [KEY=VALUE[,KEY=VALUE] ...] [--bias]
 

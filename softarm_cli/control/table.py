@@ -40,6 +40,11 @@ The fine-move Jacobian B (psi/px) has switchable parts, each a key of
   ``bandwidth`` of the nearest (1: the farthest, as before); ``terms = "quadratic"`` adds
   the 10 second-order terms of u - u* to the fit (ridged towards none), so the coarse
   move follows the map's curvature across the neighbourhood.
+- ``forget_pairs``: the plant drifts (the tubes warm with use, 0.125 psi of effective
+  pressure per degree, and cool in a rest), so a pair stored long ago says less of the
+  plant today: each pair's weight in the fits is multiplied by e^{-age / forget_pairs},
+  its age the number of pairs stored after it (a count, not a clock: the controller
+  stays pure). 0: off.
 - ``history_moves``: the tubes' creep remembers the postures before a move (two modes,
   20 s and 120 s, 5 % of a step in the end: relaxation.*), so the same pressures
   reached from below put the lights up to a few px apart after different histories
@@ -118,6 +123,10 @@ class TableSettings:
     history_moves: float = field_spec(0.0, "time constant, in commands, of the mean of the "
                                       "commanded pressures the fits also regress on (the "
                                       "creep's memory of earlier postures; 0: off)", 0.0, 1e4)
+    forget_pairs: float = field_spec(0.0, "each stored pair weighs e^(-age / this) in the "
+                                     "fits, its age the pairs stored after it (the plant "
+                                     "drifts as the tubes warm: old pairs say less; 0: off, "
+                                     "every pair weighs the same)", 0.0, 1e7)
     gain: float = field_spec(1.0, "a fine move is gain * B (u* - v) before the step limit "
                              "(1: the fit's own step; above 1 makes up for the small "
                              "direct moves the tubes' hysteresis shortens, as mlp's gain)",
@@ -187,6 +196,7 @@ class TableController:
         # the share of the way to a new command the mean moves (time constant history_moves)
         self._history_rate = 1.0 - np.exp(-1.0 / c.history_moves) if c.history_moves else 0.0
         self.bandwidth = c.bandwidth
+        self.forget = c.forget_pairs
         self.quadratic = c.terms == "quadratic"
         mem_u = np.asarray(mem_u, dtype=float).reshape(-1, 4)
         mem_P = np.asarray(mem_P, dtype=float).reshape(-1, 3)
@@ -293,6 +303,14 @@ class TableController:
         near = np.argpartition(d2, k - 1)[:k]
         return near[np.lexsort((near, d2[near]))], d2  # deterministic order for equal distances
 
+    def _recency(self, near: np.ndarray) -> np.ndarray | float:
+        """The pairs ``near``'s weights for their age, e^(-age / ``forget_pairs``), the
+        age the pairs stored since (the ring's newest slot is next_slot - 1); 1 when off."""
+        if self.forget <= 0.0:
+            return 1.0
+        age = (self.next_slot - 1 - near) % self.capacity
+        return np.exp(-age / self.forget)
+
     def _inverse_fit(self, u: np.ndarray, near: np.ndarray, d2: np.ndarray,
                      prior_B: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(a, B) of the weighted fit P(u) = a + B (u - u*) over the pairs ``near``; with a
@@ -301,7 +319,7 @@ class TableController:
         diff = self.mem_u[near] - u
         # px^2: the distance of the neighbour at ``bandwidth`` of the nearest (near is sorted)
         h2 = max(float(d2[near[int(round(self.bandwidth * (k - 1)))]]), 1.0)
-        wt = np.exp(-0.5 * d2[near] / h2)
+        wt = np.exp(-0.5 * d2[near] / h2) * self._recency(near)
         cols = [np.ones((k, 1)), diff]
         # ridge: the prior slope counts as ``ridge`` pairs at distance h in every direction
         ridge = [0.0] + [self.ridge * h2] * 4
@@ -338,7 +356,7 @@ class TableController:
         intercept is free, so P0 changes nothing but the conditioning)."""
         k = len(near)
         h2 = max(float(d2[near].max()), 1.0)
-        wt = np.exp(-0.5 * d2[near] / h2)
+        wt = np.exp(-0.5 * d2[near] / h2) * self._recency(near)
         dp = self.mem_P[near] - self.mem_P[near[0]]
         X = np.hstack([np.ones((k, 1)), dp])  # (k, 4)
         Y = self.mem_u[near]  # (k, 4)

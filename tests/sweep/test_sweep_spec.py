@@ -102,9 +102,11 @@ def test_shipped_coarse_spec_is_one_component_off_per_row():
                "table-coarse-linear": {s + "terms"},
                "table-coarse-wide-kernel": {s + "bandwidth"},
                "table-coarse-ridge-1": {s + "ridge"},
+               "table-coarse-ridge-0.01": {s + "ridge"},
                "table-coarse-no-approach": {"approach.below_psi"},
                "table-coarse-below-24": {"approach.below_psi"},
-               "table-coarse-gain-1.15": {s + "gain"}}
+               "table-coarse-gain-1.15": {s + "gain"},
+               "table-coarse-no-forgetting": {s + "forget_pairs"}}
     for name, keys in one_off.items():
         assert {k for k in best if cfgs[name][k] != best[k]} == keys, name
     # its table-coarse and table-approach rows are the controller table's, trial for trial
